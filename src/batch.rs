@@ -1,0 +1,235 @@
+//! The native batch: `N` environment lanes over one scenario, split into struct-of-arrays chunks
+//! that a rayon pool steps in parallel. Lanes are independent, so results do not depend on the
+//! chunking or the number of threads. The single environment is a batch of one.
+
+use rayon::prelude::*;
+
+use crate::env::{EnvChunk, EnvSpec, Info, ResetOptions, StepOut, MAX_LANES};
+use crate::error::{Error, Result};
+
+/// `N` environments stepped together.
+pub struct Batch {
+    /// Shared model and configuration.
+    pub spec: EnvSpec,
+    /// The chunks, in lane order; every chunk but the last holds `lanes_per_chunk` lanes.
+    pub chunks: Vec<EnvChunk>,
+    /// Lanes per chunk.
+    pub lanes_per_chunk: usize,
+    /// Number of environments.
+    pub num_envs: usize,
+    /// Reset finished lanes inside `step`.
+    pub autoreset: bool,
+    pool: Option<rayon::ThreadPool>,
+    num_threads: usize,
+}
+
+impl Batch {
+    /// `num_envs` lanes; `num_threads` workers (0: one per core, 1: the calling thread only).
+    pub fn new(spec: EnvSpec, num_envs: usize, num_threads: usize, autoreset: bool) -> Result<Self> {
+        if num_envs == 0 {
+            return Err(Error::invalid("num_envs", 0, "must be an integer >= 1"));
+        }
+        let threads = if num_threads == 0 {
+            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+        } else {
+            num_threads
+        };
+        let pool = if threads > 1 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .map_err(|e| Error::Internal(format!("thread pool: {e}")))?,
+            )
+        } else {
+            None
+        };
+        let lpc = num_envs.div_ceil(threads).clamp(1, MAX_LANES);
+        let mut chunks = Vec::new();
+        let mut first = 0;
+        while first < num_envs {
+            let n = lpc.min(num_envs - first);
+            chunks.push(EnvChunk::new(&spec, n, first));
+            first += n;
+        }
+        Ok(Batch {
+            spec,
+            chunks,
+            lanes_per_chunk: lpc,
+            num_envs,
+            autoreset,
+            pool,
+            num_threads: threads,
+        })
+    }
+
+    /// Worker threads in use.
+    pub fn num_threads(&self) -> usize {
+        self.num_threads
+    }
+
+    /// Chunk and lane of environment `e`.
+    #[inline]
+    pub fn locate(&self, e: usize) -> (usize, usize) {
+        (e / self.lanes_per_chunk, e % self.lanes_per_chunk)
+    }
+
+    /// Reset environments. `seeds`: none, one base seed (env `i` gets `seed + i`), or one per env.
+    /// `only`: reset just these envs (all when `None`). Observations of the reset envs are
+    /// written into `obs` `[num_envs × obs_dim]`.
+    pub fn reset(&mut self, seeds: &[u64], opt: &ResetOptions, only: Option<&[usize]>, obs: &mut [f32]) -> Result<()> {
+        opt.validate()?;
+        let od = self.spec.obs_dim;
+        if obs.len() != self.num_envs * od {
+            return Err(Error::BadInput(format!(
+                "observation buffer holds {} values, expected {} x {}",
+                obs.len(),
+                self.num_envs,
+                od
+            )));
+        }
+        if !(seeds.len() <= 1 || seeds.len() == self.num_envs) {
+            return Err(Error::invalid(
+                "seed",
+                format!("{} seeds", seeds.len()),
+                format!("give one seed, or one per environment ({})", self.num_envs),
+            ));
+        }
+        let all: Vec<usize>;
+        let envs = match only {
+            Some(e) => {
+                if let Some(&bad) = e.iter().find(|&&e| e >= self.num_envs) {
+                    return Err(Error::invalid("env index", bad, format!("must be < num_envs = {}", self.num_envs)));
+                }
+                e
+            }
+            None => {
+                all = (0..self.num_envs).collect();
+                &all
+            }
+        };
+        for &e in envs {
+            let seed = match seeds.len() {
+                0 => None,
+                1 => Some(seeds[0].wrapping_add(e as u64)),
+                _ => Some(seeds[e]),
+            };
+            let (c, l) = self.locate(e);
+            let o = ResetOptions { seed, ..*opt };
+            self.chunks[c].reset_lane(&self.spec, l, &o, &mut obs[e * od..(e + 1) * od]);
+        }
+        Ok(())
+    }
+
+    /// Check an action batch: shape and finiteness, before anything is touched.
+    pub fn check_actions(&self, actions: &[f32]) -> Result<()> {
+        let ad = self.spec.act_dim;
+        if actions.len() != self.num_envs * ad {
+            return Err(Error::BadInput(format!(
+                "action has {} values, expected {} (num_envs {} x action dimension {})",
+                actions.len(),
+                self.num_envs * ad,
+                self.num_envs,
+                ad
+            )));
+        }
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(Error::BadInput(format!(
+                "action contains a non-finite value ({}) at env {}, entry {}; every entry must be finite (values outside [-1, 1] are clipped)",
+                actions[k],
+                k / ad.max(1),
+                k % ad.max(1)
+            )));
+        }
+        for (c, ch) in self.chunks.iter().enumerate() {
+            for l in 0..ch.lanes() {
+                let e = c * self.lanes_per_chunk + l;
+                if !ch.started[l] {
+                    return Err(Error::BadInput(format!("env {e}: step() before reset()")));
+                }
+                if ch.done[l] {
+                    return Err(Error::BadInput(format!(
+                        "env {e}: step() after the episode ended; call reset() first"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// One control step of every environment. Buffers: `actions [N × act_dim]`, `obs` and
+    /// `final_obs [N × obs_dim]`, `reward`, `terminated`, `truncated [N]`. Nothing changes when
+    /// the actions are rejected.
+    pub fn step(
+        &mut self,
+        actions: &[f32],
+        obs: &mut [f32],
+        reward: &mut [f32],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+        final_obs: &mut [f32],
+    ) -> Result<()> {
+        self.check_actions(actions)?;
+        let (n, od, ad, lpc) = (self.num_envs, self.spec.obs_dim, self.spec.act_dim, self.lanes_per_chunk);
+        if obs.len() != n * od || final_obs.len() != n * od || reward.len() != n || terminated.len() != n || truncated.len() != n {
+            return Err(Error::BadInput("output buffers have the wrong size".into()));
+        }
+        let spec = &self.spec;
+        let autoreset = self.autoreset;
+        let work = |((((ch, a), o), r), (te, (tr, fo))): (
+            (((&mut EnvChunk, &[f32]), &mut [f32]), &mut [f32]),
+            (&mut [bool], (&mut [bool], &mut [f32])),
+        )| {
+            ch.step(
+                spec,
+                a,
+                autoreset,
+                StepOut {
+                    obs: o,
+                    reward: r,
+                    terminated: te,
+                    truncated: tr,
+                    final_obs: fo,
+                },
+            );
+        };
+        // act_dim >= 1 always (EnvSpec::new rejects a mode with nothing to command).
+        let act_chunk = lpc * ad;
+        match &self.pool {
+            None => self
+                .chunks
+                .iter_mut()
+                .zip(actions.chunks(act_chunk))
+                .zip(obs.chunks_mut(lpc * od))
+                .zip(reward.chunks_mut(lpc))
+                .zip(terminated.chunks_mut(lpc).zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))))
+                .for_each(work),
+            Some(pool) => pool.install(|| {
+                self.chunks
+                    .par_iter_mut()
+                    .zip(actions.par_chunks(act_chunk))
+                    .zip(obs.par_chunks_mut(lpc * od))
+                    .zip(reward.par_chunks_mut(lpc))
+                    .zip(
+                        terminated
+                            .par_chunks_mut(lpc)
+                            .zip(truncated.par_chunks_mut(lpc).zip(final_obs.par_chunks_mut(lpc * od))),
+                    )
+                    .for_each(work)
+            }),
+        }
+        Ok(())
+    }
+
+    /// Summary of env `e`: the current episode, or the one that ended at the last step.
+    pub fn info(&self, e: usize, final_episode: bool) -> Info {
+        let (c, l) = self.locate(e);
+        self.chunks[c].info(&self.spec, l, final_episode)
+    }
+
+    /// Current observation of env `e`.
+    pub fn observe(&self, e: usize, obs: &mut [f32]) {
+        let (c, l) = self.locate(e);
+        self.chunks[c].write_obs(&self.spec, l, obs);
+    }
+}

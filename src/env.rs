@@ -1,0 +1,644 @@
+//! Episode logic, written once for the single environment and the batch alike: configuration and
+//! its validation, action mapping, observations, reward, termination and reset sampling, over a
+//! [`Chunk`] of lanes.
+
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+
+use crate::error::{Error, Result};
+use crate::physics::{Chunk, Ledger, Model};
+use crate::scenario::Scenario;
+
+/// What the agent commands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionMode {
+    /// Semi-active damping of every controllable interface.
+    Damping,
+    /// Brake application of every train.
+    Braking,
+    /// Both: damping commands first, then brakes.
+    Both,
+}
+
+impl ActionMode {
+    /// Parse `"damping" | "braking" | "both"`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "damping" => Ok(ActionMode::Damping),
+            "braking" => Ok(ActionMode::Braking),
+            "both" => Ok(ActionMode::Both),
+            _ => Err(Error::invalid("action_mode", format!("{s:?}"), "must be one of \"damping\", \"braking\", \"both\"")),
+        }
+    }
+    /// The name.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            ActionMode::Damping => "damping",
+            ActionMode::Braking => "braking",
+            ActionMode::Both => "both",
+        }
+    }
+    /// Commands damping.
+    pub fn damping(&self) -> bool {
+        matches!(self, ActionMode::Damping | ActionMode::Both)
+    }
+    /// Commands brakes.
+    pub fn braking(&self) -> bool {
+        matches!(self, ActionMode::Braking | ActionMode::Both)
+    }
+}
+
+/// Environment configuration (everything but the scenario).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvConfig {
+    /// What the agent commands. Default damping.
+    pub action_mode: ActionMode,
+    /// Striking train's initial speed is drawn uniformly from this range, km/h. Default (20, 60).
+    pub speed_range_kmh: (f64, f64),
+    /// Initial gap at the contacts is drawn uniformly from this range, m. Default (0.5, 0.5) in
+    /// damping mode (a short approach so the first actions can set the dampers before impact),
+    /// (5, 30) in braking modes (so braking before impact matters).
+    pub gap_range_m: (f64, f64),
+    /// Control step, s (a whole multiple of the scenario's substep). Default 0.01.
+    pub control_dt: f64,
+    /// Time limit, s: `truncated` after this. Default 3 in damping mode, 8 with braking.
+    pub max_time: f64,
+    /// Weight of the run-out term: −w per metre the centre of mass travels after impact. Default 0.
+    pub w_runout: f64,
+    /// Weight of the jerk term: −w per g of change in any carriage's acceleration between
+    /// control steps. Default 0.
+    pub w_jerk: f64,
+}
+
+impl EnvConfig {
+    /// Defaults for an action mode.
+    pub fn defaults(mode: ActionMode) -> Self {
+        let braking = mode.braking();
+        EnvConfig {
+            action_mode: mode,
+            speed_range_kmh: (20.0, 60.0),
+            gap_range_m: if braking { (5.0, 30.0) } else { (0.5, 0.5) },
+            control_dt: 0.01,
+            max_time: if braking { 8.0 } else { 3.0 },
+            w_runout: 0.0,
+            w_jerk: 0.0,
+        }
+    }
+}
+
+/// Largest number of lanes in one chunk.
+pub const MAX_LANES: usize = 64;
+
+/// Closing rate below which an interface counts as settled, m/s.
+pub const SETTLED_RATE: f64 = 0.05;
+
+/// A validated model plus configuration: everything the episode logic needs that is shared.
+#[derive(Debug, Clone)]
+pub struct EnvSpec {
+    /// Compiled scenario.
+    pub model: Model,
+    /// Configuration.
+    pub cfg: EnvConfig,
+    /// Substeps per control step.
+    pub n_sub: usize,
+    /// Control steps before truncation.
+    pub max_steps: u32,
+    /// Velocity scale for observations, m/s (top of the speed range).
+    pub v_scale: f64,
+    /// Gap scale for observations, m (top of the gap range, at least 1 m).
+    pub gap_scale: f64,
+    /// Stroke scale per interface for observations, m (the stroke, 1 m when unlimited).
+    pub stroke_scale: Vec<f64>,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// Observation dimension.
+    pub obs_dim: usize,
+}
+
+fn check_range(field: &str, r: (f64, f64), unit: &str) -> Result<()> {
+    let (lo, hi) = r;
+    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi >= lo) {
+        return Err(Error::invalid(
+            field,
+            format!("({lo}, {hi})"),
+            format!("must be a (low, high) pair of finite numbers with 0 <= low <= high ({unit})"),
+        ));
+    }
+    Ok(())
+}
+
+impl EnvSpec {
+    /// Validate the configuration against the scenario.
+    pub fn new(sc: &Scenario, cfg: EnvConfig) -> Result<Self> {
+        sc.validate()?;
+        check_range("speed_range_kmh", cfg.speed_range_kmh, "km/h")?;
+        check_range("gap_range_m", cfg.gap_range_m, "m")?;
+        let h = sc.substep;
+        if !(cfg.control_dt.is_finite() && cfg.control_dt > 0.0) {
+            return Err(Error::invalid("control_dt", cfg.control_dt, "must be a finite number > 0 (s)"));
+        }
+        let n_sub = (cfg.control_dt / h).round();
+        if cfg.control_dt < h * (1.0 - 1e-9) || (n_sub * h - cfg.control_dt).abs() > 1e-9 * cfg.control_dt.max(h) {
+            return Err(Error::invalid(
+                "control_dt",
+                cfg.control_dt,
+                format!("must be a whole multiple (>= 1) of the scenario's substep {h} s"),
+            ));
+        }
+        if !(cfg.max_time.is_finite() && cfg.max_time >= cfg.control_dt) {
+            return Err(Error::invalid(
+                "max_time",
+                cfg.max_time,
+                format!("must be a finite number >= control_dt = {} (s)", cfg.control_dt),
+            ));
+        }
+        if !(cfg.w_runout.is_finite() && cfg.w_runout >= 0.0) {
+            return Err(Error::invalid("reward_runout", cfg.w_runout, "must be a finite number >= 0"));
+        }
+        if !(cfg.w_jerk.is_finite() && cfg.w_jerk >= 0.0) {
+            return Err(Error::invalid("reward_jerk", cfg.w_jerk, "must be a finite number >= 0"));
+        }
+        let model = Model::new(sc);
+        let mode = cfg.action_mode;
+        if mode.damping() && model.semi.is_empty() {
+            return Err(Error::invalid(
+                "action_mode",
+                format!("{:?}", mode.as_str()),
+                format!("scenario {:?} has no semi-active interface; use \"braking\"", sc.name),
+            ));
+        }
+        if mode.braking() && model.brake_max.iter().all(|&b| b <= 0.0) {
+            return Err(Error::invalid(
+                "action_mode",
+                format!("{:?}", mode.as_str()),
+                format!("scenario {:?} has no brakes (every brake_force is 0); use \"damping\"", sc.name),
+            ));
+        }
+        let act_dim = if mode.damping() { model.semi.len() } else { 0 } + if mode.braking() { model.n_trains } else { 0 };
+        let obs_dim = model.n_car + 2 * model.n_if + model.semi.len() + model.n_trains + model.contacts.len() + 2;
+        let stroke_scale = model.stroke.iter().map(|&s| if s.is_finite() { s } else { 1.0 }).collect();
+        Ok(EnvSpec {
+            v_scale: (cfg.speed_range_kmh.1 / 3.6).max(1.0 / 3.6),
+            gap_scale: cfg.gap_range_m.1.max(1.0),
+            max_steps: (cfg.max_time / cfg.control_dt).round().max(1.0) as u32,
+            n_sub: n_sub as usize,
+            stroke_scale,
+            act_dim,
+            obs_dim,
+            model,
+            cfg,
+        })
+    }
+
+    /// Names of the observation entries, in order (the documented table).
+    pub fn obs_names(&self) -> Vec<String> {
+        let m = &self.model;
+        let mut n = Vec::with_capacity(self.obs_dim);
+        n.extend((0..m.n_car).map(|i| format!("v[{i}]")));
+        n.extend((0..m.n_if).map(|j| format!("deflection[{j}]")));
+        n.extend((0..m.n_if).map(|j| format!("closing_rate[{j}]")));
+        n.extend(m.semi.iter().map(|j| format!("damping[{j}]")));
+        n.extend((0..m.n_trains).map(|t| format!("brake[{t}]")));
+        n.extend(m.contacts.iter().map(|j| format!("gap[{j}]")));
+        n.push("peak_decel".into());
+        n.push("time".into());
+        n
+    }
+
+    /// Names of the action entries, in order.
+    pub fn action_names(&self) -> Vec<String> {
+        let mut n = Vec::new();
+        if self.cfg.action_mode.damping() {
+            n.extend(self.model.semi.iter().map(|j| format!("damping[{j}]")));
+        }
+        if self.cfg.action_mode.braking() {
+            n.extend((0..self.model.n_trains).map(|t| format!("brake[{t}]")));
+        }
+        n
+    }
+
+    /// Damping for a normalised command `a ∈ [−1, 1]`, log-scaled onto `[c_min, c_max]`, N·s/m.
+    #[inline]
+    pub fn damping_of_action(&self, j: usize, a: f64) -> f64 {
+        let (lo, hi) = (self.model.c_min[j], self.model.c_max[j]);
+        let t = 0.5 * (a.clamp(-1.0, 1.0) + 1.0);
+        (lo.ln() + t * (hi.ln() - lo.ln())).exp()
+    }
+
+    /// Normalised command `a ∈ [−1, 1]` for a damping value (inverse of [`Self::damping_of_action`]).
+    pub fn action_of_damping(&self, j: usize, c: f64) -> f64 {
+        let (lo, hi) = (self.model.c_min[j], self.model.c_max[j]);
+        if hi <= lo {
+            return 0.0;
+        }
+        (2.0 * (c.clamp(lo, hi).ln() - lo.ln()) / (hi.ln() - lo.ln()) - 1.0).clamp(-1.0, 1.0)
+    }
+}
+
+/// Per-lane episode statistics (struct-of-arrays).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stats {
+    /// Control steps taken.
+    pub steps: Vec<u32>,
+    /// Running peak deceleration, m/s².
+    pub peak: Vec<f64>,
+    /// Contact has been made.
+    pub impacted: Vec<bool>,
+    /// Closing speed at the first contact, m/s.
+    pub impact_speed: Vec<f64>,
+    /// Any end stop engaged at some substep.
+    pub end_stop: Vec<bool>,
+    /// Distance the centre of mass travelled since the impact, m.
+    pub runout: Vec<f64>,
+    /// Centre of mass at impact, m.
+    pub com_impact: Vec<f64>,
+    /// Initial speed of the striking train, km/h.
+    pub speed_kmh: Vec<f64>,
+    /// Initial gap, m.
+    pub gap_m: Vec<f64>,
+    /// Largest deflection magnitude per interface (compression only for contacts), m, `[n_if × lanes]`.
+    pub max_def: Vec<f64>,
+    /// Energy ledger.
+    pub ledger: Vec<Ledger>,
+}
+
+impl Stats {
+    fn new(n_if: usize, lanes: usize) -> Self {
+        Stats {
+            steps: vec![0; lanes],
+            peak: vec![0.0; lanes],
+            impacted: vec![false; lanes],
+            impact_speed: vec![0.0; lanes],
+            end_stop: vec![false; lanes],
+            runout: vec![0.0; lanes],
+            com_impact: vec![0.0; lanes],
+            speed_kmh: vec![0.0; lanes],
+            gap_m: vec![0.0; lanes],
+            max_def: vec![0.0; n_if * lanes],
+            ledger: vec![Ledger::default(); lanes],
+        }
+    }
+
+    fn copy_lane(&mut self, from: &Stats, l: usize, lanes: usize, n_if: usize) {
+        self.steps[l] = from.steps[l];
+        self.peak[l] = from.peak[l];
+        self.impacted[l] = from.impacted[l];
+        self.impact_speed[l] = from.impact_speed[l];
+        self.end_stop[l] = from.end_stop[l];
+        self.runout[l] = from.runout[l];
+        self.com_impact[l] = from.com_impact[l];
+        self.speed_kmh[l] = from.speed_kmh[l];
+        self.gap_m[l] = from.gap_m[l];
+        for j in 0..n_if {
+            self.max_def[j * lanes + l] = from.max_def[j * lanes + l];
+        }
+        self.ledger[l] = from.ledger[l];
+    }
+}
+
+/// One lane's episode summary, as handed to Python in `info`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Info {
+    /// Peak control-step mean deceleration over all carriages, g.
+    pub peak_decel_g: f64,
+    /// Closing speed at first contact, km/h (0 before impact).
+    pub impact_speed_kmh: f64,
+    /// Initial speed of the striking train, km/h.
+    pub speed_kmh: f64,
+    /// Initial gap, m.
+    pub gap_m: f64,
+    /// Fraction of each interface's stroke used (largest |deflection| / stroke; 0 when unlimited).
+    pub stroke_used: Vec<f64>,
+    /// Largest |deflection| per interface, m.
+    pub max_deflection_m: Vec<f64>,
+    /// An end stop was hit.
+    pub end_stop_hit: bool,
+    /// Run-out of the centre of mass after impact, m.
+    pub runout_m: f64,
+    /// Episode time, s.
+    pub time: f64,
+    /// Contact has been made.
+    pub impacted: bool,
+    /// Energy ledger, J.
+    pub ledger: Ledger,
+}
+
+/// A chunk of environment lanes: physics state, episode statistics and per-lane RNGs.
+#[derive(Debug, Clone)]
+pub struct EnvChunk {
+    /// Physics state.
+    pub phys: Chunk,
+    /// Current episode statistics.
+    pub stats: Stats,
+    /// Statistics of the episode that ended at the last step (valid where it ended).
+    pub final_stats: Stats,
+    /// Per-lane random generators.
+    pub rng: Vec<Pcg64>,
+    /// Lane's episode has ended and it has not been reset.
+    pub done: Vec<bool>,
+    /// Lane has been reset at least once.
+    pub started: Vec<bool>,
+    /// Signed mean acceleration over the last control step, m/s², `[n_car × lanes]`.
+    pub accel: Vec<f64>,
+    v_start: Vec<f64>,
+    stop_seen: Vec<bool>,
+}
+
+/// Options for one lane's reset.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ResetOptions {
+    /// Reseed the lane's generator first.
+    pub seed: Option<u64>,
+    /// Fix the striking train's speed, km/h, instead of drawing it.
+    pub speed_kmh: Option<f64>,
+    /// Fix the gap, m, instead of drawing it.
+    pub gap_m: Option<f64>,
+}
+
+impl ResetOptions {
+    /// Check the overrides.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(s) = self.speed_kmh {
+            if !(s.is_finite() && s >= 0.0) {
+                return Err(Error::invalid("options[\"speed_kmh\"]", s, "must be a finite number >= 0 (km/h)"));
+            }
+        }
+        if let Some(g) = self.gap_m {
+            if !(g.is_finite() && g >= 0.0) {
+                return Err(Error::invalid("options[\"gap_m\"]", g, "must be a finite number >= 0 (m)"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Outputs of one lane's step, written into the caller's buffers.
+pub struct StepOut<'a> {
+    /// Observation after the step (after the reset, if the lane auto-reset), `[lanes × obs_dim]`.
+    pub obs: &'a mut [f32],
+    /// Rewards, `[lanes]`.
+    pub reward: &'a mut [f32],
+    /// Terminated flags, `[lanes]`.
+    pub terminated: &'a mut [bool],
+    /// Truncated flags, `[lanes]`.
+    pub truncated: &'a mut [bool],
+    /// Final observation of lanes whose episode ended, `[lanes × obs_dim]` (untouched elsewhere).
+    pub final_obs: &'a mut [f32],
+}
+
+impl EnvChunk {
+    /// `lanes` lanes, seeded from `base_seed + lane` (or OS entropy when `None`). Not reset yet.
+    pub fn new(spec: &EnvSpec, lanes: usize, first_lane: usize) -> Self {
+        let m = &spec.model;
+        let rng = (0..lanes)
+            .map(|l| Pcg64::seed_from_u64(rand::random::<u64>().wrapping_add((first_lane + l) as u64)))
+            .collect();
+        EnvChunk {
+            phys: Chunk::new(m, lanes),
+            stats: Stats::new(m.n_if, lanes),
+            final_stats: Stats::new(m.n_if, lanes),
+            rng,
+            done: vec![false; lanes],
+            started: vec![false; lanes],
+            accel: vec![0.0; m.n_car * lanes],
+            v_start: vec![0.0; m.n_car * lanes],
+            stop_seen: vec![false; lanes],
+        }
+    }
+
+    /// Number of lanes.
+    pub fn lanes(&self) -> usize {
+        self.phys.lanes
+    }
+
+    /// Reset lane `l`: reseed if asked, draw speed and gap (two draws, always, so that seeded
+    /// sequences do not depend on the overrides), apply overrides, write its observation.
+    pub fn reset_lane(&mut self, spec: &EnvSpec, l: usize, opt: &ResetOptions, obs: &mut [f32]) {
+        let m = &spec.model;
+        let nl = self.lanes();
+        if let Some(s) = opt.seed {
+            self.rng[l] = Pcg64::seed_from_u64(s);
+        }
+        let (slo, shi) = spec.cfg.speed_range_kmh;
+        let (glo, ghi) = spec.cfg.gap_range_m;
+        let u1: f64 = self.rng[l].random();
+        let u2: f64 = self.rng[l].random();
+        let speed = opt.speed_kmh.unwrap_or(slo + (shi - slo) * u1);
+        let gap = opt.gap_m.unwrap_or(glo + (ghi - glo) * u2);
+        let mut speeds = [0.0; crate::scenario::MAX_TRAINS];
+        for (t, tr) in m.scenario.trains.iter().enumerate() {
+            speeds[t] = tr.speed_kmh;
+        }
+        speeds[0] = speed;
+        self.phys.reset_lane(m, l, &speeds[..m.n_trains], gap);
+        let st = &mut self.stats;
+        st.steps[l] = 0;
+        st.peak[l] = 0.0;
+        st.impacted[l] = false;
+        st.impact_speed[l] = 0.0;
+        st.end_stop[l] = false;
+        st.runout[l] = 0.0;
+        st.com_impact[l] = 0.0;
+        st.speed_kmh[l] = speed;
+        st.gap_m[l] = gap;
+        for j in 0..m.n_if {
+            st.max_def[j * nl + l] = 0.0;
+        }
+        st.ledger[l] = self.phys.ledger(m, l);
+        for i in 0..m.n_car {
+            self.accel[i * nl + l] = 0.0;
+        }
+        self.done[l] = false;
+        self.started[l] = true;
+        self.write_obs(spec, l, obs);
+    }
+
+    /// Write lane `l`'s observation into `obs` (length `obs_dim`).
+    pub fn write_obs(&self, spec: &EnvSpec, l: usize, obs: &mut [f32]) {
+        let m = &spec.model;
+        let ph = &self.phys;
+        let nl = self.lanes();
+        let mut k = 0;
+        let mut put = |x: f64| {
+            obs[k] = x as f32;
+            k += 1;
+        };
+        for i in 0..m.n_car {
+            put(ph.v[i * nl + l] / spec.v_scale);
+        }
+        for j in 0..m.n_if {
+            put(ph.delta[j * nl + l] / spec.stroke_scale[j]);
+        }
+        for j in 0..m.n_if {
+            let vr = if m.is_barrier[j] { 0.0 } else { ph.v[(j + 1) * nl + l] };
+            put((ph.v[j * nl + l] - vr) / spec.v_scale);
+        }
+        for &j in &m.semi {
+            put(spec.action_of_damping(j, ph.c[j * nl + l]));
+        }
+        for t in 0..m.n_trains {
+            let (mut s, mut n) = (0.0, 0.0);
+            for i in 0..m.n_car {
+                if m.train_of[i] == t {
+                    s += ph.u[i * nl + l];
+                    n += 1.0;
+                }
+            }
+            put(s / n);
+        }
+        for &j in &m.contacts {
+            put((-ph.delta[j * nl + l]).max(0.0) / spec.gap_scale);
+        }
+        put(self.stats.peak[l] / (10.0 * m.g));
+        put(self.stats.steps[l] as f64 / spec.max_steps as f64);
+    }
+
+    /// Apply one lane's action row (already checked finite); out-of-range values are clipped.
+    pub fn apply_action(&mut self, spec: &EnvSpec, l: usize, a: &[f32]) {
+        let m = &spec.model;
+        let mut k = 0;
+        if spec.cfg.action_mode.damping() {
+            for &j in &m.semi {
+                let c = spec.damping_of_action(j, a[k] as f64);
+                self.phys.set_damping(m, l, j, c);
+                k += 1;
+            }
+        }
+        if spec.cfg.action_mode.braking() {
+            for t in 0..m.n_trains {
+                let u = 0.5 * ((a[k] as f64).clamp(-1.0, 1.0) + 1.0);
+                self.phys.set_brake(l, t, u);
+                k += 1;
+            }
+        }
+    }
+
+    /// Advance every lane of the chunk by one control step: actions `[lanes × act_dim]` (checked
+    /// finite by the caller), outputs into `out`. Lanes whose episode ends are reset in place
+    /// when `autoreset` is set (their final observation and statistics are kept), otherwise they
+    /// are marked done.
+    pub fn step(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
+        let m = &spec.model;
+        let nl = self.lanes();
+        let (ad, od) = (spec.act_dim, spec.obs_dim);
+        for l in 0..nl {
+            self.apply_action(spec, l, &actions[l * ad..(l + 1) * ad]);
+        }
+        self.v_start.copy_from_slice(&self.phys.v);
+        self.stop_seen.iter_mut().for_each(|b| *b = false);
+        for _ in 0..spec.n_sub {
+            self.phys.substep(m);
+            for (seen, &now) in self.stop_seen.iter_mut().zip(&self.phys.end_stop_now) {
+                *seen |= now;
+            }
+        }
+        let dt = spec.cfg.control_dt;
+        let g = m.g;
+        for l in 0..nl {
+            let mut a_max: f64 = 0.0;
+            let mut jerk: f64 = 0.0;
+            let mut spread_ok = true;
+            for i in 0..m.n_car {
+                let o = i * nl + l;
+                let a = (self.phys.v[o] - self.v_start[o]) / dt;
+                jerk = jerk.max((a - self.accel[o]).abs());
+                self.accel[o] = a;
+                a_max = a_max.max(a.abs());
+            }
+            let st = &mut self.stats;
+            let p_prev = st.peak[l];
+            let p = p_prev.max(a_max);
+            st.peak[l] = p;
+            st.steps[l] += 1;
+            st.end_stop[l] |= self.stop_seen[l];
+            // Impact detection and closing rates.
+            let mut settled = true;
+            for j in 0..m.n_if {
+                let o = j * nl + l;
+                let d = self.phys.delta[o];
+                let vr = if m.is_barrier[j] { 0.0 } else { self.phys.v[(j + 1) * nl + l] };
+                let rate = self.phys.v[j * nl + l] - vr;
+                if m.is_contact[j] {
+                    if d > 0.0 && !st.impacted[l] {
+                        st.impacted[l] = true;
+                        let vr0 = if m.is_barrier[j] { 0.0 } else { self.v_start[(j + 1) * nl + l] };
+                        st.impact_speed[l] = self.v_start[j * nl + l] - vr0;
+                        st.com_impact[l] = com(m, &self.phys, l);
+                    }
+                    let md = &mut st.max_def[o];
+                    *md = md.max(d);
+                    let open_and_opening = d <= 0.0 && rate <= 0.0;
+                    if !(open_and_opening || rate.abs() < SETTLED_RATE) {
+                        settled = false;
+                    }
+                } else {
+                    let md = &mut st.max_def[o];
+                    *md = md.max(d.abs());
+                    if rate.abs() >= SETTLED_RATE {
+                        settled = false;
+                    }
+                }
+            }
+            // Not mid-spike: every carriage's deceleration is at most half the peak.
+            if a_max > 0.5 * p {
+                spread_ok = false;
+            }
+            let mut reward = -(p - p_prev) / g;
+            if st.impacted[l] {
+                let r_new = com(m, &self.phys, l) - st.com_impact[l];
+                reward -= spec.cfg.w_runout * (r_new - st.runout[l]);
+                st.runout[l] = r_new;
+            }
+            reward -= spec.cfg.w_jerk * jerk / g;
+            let all_rest = (0..m.n_car).all(|i| self.phys.v[i * nl + l] == 0.0);
+            let terminated = all_rest || (st.impacted[l] && settled && spread_ok);
+            let truncated = !terminated && st.steps[l] >= spec.max_steps;
+            st.ledger[l] = self.phys.ledger(m, l);
+            out.reward[l] = reward as f32;
+            out.terminated[l] = terminated;
+            out.truncated[l] = truncated;
+            let obs = &mut out.obs[l * od..(l + 1) * od];
+            self.write_obs(spec, l, obs);
+            if terminated || truncated {
+                out.final_obs[l * od..(l + 1) * od].copy_from_slice(obs);
+                self.final_stats.copy_lane(&self.stats, l, nl, m.n_if);
+                if autoreset {
+                    self.reset_lane(spec, l, &ResetOptions::default(), obs);
+                } else {
+                    self.done[l] = true;
+                }
+            }
+        }
+    }
+
+    /// Lane `l`'s summary from `stats` (current episode) or `final_stats` (the one that just ended).
+    pub fn info(&self, spec: &EnvSpec, l: usize, final_episode: bool) -> Info {
+        let st = if final_episode { &self.final_stats } else { &self.stats };
+        let m = &spec.model;
+        let nl = self.lanes();
+        let max_def: Vec<f64> = (0..m.n_if).map(|j| st.max_def[j * nl + l]).collect();
+        Info {
+            peak_decel_g: st.peak[l] / m.g,
+            impact_speed_kmh: st.impact_speed[l] * 3.6,
+            speed_kmh: st.speed_kmh[l],
+            gap_m: st.gap_m[l],
+            stroke_used: max_def.iter().zip(&m.stroke).map(|(d, s)| if s.is_finite() { d / s } else { 0.0 }).collect(),
+            max_deflection_m: max_def,
+            end_stop_hit: st.end_stop[l],
+            runout_m: st.runout[l],
+            time: st.steps[l] as f64 * spec.cfg.control_dt,
+            impacted: st.impacted[l],
+            ledger: st.ledger[l],
+        }
+    }
+}
+
+fn com(m: &Model, ph: &Chunk, l: usize) -> f64 {
+    let nl = ph.lanes;
+    let (mut s, mut w) = (0.0, 0.0);
+    for i in 0..m.n_car {
+        s += m.mass[i] * ph.x[i * nl + l];
+        w += m.mass[i];
+    }
+    s / w
+}

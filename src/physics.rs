@@ -1,0 +1,669 @@
+//! The lumped-mass model: a compiled [`Model`] (flat parameter arrays) and a [`Chunk`] of
+//! independent copies of its state laid out struct-of-arrays, `field[row * lanes + lane]`, so one
+//! substep sweeps every lane of a row in a tight loop. The single simulator is a chunk of one lane.
+//!
+//! One substep `h` (semi-implicit Euler):
+//! 1. damping and brake application follow their commands through first-order lags;
+//! 2. interface forces from deflection `δ` and closing rate `δ̇ = v_j − v_{j+1}` (couplers are
+//!    bilateral, contacts transmit only compression, end stops beyond the stroke);
+//! 3. velocity-level stick-slip projection per carriage: the friction-free velocity `v*`; a
+//!    carriage at rest stays exactly at rest while `|f| ≤` its static capacity; otherwise its
+//!    kinetic resistance (Coulomb, Davis, brakes) is applied against its motion, but it is never
+//!    pushed through zero within the step: it stops there, and the static test decides next;
+//! 4. deflections and positions advance with the new velocities; the energy ledger is charged
+//!    with the work each dissipative force did over that motion.
+//!
+//! Stepping allocates nothing: every buffer is sized when the chunk is made.
+
+use crate::scenario::{Kind, Scenario};
+
+/// Carriage-to-carriage index of "no right neighbour" (the fixed barrier).
+pub const BARRIER: usize = usize::MAX;
+
+/// A scenario compiled into flat arrays for the stepping loops. Interface `j` always sits between
+/// carriage `j` and carriage `j + 1` (or the barrier when `j` is the last carriage).
+#[derive(Debug, Clone)]
+pub struct Model {
+    /// The scenario it was compiled from.
+    pub scenario: Scenario,
+    /// Number of carriages.
+    pub n_car: usize,
+    /// Number of interface elements.
+    pub n_if: usize,
+    /// Number of trains.
+    pub n_trains: usize,
+    /// Substep, s.
+    pub h: f64,
+    /// Gravitational acceleration, m/s².
+    pub g: f64,
+    /// Carriage masses, kg.
+    pub mass: Vec<f64>,
+    /// Reciprocal masses, 1/kg.
+    pub inv_mass: Vec<f64>,
+    /// Carriage lengths, m.
+    pub length: Vec<f64>,
+    /// Train index of each carriage.
+    pub train_of: Vec<usize>,
+    /// Static capacity without brakes, N: `μs·m·g + A·m/1000`.
+    pub r_static: Vec<f64>,
+    /// Kinetic resistance at zero speed without brakes, N: `μk·m·g + A·m/1000`.
+    pub r_kin: Vec<f64>,
+    /// Davis linear term per carriage, N·s/m.
+    pub davis_b: Vec<f64>,
+    /// Davis quadratic term per carriage, N·s²/m².
+    pub davis_c: Vec<f64>,
+    /// Brake force at `u = 1` after the adhesion limit, N.
+    pub brake_max: Vec<f64>,
+    /// Brake lag factor per substep, `1 − exp(−h/τ)` (1 for τ = 0).
+    pub brake_alpha: Vec<f64>,
+    /// Interface is a contact (unilateral).
+    pub is_contact: Vec<bool>,
+    /// Interface's right carriage is the barrier.
+    pub is_barrier: Vec<bool>,
+    /// Spring stiffness, N/m.
+    pub k: Vec<f64>,
+    /// Passive / initial damping, N·s/m.
+    pub c_passive: Vec<f64>,
+    /// Stroke, m (`inf` when unlimited).
+    pub stroke: Vec<f64>,
+    /// End-stop stiffness, N/m.
+    pub k_stop: Vec<f64>,
+    /// End-stop damping, N·s/m.
+    pub c_stop: Vec<f64>,
+    /// Semi-active range lower end (equal to passive damping for a passive element), N·s/m.
+    pub c_min: Vec<f64>,
+    /// Semi-active range upper end, N·s/m.
+    pub c_max: Vec<f64>,
+    /// Damping lag factor per substep.
+    pub c_alpha: Vec<f64>,
+    /// Indices of semi-active interfaces, chain order.
+    pub semi: Vec<usize>,
+    /// Indices of contact interfaces, chain order.
+    pub contacts: Vec<usize>,
+    /// Initial carriage centre positions for zero gap, m (the striking train's front at x = 0).
+    pub x0: Vec<f64>,
+}
+
+fn lag_factor(h: f64, tau: f64) -> f64 {
+    if tau <= 0.0 {
+        1.0
+    } else {
+        1.0 - (-h / tau).exp()
+    }
+}
+
+impl Model {
+    /// Compile a validated scenario.
+    pub fn new(sc: &Scenario) -> Model {
+        let n_car = sc.n_carriages();
+        let h = sc.substep;
+        let g = sc.g;
+        let r = &sc.resistance;
+        let mut m = Model {
+            scenario: sc.clone(),
+            n_car,
+            n_if: 0,
+            n_trains: sc.trains.len(),
+            h,
+            g,
+            mass: vec![],
+            inv_mass: vec![],
+            length: vec![],
+            train_of: vec![],
+            r_static: vec![],
+            r_kin: vec![],
+            davis_b: vec![],
+            davis_c: vec![],
+            brake_max: vec![],
+            brake_alpha: vec![],
+            is_contact: vec![],
+            is_barrier: vec![],
+            k: vec![],
+            c_passive: vec![],
+            stroke: vec![],
+            k_stop: vec![],
+            c_stop: vec![],
+            c_min: vec![],
+            c_max: vec![],
+            c_alpha: vec![],
+            semi: vec![],
+            contacts: vec![],
+            x0: vec![],
+        };
+        for (ti, c) in sc.carriages() {
+            let tonnes = c.mass / 1000.0;
+            m.mass.push(c.mass);
+            m.inv_mass.push(1.0 / c.mass);
+            m.length.push(c.length);
+            m.train_of.push(ti);
+            m.r_static.push(r.mu_s * c.mass * g + r.davis_a * tonnes);
+            m.r_kin.push(r.mu_k * c.mass * g + r.davis_a * tonnes);
+            m.davis_b.push(r.davis_b * tonnes);
+            m.davis_c.push(r.davis_c * tonnes);
+            m.brake_max.push(c.brake_force.min(sc.adhesion * c.mass * g));
+            m.brake_alpha.push(lag_factor(h, c.brake_lag));
+        }
+        for (j, slot) in sc.interfaces().iter().enumerate() {
+            debug_assert_eq!(slot.left, j);
+            let s = slot.spec;
+            m.is_contact.push(slot.kind == Kind::Contact);
+            m.is_barrier.push(slot.right.is_none());
+            m.k.push(s.stiffness);
+            m.c_passive.push(s.damping);
+            m.stroke.push(s.stroke.unwrap_or(f64::INFINITY));
+            m.k_stop.push(s.end_stop_stiffness);
+            m.c_stop.push(s.end_stop_damping);
+            match &s.semi_active {
+                Some(sa) => {
+                    m.c_min.push(sa.c_min);
+                    m.c_max.push(sa.c_max);
+                    m.c_alpha.push(lag_factor(h, sa.lag));
+                    m.semi.push(j);
+                }
+                None => {
+                    m.c_min.push(s.damping);
+                    m.c_max.push(s.damping);
+                    m.c_alpha.push(1.0);
+                }
+            }
+            if slot.kind == Kind::Contact {
+                m.contacts.push(j);
+            }
+        }
+        m.n_if = m.k.len();
+        // Centres laid end to end, rear to front; the striking train's front at x = 0.
+        let len0: f64 = sc.trains[0].carriages.iter().map(|c| c.length).sum();
+        let mut front = -len0;
+        for &l in &m.length {
+            m.x0.push(front + 0.5 * l);
+            front += l;
+        }
+        m
+    }
+
+    /// Initial velocity of each carriage from the trains' speeds (km/h), m/s.
+    pub fn speeds_from_trains(&self, speeds_kmh: &[f64]) -> impl Iterator<Item = f64> + '_ {
+        let v: Vec<f64> = speeds_kmh.iter().map(|s| s / 3.6).collect();
+        self.train_of.iter().map(move |&t| v[t])
+    }
+}
+
+/// Energy ledger of one lane, J.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Ledger {
+    /// Kinetic energy now.
+    pub kinetic: f64,
+    /// Elastic energy stored in springs and end stops now.
+    pub spring: f64,
+    /// Dissipated by dampers (including end-stop damping and contact separation losses).
+    pub damper: f64,
+    /// Dissipated by friction and rolling resistance.
+    pub friction: f64,
+    /// Dissipated by brakes.
+    pub brake: f64,
+    /// Energy at the start.
+    pub initial: f64,
+}
+
+impl Ledger {
+    /// `kinetic + spring + damper + friction + brake − initial`.
+    pub fn balance_error(&self) -> f64 {
+        self.kinetic + self.spring + self.damper + self.friction + self.brake - self.initial
+    }
+    /// Balance error as a fraction of the initial energy (0 when there was none).
+    pub fn relative_error(&self) -> f64 {
+        if self.initial > 0.0 {
+            self.balance_error() / self.initial
+        } else {
+            0.0
+        }
+    }
+}
+
+/// `lanes` independent states of one model, struct-of-arrays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chunk {
+    /// Number of lanes.
+    pub lanes: usize,
+    /// Carriage centre positions, m, `[n_car × lanes]`.
+    pub x: Vec<f64>,
+    /// Carriage velocities, m/s, `[n_car × lanes]`.
+    pub v: Vec<f64>,
+    /// Interface deflections (compression positive), m, `[n_if × lanes]`.
+    pub delta: Vec<f64>,
+    /// Interface forces of the last substep (compression positive), N, `[n_if × lanes]`.
+    pub force: Vec<f64>,
+    /// Elastic part of the last force, N, `[n_if × lanes]`.
+    force_el: Vec<f64>,
+    /// Current damping coefficients, N·s/m, `[n_if × lanes]`.
+    pub c: Vec<f64>,
+    /// Damping commands, N·s/m, `[n_if × lanes]`.
+    pub c_cmd: Vec<f64>,
+    /// Brake application, `[n_car × lanes]`, in [0, 1].
+    pub u: Vec<f64>,
+    /// Brake commands per train, `[n_trains × lanes]`, in [0, 1].
+    pub u_cmd: Vec<f64>,
+    /// Dissipated by dampers, J, `[lanes]`.
+    pub e_damper: Vec<f64>,
+    /// Dissipated by friction / rolling resistance, J, `[lanes]`.
+    pub e_friction: Vec<f64>,
+    /// Dissipated by brakes, J, `[lanes]`.
+    pub e_brake: Vec<f64>,
+    /// Initial energy, J, `[lanes]`.
+    pub e_initial: Vec<f64>,
+    /// Any end stop engaged during the current substep, `[lanes]` (set in step 2 of a substep).
+    pub end_stop_now: Vec<bool>,
+}
+
+impl Chunk {
+    /// A chunk of `lanes` copies, all at the scenario's initial state.
+    pub fn new(model: &Model, lanes: usize) -> Chunk {
+        let nc = model.n_car * lanes;
+        let ni = model.n_if * lanes;
+        let mut ch = Chunk {
+            lanes,
+            x: vec![0.0; nc],
+            v: vec![0.0; nc],
+            delta: vec![0.0; ni],
+            force: vec![0.0; ni],
+            force_el: vec![0.0; ni],
+            c: vec![0.0; ni],
+            c_cmd: vec![0.0; ni],
+            u: vec![0.0; nc],
+            u_cmd: vec![0.0; model.n_trains * lanes],
+            e_damper: vec![0.0; lanes],
+            e_friction: vec![0.0; lanes],
+            e_brake: vec![0.0; lanes],
+            e_initial: vec![0.0; lanes],
+            end_stop_now: vec![false; lanes],
+        };
+        let speeds: Vec<f64> = model.scenario.trains.iter().map(|t| t.speed_kmh).collect();
+        for l in 0..lanes {
+            ch.reset_lane(model, l, &speeds, model.scenario.gap);
+        }
+        ch
+    }
+
+    /// Put lane `l` at rest-length deflections with the given train speeds (km/h) and contact gap
+    /// (m), passive damping, brakes released, ledger cleared.
+    pub fn reset_lane(&mut self, model: &Model, l: usize, speeds_kmh: &[f64], gap: f64) {
+        let nl = self.lanes;
+        let mut shift = 0.0;
+        for (i, v0) in model.speeds_from_trains(speeds_kmh).enumerate() {
+            if i > 0 && model.is_contact[i - 1] {
+                shift += gap;
+            }
+            self.x[i * nl + l] = model.x0[i] + shift;
+            self.v[i * nl + l] = v0;
+            self.u[i * nl + l] = 0.0;
+        }
+        for j in 0..model.n_if {
+            let o = j * nl + l;
+            self.delta[o] = if model.is_contact[j] { -gap } else { 0.0 };
+            self.force[o] = 0.0;
+            self.force_el[o] = 0.0;
+            self.c[o] = model.c_passive[j];
+            self.c_cmd[o] = model.c_passive[j];
+        }
+        for t in 0..model.n_trains {
+            self.u_cmd[t * nl + l] = 0.0;
+        }
+        self.e_damper[l] = 0.0;
+        self.e_friction[l] = 0.0;
+        self.e_brake[l] = 0.0;
+        self.end_stop_now[l] = false;
+        self.e_initial[l] = self.kinetic(model, l) + self.spring(model, l);
+    }
+
+    /// Command the damping of interface `j` in lane `l`, N·s/m; clipped to its range.
+    #[inline]
+    pub fn set_damping(&mut self, model: &Model, l: usize, j: usize, c: f64) {
+        self.c_cmd[j * self.lanes + l] = c.clamp(model.c_min[j], model.c_max[j]);
+    }
+
+    /// Command the brake of train `t` in lane `l`; clipped to [0, 1].
+    #[inline]
+    pub fn set_brake(&mut self, l: usize, t: usize, u: f64) {
+        self.u_cmd[t * self.lanes + l] = u.clamp(0.0, 1.0);
+    }
+
+    /// Kinetic energy of lane `l`, J.
+    pub fn kinetic(&self, model: &Model, l: usize) -> f64 {
+        (0..model.n_car)
+            .map(|i| 0.5 * model.mass[i] * self.v[i * self.lanes + l].powi(2))
+            .sum()
+    }
+
+    /// Elastic energy of lane `l`, J.
+    pub fn spring(&self, model: &Model, l: usize) -> f64 {
+        (0..model.n_if)
+            .map(|j| elastic_energy(model, j, self.delta[j * self.lanes + l]))
+            .sum()
+    }
+
+    /// The energy ledger of lane `l`.
+    pub fn ledger(&self, model: &Model, l: usize) -> Ledger {
+        Ledger {
+            kinetic: self.kinetic(model, l),
+            spring: self.spring(model, l),
+            damper: self.e_damper[l],
+            friction: self.e_friction[l],
+            brake: self.e_brake[l],
+            initial: self.e_initial[l],
+        }
+    }
+
+    /// Advance every lane by `n` substeps.
+    pub fn advance(&mut self, model: &Model, n: usize) {
+        for _ in 0..n {
+            self.substep(model);
+        }
+    }
+
+    /// Advance every lane by one substep. See the module docs.
+    pub fn substep(&mut self, model: &Model) {
+        let nl = self.lanes;
+        let h = model.h;
+
+        // 1. Lags.
+        for j in 0..model.n_if {
+            let a = model.c_alpha[j];
+            let row = j * nl..(j + 1) * nl;
+            for (c, &cmd) in self.c[row.clone()].iter_mut().zip(&self.c_cmd[row]) {
+                *c += a * (cmd - *c);
+            }
+        }
+        for i in 0..model.n_car {
+            let a = model.brake_alpha[i];
+            let t = model.train_of[i];
+            let (u, cmd) = (&mut self.u[i * nl..(i + 1) * nl], &self.u_cmd[t * nl..(t + 1) * nl]);
+            for (u, &cmd) in u.iter_mut().zip(cmd) {
+                *u += a * (cmd - *u);
+            }
+        }
+
+        // 2. Interface forces from the old velocities.
+        self.end_stop_now.iter_mut().for_each(|e| *e = false);
+        for j in 0..model.n_if {
+            let (k, s, ks, cs) = (model.k[j], model.stroke[j], model.k_stop[j], model.c_stop[j]);
+            let contact = model.is_contact[j];
+            let barrier = model.is_barrier[j];
+            for l in 0..nl {
+                let o = j * nl + l;
+                let vr = if barrier { 0.0 } else { self.v[(j + 1) * nl + l] };
+                let rate = self.v[j * nl + l] - vr;
+                let d = self.delta[o];
+                let (f, fel, stop) = interface_force(contact, k, self.c[o], s, ks, cs, d, rate);
+                self.force[o] = f;
+                self.force_el[o] = fel;
+                self.end_stop_now[l] |= stop;
+            }
+        }
+
+        // 3. Velocity update with the stick-slip projection.
+        for i in 0..model.n_car {
+            let (m_inv, m) = (model.inv_mass[i], model.mass[i]);
+            let (rs0, rk0, db, dc, bmax) =
+                (model.r_static[i], model.r_kin[i], model.davis_b[i], model.davis_c[i], model.brake_max[i]);
+            for l in 0..nl {
+                let o = i * nl + l;
+                let mut f = 0.0;
+                if i > 0 {
+                    f += self.force[(i - 1) * nl + l];
+                }
+                if i < model.n_if {
+                    f -= self.force[i * nl + l];
+                }
+                let v = self.v[o];
+                let fb = self.u[o] * bmax;
+                let vn = project(v, f, h, m_inv, rs0 + fb, rk0 + db * v.abs() + dc * v * v + fb);
+                // Work done against resistance over this substep's motion (x advances by h·vn).
+                let vs = v + h * f * m_inv;
+                let work = -m * (vn - vs) * vn;
+                if work > 0.0 {
+                    let r_total = rk0 + db * v.abs() + dc * v * v + fb;
+                    let share = if r_total > 0.0 { fb / r_total } else { 0.0 };
+                    self.e_brake[l] += share * work;
+                    self.e_friction[l] += (1.0 - share) * work;
+                }
+                self.v[o] = vn;
+            }
+        }
+
+        // 4. Deflections and positions with the new velocities; damper work.
+        for j in 0..model.n_if {
+            let barrier = model.is_barrier[j];
+            for l in 0..nl {
+                let o = j * nl + l;
+                let vr = if barrier { 0.0 } else { self.v[(j + 1) * nl + l] };
+                let dd = h * (self.v[j * nl + l] - vr);
+                self.delta[o] += dd;
+                self.e_damper[l] += (self.force[o] - self.force_el[o]) * dd;
+            }
+        }
+        for (x, &v) in self.x.iter_mut().zip(&self.v) {
+            *x += h * v;
+        }
+    }
+}
+
+/// Force of one interface element (compression positive), its elastic part, and whether an end
+/// stop is engaged.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn interface_force(contact: bool, k: f64, c: f64, s: f64, ks: f64, cs: f64, d: f64, rate: f64) -> (f64, f64, bool) {
+    if contact && d <= 0.0 {
+        return (0.0, 0.0, false);
+    }
+    let mut fel = k * d;
+    let mut f = fel + c * rate;
+    let mut stop = false;
+    if d > s {
+        let e = ks * (d - s);
+        fel += e;
+        f += e + cs * rate;
+        stop = true;
+    } else if !contact && d < -s {
+        let e = ks * (d + s);
+        fel += e;
+        f += e + cs * rate;
+        stop = true;
+    }
+    if contact && f < 0.0 {
+        f = 0.0;
+    }
+    (f, fel, stop)
+}
+
+/// Elastic energy of interface `j` at deflection `d`, J.
+pub fn elastic_energy(model: &Model, j: usize, d: f64) -> f64 {
+    let (k, s, ks) = (model.k[j], model.stroke[j], model.k_stop[j]);
+    if model.is_contact[j] {
+        if d <= 0.0 {
+            return 0.0;
+        }
+        let over = (d - s).max(0.0);
+        0.5 * k * d * d + 0.5 * ks * over * over
+    } else {
+        let over = (d.abs() - s).max(0.0);
+        0.5 * k * d * d + 0.5 * ks * over * over
+    }
+}
+
+/// Velocity-level stick-slip projection of one carriage over one substep.
+///
+/// `v`: velocity now; `f`: net applied (non-resistive) force; `r_static`: static capacity;
+/// `r_kin`: kinetic resistance magnitude. Returns the new velocity. Resistance only ever reduces
+/// `|v*|` (the friction-free velocity) and never carries the carriage through zero.
+#[inline(always)]
+pub fn project(v: f64, f: f64, h: f64, m_inv: f64, r_static: f64, r_kin: f64) -> f64 {
+    let vs = v + h * f * m_inv;
+    if v == 0.0 {
+        if f.abs() <= r_static {
+            return 0.0;
+        }
+        let dir = f.signum();
+        let vn = vs - dir * h * r_kin * m_inv;
+        if vn * dir > 0.0 {
+            vn
+        } else {
+            0.0
+        }
+    } else {
+        let dir = v.signum();
+        let vn = vs - dir * h * r_kin * m_inv;
+        if vn * dir > 0.0 {
+            vn
+        } else {
+            0.0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::presets::preset;
+    use crate::scenario::{Carriage, Interface, Resistance, Train};
+
+    fn one_carriage(mu_s: f64, mu_k: f64, speed_kmh: f64) -> (Model, Chunk) {
+        let sc = Scenario {
+            name: "one".into(),
+            description: String::new(),
+            trains: vec![Train {
+                carriages: vec![Carriage {
+                    mass: 1000.0,
+                    length: 10.0,
+                    brake_force: 0.0,
+                    brake_lag: 0.0,
+                }],
+                coupler: Interface::default(),
+                speed_kmh,
+            }],
+            contact: Interface::default(),
+            barrier: None,
+            resistance: Resistance {
+                mu_s,
+                mu_k,
+                ..Default::default()
+            },
+            adhesion: 0.15,
+            g: 10.0,
+            substep: 1e-3,
+            gap: 0.0,
+        };
+        sc.validate().unwrap();
+        let m = Model::new(&sc);
+        let ch = Chunk::new(&m, 1);
+        (m, ch)
+    }
+
+    #[test]
+    fn stays_stuck_below_static_capacity() {
+        // Static capacity 0.15 * 1000 * 10 = 1500 N.
+        for f in [0.0, 500.0, -1499.0, 1500.0] {
+            assert_eq!(project(0.0, f, 1e-3, 1e-3, 1500.0, 500.0), 0.0, "f = {f}");
+        }
+    }
+
+    #[test]
+    fn breaks_away_above_static_capacity() {
+        let v = project(0.0, 1600.0, 1e-3, 1e-3, 1500.0, 500.0);
+        // Net (1600 - 500) N over 1 ms on 1000 kg.
+        assert!((v - 1.1e-3).abs() < 1e-15, "{v}");
+        let v = project(0.0, -1600.0, 1e-3, 1e-3, 1500.0, 500.0);
+        assert!((v + 1.1e-3).abs() < 1e-15, "{v}");
+    }
+
+    #[test]
+    fn never_reverses_within_a_step() {
+        // Tiny forward speed, kinetic friction would carry it well past zero: it stops at zero.
+        assert_eq!(project(1e-5, 0.0, 1e-3, 1e-3, 1500.0, 500.0), 0.0);
+        assert_eq!(project(-1e-5, 0.0, 1e-3, 1e-3, 1500.0, 500.0), 0.0);
+        // A large reverse applied force also only brings it to rest within the step.
+        assert_eq!(project(1e-3, -1e6, 1e-3, 1e-3, 1500.0, 500.0), 0.0);
+    }
+
+    #[test]
+    fn slides_down_at_mu_k_g_and_sticks() {
+        let (m, mut ch) = one_carriage(0.15, 0.05, 36.0); // 10 m/s, mu_k g = 0.5 m/s^2
+        ch.advance(&m, 1000);
+        let v = ch.v[0];
+        assert!((v - (10.0 - 0.5)).abs() < 1e-9, "v after 1 s = {v}");
+        ch.advance(&m, 19_500); // 20.5 s in total: rest at 20 s
+        assert_eq!(ch.v[0], 0.0);
+        let x_rest = ch.x[0];
+        ch.advance(&m, 1000);
+        assert_eq!(ch.x[0], x_rest, "stays at rest");
+        // Distance 10^2 / (2 * 0.5) = 100 m from the start position -5 m, within O(h).
+        assert!((x_rest - (-5.0 + 100.0)).abs() < 0.02, "{x_rest}");
+        let led = ch.ledger(&m, 0);
+        assert!(led.relative_error().abs() < 1e-3, "{led:?}");
+        assert_eq!(led.kinetic, 0.0);
+    }
+
+    #[test]
+    fn contact_never_pulls_and_end_stop_engages() {
+        // Separating contact: force clipped to zero, never negative.
+        let (f, _, _) = interface_force(true, 1e6, 1e6, 1.0, 1e8, 1e6, 0.1, -10.0);
+        assert_eq!(f, 0.0);
+        // Open gap: nothing at all.
+        assert_eq!(interface_force(true, 1e6, 1e6, 1.0, 1e8, 1e6, -0.1, 5.0), (0.0, 0.0, false));
+        // Beyond the stroke: the end stop adds k_stop (d - s).
+        let (f, fel, stop) = interface_force(true, 0.0, 0.0, 1.0, 1e8, 0.0, 1.01, 0.0);
+        assert!(stop && (f - 1e6).abs() < 1e-3 && (fel - 1e6).abs() < 1e-3);
+        // Couplers are bilateral, with an end stop in tension too.
+        let (f, _, stop) = interface_force(false, 0.0, 0.0, 0.2, 1e8, 0.0, -0.21, 0.0);
+        assert!(stop && (f + 1e6).abs() < 1e-3);
+    }
+
+    #[test]
+    fn contact_force_is_never_negative_over_a_rebound() {
+        let mut sc = preset("seed-1v1-frictionless").unwrap();
+        sc.contact.stiffness = 5e6;
+        sc.contact.damping = 2e4;
+        let m = Model::new(&sc);
+        let mut ch = Chunk::new(&m, 1);
+        let mut separated = false;
+        for _ in 0..5000 {
+            ch.substep(&m);
+            assert!(ch.force[0] >= 0.0);
+            separated |= ch.delta[0] < 0.0;
+        }
+        assert!(separated, "a stiff, lightly damped contact lets the trains rebound apart");
+        // Momentum conserved without friction.
+        let p: f64 = (0..2).map(|i| m.mass[i] * ch.v[i]).sum();
+        let p0 = 80_000.0 * 50.0 / 3.6;
+        assert!((p - p0).abs() < 1e-6 * p0);
+        assert!(ch.ledger(&m, 0).relative_error().abs() < 5e-3);
+    }
+
+    #[test]
+    fn end_stop_engages_when_stroke_is_exhausted() {
+        let mut sc = preset("default-2v2").unwrap();
+        sc.contact.semi_active = None;
+        sc.contact.damping = 2e4; // far too soft: the 1 m stroke runs out
+        let m = Model::new(&sc);
+        let mut ch = Chunk::new(&m, 1);
+        let mut hit = false;
+        for _ in 0..3000 {
+            ch.substep(&m);
+            hit |= ch.end_stop_now[0];
+        }
+        assert!(hit);
+    }
+
+    #[test]
+    fn lanes_are_independent_and_identical() {
+        let m = Model::new(&preset("seed-2v2").unwrap());
+        let mut one = Chunk::new(&m, 1);
+        let mut many = Chunk::new(&m, 5);
+        one.advance(&m, 3000);
+        many.advance(&m, 3000);
+        for l in 0..5 {
+            for i in 0..m.n_car {
+                assert_eq!(one.v[i], many.v[i * 5 + l]);
+            }
+        }
+    }
+}

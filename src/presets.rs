@@ -1,0 +1,219 @@
+//! Built-in scenarios: the founding report's stages (`seed-*`), the environment's default and a
+//! realistic 5+5 chain.
+//!
+//! The report (an 80 t, 50 km/h rear-end collision modelled in Simulink) joins every pair of
+//! bodies through two dampers `b` in series, i.e. `c = b/2`; it does not print `b`, and
+//! `b = 400 kN·s/m` (`c = 200 kN·s/m`) reproduces its figures. Carriages are 50 m long, μs = 0.15,
+//! μk = 0.05, g = 9.81.
+
+use crate::error::{Error, Result};
+use crate::scenario::{Carriage, Interface, Resistance, Scenario, SemiActive, Train};
+
+/// Names of the built-in presets.
+pub const NAMES: [&str; 7] = [
+    "seed-1v1-frictionless",
+    "seed-1v1",
+    "seed-extra-cart",
+    "seed-2v1",
+    "seed-2v2",
+    "default-2v2",
+    "realistic",
+];
+
+/// The report's mass, kg.
+pub const SEED_MASS: f64 = 80_000.0;
+/// The report's impact speed, km/h.
+pub const SEED_SPEED_KMH: f64 = 50.0;
+/// The report's series damping `b/2`, N·s/m.
+pub const SEED_DAMPING: f64 = 200_000.0;
+
+fn seed_carriage() -> Carriage {
+    Carriage {
+        mass: SEED_MASS,
+        length: 50.0,
+        brake_force: 0.0,
+        brake_lag: 1.0,
+    }
+}
+
+fn seed_train(n: usize, speed_kmh: f64) -> Train {
+    Train {
+        carriages: vec![seed_carriage(); n],
+        coupler: Interface::damper(SEED_DAMPING),
+        speed_kmh,
+    }
+}
+
+fn seed(name: &str, description: &str, striking: usize, struck: usize) -> Scenario {
+    Scenario {
+        name: name.into(),
+        description: description.into(),
+        trains: vec![seed_train(striking, SEED_SPEED_KMH), seed_train(struck, 0.0)],
+        contact: Interface::damper(SEED_DAMPING),
+        barrier: None,
+        resistance: Resistance::default(),
+        adhesion: 0.15,
+        g: 9.81,
+        substep: 1e-3,
+        gap: 0.0,
+    }
+}
+
+fn semi(lo: f64, hi: f64) -> Option<SemiActive> {
+    Some(SemiActive {
+        c_min: lo,
+        c_max: hi,
+        lag: 0.02,
+    })
+}
+
+/// The environment's default: two trains of two 80 t, 25 m carriages. Contact: a crash absorber
+/// with 1 m stroke and a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag); couplers: 5 MN/m
+/// springs with 0.25 m stroke and semi-active dampers of the same range; stiff end stops
+/// (1e8 N/m); 120 kN emergency brakes per carriage (1 s build-up, limited by 0.15 adhesion);
+/// the seed's Coulomb friction.
+pub fn default_2v2() -> Scenario {
+    let car = Carriage {
+        mass: SEED_MASS,
+        length: 25.0,
+        brake_force: 120_000.0,
+        brake_lag: 1.0,
+    };
+    let coupler = Interface {
+        stiffness: 5e6,
+        damping: SEED_DAMPING,
+        stroke: Some(0.25),
+        end_stop_stiffness: 1e8,
+        end_stop_damping: 1e6,
+        semi_active: semi(2e4, 3e6),
+    };
+    let contact = Interface {
+        stiffness: 0.0,
+        damping: SEED_DAMPING,
+        stroke: Some(1.0),
+        end_stop_stiffness: 1e8,
+        end_stop_damping: 1e6,
+        semi_active: semi(2e4, 3e6),
+    };
+    let train = |v| Train {
+        carriages: vec![car.clone(); 2],
+        coupler: coupler.clone(),
+        speed_kmh: v,
+    };
+    Scenario {
+        name: "default-2v2".into(),
+        description: "environment default: 2+2 carriages of 80 t, 1 m semi-active crash absorber".into(),
+        trains: vec![train(SEED_SPEED_KMH), train(0.0)],
+        contact,
+        barrier: None,
+        resistance: Resistance::default(),
+        adhesion: 0.15,
+        g: 9.81,
+        substep: 1e-3,
+        gap: 0.0,
+    }
+}
+
+/// A realistic 5+5 chain: a 60 t power car and 40–55 t coaches of 25 m per train, draft-gear
+/// couplers (10 MN/m, 100 kN·s/m, 0.1 m stroke, semi-active 20 kN·s/m – 2 MN·s/m), a 1 m
+/// semi-active crash absorber at the contact, Davis rolling resistance (A = 10 N/t,
+/// B = 0.3 N·s/(m·t), C = 0.02 N·s²/(m²·t)) instead of Coulomb friction, and emergency brakes of
+/// 0.15·m·g per carriage (2 s build-up) limited by 0.12 adhesion.
+pub fn realistic() -> Scenario {
+    let masses = [40_000.0, 50_000.0, 45_000.0, 55_000.0, 60_000.0];
+    let mk = |m: f64| Carriage {
+        mass: m,
+        length: 25.0,
+        brake_force: 0.15 * m * 9.81,
+        brake_lag: 2.0,
+    };
+    let coupler = Interface {
+        stiffness: 1e7,
+        damping: 1e5,
+        stroke: Some(0.1),
+        end_stop_stiffness: 1e8,
+        end_stop_damping: 1e6,
+        semi_active: semi(2e4, 2e6),
+    };
+    let contact = Interface {
+        stiffness: 0.0,
+        damping: SEED_DAMPING,
+        stroke: Some(1.0),
+        end_stop_stiffness: 1e8,
+        end_stop_damping: 1e6,
+        semi_active: semi(2e4, 3e6),
+    };
+    // Striking train rear to front: coaches then the power car at its front; the struck train
+    // has its power car at its rear (facing the impact).
+    let striking: Vec<Carriage> = masses.iter().map(|&m| mk(m)).collect();
+    let struck: Vec<Carriage> = masses.iter().rev().map(|&m| mk(m)).collect();
+    Scenario {
+        name: "realistic".into(),
+        description: "5+5 carriages of 40-60 t, Davis resistance, adhesion-limited brakes".into(),
+        trains: vec![
+            Train {
+                carriages: striking,
+                coupler: coupler.clone(),
+                speed_kmh: SEED_SPEED_KMH,
+            },
+            Train {
+                carriages: struck,
+                coupler,
+                speed_kmh: 0.0,
+            },
+        ],
+        contact,
+        barrier: None,
+        resistance: Resistance {
+            mu_s: 0.0,
+            mu_k: 0.0,
+            davis_a: 10.0,
+            davis_b: 0.3,
+            davis_c: 0.02,
+        },
+        adhesion: 0.12,
+        g: 9.81,
+        substep: 1e-3,
+        gap: 0.0,
+    }
+}
+
+/// A built-in scenario by name.
+pub fn preset(name: &str) -> Result<Scenario> {
+    let s = match name {
+        "seed-1v1-frictionless" => {
+            let mut s = seed(
+                name,
+                "report Fig. 3-6: one 80 t carriage into another at 50 km/h, dampers only, no friction",
+                1,
+                1,
+            );
+            s.resistance.mu_s = 0.0;
+            s.resistance.mu_k = 0.0;
+            s
+        }
+        "seed-1v1" => seed(name, "report Fig. 8-11: one carriage into one, Coulomb stick-slip friction", 1, 1),
+        "seed-extra-cart" => {
+            let mut s = seed(
+                name,
+                "report Fig. 12-15: one carriage at 13.9 m/s stopped by its damper and friction",
+                1,
+                1,
+            );
+            s.trains.truncate(1);
+            s.barrier = Some(Interface::damper(SEED_DAMPING));
+            s
+        }
+        "seed-2v1" => seed(name, "report Fig. 16-20: a two-carriage train into one carriage", 2, 1),
+        "seed-2v2" => seed(name, "report Fig. 21-25: the fully coupled 2+2 system", 2, 2),
+        "default-2v2" => default_2v2(),
+        "realistic" => realistic(),
+        _ => {
+            return Err(Error::UnknownPreset {
+                name: name.into(),
+                known: NAMES.join(", "),
+            })
+        }
+    };
+    Ok(s)
+}

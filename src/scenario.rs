@@ -1,0 +1,599 @@
+//! Scenario structure: trains of carriages, interface elements, resistance, brakes, initial
+//! conditions and the substep. Parsed from TOML (or any `toml::Value`, which is how Python dicts
+//! arrive), validated field by field, and checked for the explicit scheme's stability limit.
+//!
+//! Track coordinate `x` points in the striking train's direction of travel. `trains[0]` is the
+//! striking train, its carriages listed rear to front; every later train stands ahead of it, also
+//! listed rear to front. Carriage index `i` counts over all trains in that order, so carriage 0 is
+//! the rearmost carriage of the striking train.
+
+use nalgebra::{DMatrix, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Largest number of carriages in one train.
+pub const MAX_CARRIAGES_PER_TRAIN: usize = 32;
+/// Largest number of trains in one scenario.
+pub const MAX_TRAINS: usize = 8;
+
+fn d_g() -> f64 {
+    9.81
+}
+fn d_substep() -> f64 {
+    1e-3
+}
+fn d_mu_s() -> f64 {
+    0.15
+}
+fn d_mu_k() -> f64 {
+    0.05
+}
+fn d_adhesion() -> f64 {
+    0.15
+}
+fn d_length() -> f64 {
+    25.0
+}
+fn d_brake_lag() -> f64 {
+    1.0
+}
+fn d_stop_k() -> f64 {
+    1e8
+}
+fn d_stop_c() -> f64 {
+    1e6
+}
+fn d_semi_lag() -> f64 {
+    0.02
+}
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
+/// One carriage (a lumped mass).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Carriage {
+    /// Mass, kg (> 0). No default.
+    pub mass: f64,
+    /// Length, m (> 0). Default 25. Only used for positions and drawing.
+    #[serde(default = "d_length")]
+    pub length: f64,
+    /// Brake force at full application `u = 1`, N (≥ 0). Default 0 (no brake). The force
+    /// actually available is further limited by adhesion, `adhesion·m·g`.
+    #[serde(default)]
+    pub brake_force: f64,
+    /// Brake build-up time constant (first-order lag), s (≥ 0). Default 1.
+    #[serde(default = "d_brake_lag")]
+    pub brake_lag: f64,
+}
+
+/// Semi-active damper range of an interface element.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SemiActive {
+    /// Lowest damping coefficient, N·s/m (> 0).
+    pub c_min: f64,
+    /// Highest damping coefficient, N·s/m (≥ `c_min`).
+    pub c_max: f64,
+    /// Time constant of the first-order lag between command and damping, s (≥ 0). Default 0.02.
+    #[serde(default = "d_semi_lag")]
+    pub lag: f64,
+}
+
+/// An interface element: a coupler inside a train (bilateral) or the contact between two trains
+/// or against the barrier (unilateral: compression only).
+///
+/// Force inside the stroke `|δ| ≤ s`: `k·δ + c·δ̇`. Beyond it the element goes solid and adds
+/// `k_stop·(δ ∓ s) + c_stop·δ̇`. A contact transmits no force while its gap is open and never pulls.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Interface {
+    /// Spring stiffness `k`, N/m (≥ 0). Default 0.
+    #[serde(default)]
+    pub stiffness: f64,
+    /// Damping coefficient `c`, N·s/m (≥ 0). Default 0. For a semi-active element this is the
+    /// passive setting the damper starts at, inside `[c_min, c_max]`.
+    #[serde(default)]
+    pub damping: f64,
+    /// Stroke `s` before the end stop, m (> 0). Omitted: unlimited, no end stop.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stroke: Option<f64>,
+    /// End-stop stiffness `k_stop`, N/m (≥ 0). Default 1e8.
+    #[serde(default = "d_stop_k")]
+    pub end_stop_stiffness: f64,
+    /// End-stop damping `c_stop`, N·s/m (≥ 0). Default 1e6.
+    #[serde(default = "d_stop_c")]
+    pub end_stop_damping: f64,
+    /// Semi-active range; omitted: passive damper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub semi_active: Option<SemiActive>,
+}
+
+impl Default for Interface {
+    fn default() -> Self {
+        Interface {
+            stiffness: 0.0,
+            damping: 0.0,
+            stroke: None,
+            end_stop_stiffness: d_stop_k(),
+            end_stop_damping: d_stop_c(),
+            semi_active: None,
+        }
+    }
+}
+
+impl Interface {
+    /// A pure damper, no spring, no stroke limit (the seed's elements).
+    pub fn damper(c: f64) -> Self {
+        Interface {
+            damping: c,
+            ..Default::default()
+        }
+    }
+}
+
+/// A train: carriages listed rear to front, all coupled by the same coupler element.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Train {
+    /// Carriages, rear to front (1 to 32).
+    pub carriages: Vec<Carriage>,
+    /// Coupler between neighbouring carriages. Default: no spring, no damper, unlimited stroke.
+    #[serde(default)]
+    pub coupler: Interface,
+    /// Initial speed, km/h (finite). Default 0.
+    #[serde(default)]
+    pub speed_kmh: f64,
+}
+
+/// Resistance to motion on every carriage: Coulomb friction on its weight plus Davis terms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Resistance {
+    /// Static Coulomb coefficient μs (≥ μk). Default 0.15.
+    #[serde(default = "d_mu_s")]
+    pub mu_s: f64,
+    /// Kinetic Coulomb coefficient μk (≥ 0). Default 0.05.
+    #[serde(default = "d_mu_k")]
+    pub mu_k: f64,
+    /// Davis constant term A, N per tonne of carriage mass (≥ 0). Default 0. Acts as kinetic
+    /// resistance while moving and adds to the static capacity at rest.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub davis_a: f64,
+    /// Davis linear term B, N·s/m per tonne (≥ 0). Default 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub davis_b: f64,
+    /// Davis quadratic term C, N·s²/m² per tonne (≥ 0). Default 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub davis_c: f64,
+}
+
+impl Default for Resistance {
+    fn default() -> Self {
+        Resistance {
+            mu_s: d_mu_s(),
+            mu_k: d_mu_k(),
+            davis_a: 0.0,
+            davis_b: 0.0,
+            davis_c: 0.0,
+        }
+    }
+}
+
+/// A collision scenario. See the module docs for the ordering convention.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Name (free text). Default "".
+    #[serde(default)]
+    pub name: String,
+    /// One-line description (free text). Default "".
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub description: String,
+    /// Trains, striking train first (1 to 8).
+    pub trains: Vec<Train>,
+    /// Contact element between consecutive trains (unilateral). Default: no spring, no damper.
+    #[serde(default)]
+    pub contact: Interface,
+    /// A fixed barrier ahead of the last train, with this contact element. Omitted: no barrier.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub barrier: Option<Interface>,
+    /// Resistance (Coulomb friction and Davis terms). Default μs 0.15, μk 0.05.
+    #[serde(default)]
+    pub resistance: Resistance,
+    /// Wheel–rail adhesion coefficient limiting brake force to `adhesion·m·g` (≥ 0). Default 0.15.
+    #[serde(default = "d_adhesion")]
+    pub adhesion: f64,
+    /// Gravitational acceleration, m/s² (> 0). Default 9.81.
+    #[serde(default = "d_g")]
+    pub g: f64,
+    /// Integration substep `h`, s (> 0, below the stability limit). Default 0.001.
+    #[serde(default = "d_substep")]
+    pub substep: f64,
+    /// Initial open gap at every contact (between trains and at the barrier), m (≥ 0). Default 0.
+    #[serde(default)]
+    pub gap: f64,
+}
+
+/// Which kind of element an interface is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// Inside a train: bilateral.
+    Coupler,
+    /// Between trains or against the barrier: unilateral.
+    Contact,
+}
+
+/// Where an interface sits in the chain.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InterfaceSlot<'a> {
+    /// Carriage behind the element.
+    pub left: usize,
+    /// Carriage ahead of it, `None` for the fixed barrier.
+    pub right: Option<usize>,
+    /// Coupler or contact.
+    pub kind: Kind,
+    /// Its parameters.
+    pub spec: &'a Interface,
+    /// Field path for error messages.
+    pub field: String,
+}
+
+fn check_finite(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "must be a finite number"))
+    }
+}
+
+fn check_pos(field: &str, v: f64, unit: &str) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, format!("must be a finite number > 0 ({unit})")))
+    }
+}
+
+fn check_nonneg(field: &str, v: f64, unit: &str) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, format!("must be a finite number >= 0 ({unit})")))
+    }
+}
+
+impl Interface {
+    fn validate(&self, field: &str) -> Result<()> {
+        check_nonneg(&format!("{field}.stiffness"), self.stiffness, "N/m")?;
+        check_nonneg(&format!("{field}.damping"), self.damping, "N*s/m")?;
+        if let Some(s) = self.stroke {
+            check_pos(&format!("{field}.stroke"), s, "m; omit it for an unlimited stroke")?;
+        }
+        check_nonneg(&format!("{field}.end_stop_stiffness"), self.end_stop_stiffness, "N/m")?;
+        check_nonneg(&format!("{field}.end_stop_damping"), self.end_stop_damping, "N*s/m")?;
+        if let Some(sa) = &self.semi_active {
+            check_pos(&format!("{field}.semi_active.c_min"), sa.c_min, "N*s/m")?;
+            check_pos(&format!("{field}.semi_active.c_max"), sa.c_max, "N*s/m")?;
+            if sa.c_max < sa.c_min {
+                return Err(Error::invalid(
+                    format!("{field}.semi_active.c_max"),
+                    sa.c_max,
+                    format!("must be >= c_min = {} (N*s/m)", sa.c_min),
+                ));
+            }
+            check_nonneg(&format!("{field}.semi_active.lag"), sa.lag, "s")?;
+            if self.damping < sa.c_min || self.damping > sa.c_max {
+                return Err(Error::invalid(
+                    format!("{field}.damping"),
+                    self.damping,
+                    format!(
+                        "a semi-active element starts inside its range [{}, {}] (N*s/m)",
+                        sa.c_min, sa.c_max
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Scenario {
+    /// Parse a TOML document (unknown fields are rejected, the error names the path).
+    pub fn from_toml_str(s: &str) -> Result<Self> {
+        let de = toml::Deserializer::parse(s).map_err(|e| Error::Parse(format!("scenario TOML: {e}")))?;
+        let sc: Scenario = serde_path_to_error::deserialize(de).map_err(path_error)?;
+        sc.validate()?;
+        Ok(sc)
+    }
+
+    /// Build from a parsed value tree (how Python dicts arrive). Validates.
+    pub fn from_value(v: toml::Value) -> Result<Self> {
+        let sc: Scenario = serde_path_to_error::deserialize(v).map_err(path_error)?;
+        sc.validate()?;
+        Ok(sc)
+    }
+
+    /// Parse a JSON document. Validates.
+    pub fn from_json_str(s: &str) -> Result<Self> {
+        let mut de = serde_json::Deserializer::from_str(s);
+        let sc: Scenario = serde_path_to_error::deserialize(&mut de).map_err(path_error)?;
+        sc.validate()?;
+        Ok(sc)
+    }
+
+    /// Serialise to JSON (all values are finite after validation).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("a validated scenario serialises")
+    }
+
+    /// Serialise to TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a validated scenario serialises")
+    }
+
+    /// Total number of carriages.
+    pub fn n_carriages(&self) -> usize {
+        self.trains.iter().map(|t| t.carriages.len()).sum()
+    }
+
+    /// Carriages in train order, with their train index.
+    pub fn carriages(&self) -> impl Iterator<Item = (usize, &Carriage)> {
+        self.trains
+            .iter()
+            .enumerate()
+            .flat_map(|(ti, t)| t.carriages.iter().map(move |c| (ti, c)))
+    }
+
+    /// The interface elements in chain order.
+    pub fn interfaces(&self) -> Vec<InterfaceSlot<'_>> {
+        let mut out = Vec::new();
+        let mut i = 0usize;
+        for (ti, t) in self.trains.iter().enumerate() {
+            for ci in 0..t.carriages.len() {
+                let last_of_train = ci + 1 == t.carriages.len();
+                if !last_of_train {
+                    out.push(InterfaceSlot {
+                        left: i,
+                        right: Some(i + 1),
+                        kind: Kind::Coupler,
+                        spec: &t.coupler,
+                        field: format!("trains[{ti}].coupler"),
+                    });
+                } else if ti + 1 < self.trains.len() {
+                    out.push(InterfaceSlot {
+                        left: i,
+                        right: Some(i + 1),
+                        kind: Kind::Contact,
+                        spec: &self.contact,
+                        field: "contact".into(),
+                    });
+                } else if let Some(b) = &self.barrier {
+                    out.push(InterfaceSlot {
+                        left: i,
+                        right: None,
+                        kind: Kind::Contact,
+                        spec: b,
+                        field: "barrier".into(),
+                    });
+                }
+                i += 1;
+            }
+        }
+        out
+    }
+
+    /// Check every field; on success also the substep against the stability limit.
+    pub fn validate(&self) -> Result<()> {
+        if self.trains.is_empty() || self.trains.len() > MAX_TRAINS {
+            return Err(Error::invalid(
+                "trains",
+                format!("{} trains", self.trains.len()),
+                format!("must hold 1 to {MAX_TRAINS} trains"),
+            ));
+        }
+        for (ti, t) in self.trains.iter().enumerate() {
+            let n = t.carriages.len();
+            if n == 0 || n > MAX_CARRIAGES_PER_TRAIN {
+                return Err(Error::invalid(
+                    format!("trains[{ti}].carriages"),
+                    format!("{n} carriages"),
+                    format!("a train holds 1 to {MAX_CARRIAGES_PER_TRAIN} carriages"),
+                ));
+            }
+            for (ci, c) in t.carriages.iter().enumerate() {
+                let f = format!("trains[{ti}].carriages[{ci}]");
+                check_pos(&format!("{f}.mass"), c.mass, "kg")?;
+                check_pos(&format!("{f}.length"), c.length, "m")?;
+                check_nonneg(&format!("{f}.brake_force"), c.brake_force, "N")?;
+                check_nonneg(&format!("{f}.brake_lag"), c.brake_lag, "s")?;
+            }
+            t.coupler.validate(&format!("trains[{ti}].coupler"))?;
+            check_finite(&format!("trains[{ti}].speed_kmh"), t.speed_kmh)?;
+        }
+        self.contact.validate("contact")?;
+        if let Some(b) = &self.barrier {
+            b.validate("barrier")?;
+        }
+        let r = &self.resistance;
+        check_nonneg("resistance.mu_k", r.mu_k, "dimensionless")?;
+        check_nonneg("resistance.mu_s", r.mu_s, "dimensionless")?;
+        if r.mu_k > r.mu_s {
+            return Err(Error::invalid(
+                "resistance.mu_k",
+                r.mu_k,
+                format!("must be <= mu_s = {} (kinetic friction cannot exceed static)", r.mu_s),
+            ));
+        }
+        check_nonneg("resistance.davis_a", r.davis_a, "N per tonne")?;
+        check_nonneg("resistance.davis_b", r.davis_b, "N*s/m per tonne")?;
+        check_nonneg("resistance.davis_c", r.davis_c, "N*s^2/m^2 per tonne")?;
+        check_nonneg("adhesion", self.adhesion, "dimensionless")?;
+        check_pos("g", self.g, "m/s^2")?;
+        check_pos("substep", self.substep, "s")?;
+        check_nonneg("gap", self.gap, "m")?;
+        let h_max = self.max_stable_substep();
+        if self.substep > h_max {
+            return Err(Error::invalid(
+                "substep",
+                self.substep,
+                format!(
+                    "exceeds the explicit scheme's stability limit; the largest stable substep is {h_max:.6e} s \
+                     (highest natural frequency {:.1} rad/s)",
+                    self.highest_natural_frequency()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Mass-normalised stiffness `M^-1/2 K M^-1/2` (end stops engaged) and damping (semi-active
+    /// elements at `c_max`, end-stop damping added) matrices.
+    fn normalised_matrices(&self) -> (DMatrix<f64>, DMatrix<f64>) {
+        let n = self.n_carriages();
+        let mut k = DMatrix::<f64>::zeros(n, n);
+        let mut c = DMatrix::<f64>::zeros(n, n);
+        for slot in self.interfaces() {
+            let s = slot.spec;
+            let stop = s.stroke.is_some();
+            let kk = s.stiffness + if stop { s.end_stop_stiffness } else { 0.0 };
+            let c_hi = s.semi_active.as_ref().map_or(s.damping, |sa| sa.c_max.max(s.damping));
+            let cc = c_hi + if stop { s.end_stop_damping } else { 0.0 };
+            let (a, b) = (slot.left, slot.right);
+            for (mat, val) in [(&mut k, kk), (&mut c, cc)] {
+                mat[(a, a)] += val;
+                if let Some(b) = b {
+                    mat[(b, b)] += val;
+                    mat[(a, b)] -= val;
+                    mat[(b, a)] -= val;
+                }
+            }
+        }
+        let inv_sqrt_m: Vec<f64> = self.carriages().map(|(_, c)| 1.0 / c.mass.sqrt()).collect();
+        for a in 0..n {
+            for b in 0..n {
+                k[(a, b)] *= inv_sqrt_m[a] * inv_sqrt_m[b];
+                c[(a, b)] *= inv_sqrt_m[a] * inv_sqrt_m[b];
+            }
+        }
+        (k, c)
+    }
+
+    /// Highest natural frequency of the chain, rad/s, with every end stop engaged: the square root
+    /// of the largest eigenvalue of the mass-normalised stiffness matrix.
+    pub fn highest_natural_frequency(&self) -> f64 {
+        let (k, _) = self.normalised_matrices();
+        let lam = SymmetricEigen::new(k).eigenvalues.max();
+        lam.max(0.0).sqrt()
+    }
+
+    /// Largest substep for which semi-implicit Euler is stable on the stiffest, most damped mode.
+    ///
+    /// For `ẍ = −ω²x − γẋ` the scheme is stable iff `hγ ≤ 2` and `h²ω² + 2hγ ≤ 4`, i.e.
+    /// `h ≤ (√(γ² + 4ω²) − γ)/ω²` (`2/ω` without damping, `2/γ` without stiffness). `ω²` and `γ`
+    /// are the largest eigenvalues of the mass-normalised stiffness and damping matrices.
+    pub fn max_stable_substep(&self) -> f64 {
+        let (k, c) = self.normalised_matrices();
+        let w2 = SymmetricEigen::new(k).eigenvalues.max().max(0.0);
+        let gamma = SymmetricEigen::new(c).eigenvalues.max().max(0.0);
+        if w2 > 0.0 {
+            ((gamma * gamma + 4.0 * w2).sqrt() - gamma) / w2
+        } else if gamma > 0.0 {
+            2.0 / gamma
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// Indices (in chain order) of the semi-active interfaces.
+    pub fn semi_active_interfaces(&self) -> Vec<usize> {
+        self.interfaces()
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.spec.semi_active.is_some())
+            .map(|(j, _)| j)
+            .collect()
+    }
+
+    /// Indices of the contact interfaces (between trains, and at the barrier).
+    pub fn contact_interfaces(&self) -> Vec<usize> {
+        self.interfaces()
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.kind == Kind::Contact)
+            .map(|(j, _)| j)
+            .collect()
+    }
+}
+
+fn path_error<E: std::fmt::Display>(e: serde_path_to_error::Error<E>) -> Error {
+    let path = e.path().to_string();
+    let inner = e.into_inner().to_string();
+    let inner = inner.lines().next().unwrap_or("").trim().to_string();
+    if path == "." || path.is_empty() {
+        Error::Parse(format!("scenario: {inner}"))
+    } else {
+        Error::Parse(format!("scenario field {path}: {inner}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::presets;
+
+    #[test]
+    fn presets_validate() {
+        for name in presets::NAMES {
+            let s = presets::preset(name).unwrap();
+            s.validate().unwrap();
+            let back = Scenario::from_toml_str(&s.to_toml()).unwrap();
+            assert_eq!(back, s, "{name} round-trips through TOML");
+            let back = Scenario::from_json_str(&s.to_json()).unwrap();
+            assert_eq!(back, s, "{name} round-trips through JSON");
+        }
+    }
+
+    #[test]
+    fn unknown_field_named() {
+        let e = Scenario::from_toml_str("[[trains]]\ncarriages = [{ mass = 1.0, masss = 2.0 }]\n").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("masss"), "{msg}");
+        assert!(msg.contains("trains[0].carriages[0]"), "{msg}");
+    }
+
+    #[test]
+    fn bad_values_named() {
+        let mut s = presets::preset("seed-2v2").unwrap();
+        s.trains[1].carriages[0].mass = -3.0;
+        let msg = s.validate().unwrap_err().to_string();
+        assert!(msg.contains("trains[1].carriages[0].mass") && msg.contains("> 0"), "{msg}");
+        let mut s = presets::preset("seed-2v2").unwrap();
+        s.resistance.mu_k = 0.2;
+        assert!(s.validate().unwrap_err().to_string().contains("resistance.mu_k"));
+    }
+
+    #[test]
+    fn stability_limit_rejects_and_names_largest_substep() {
+        let mut s = presets::preset("default-2v2").unwrap();
+        s.contact.end_stop_stiffness = 1e12;
+        s.substep = 1e-3;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("largest stable substep"), "{e}");
+        let h = s.max_stable_substep();
+        s.substep = h * 0.99;
+        s.validate().unwrap();
+    }
+
+    #[test]
+    fn frequency_of_two_masses_matches_analytic() {
+        // Two masses m1, m2 joined by k: omega^2 = k (1/m1 + 1/m2).
+        let mut s = presets::preset("seed-1v1").unwrap();
+        s.contact.stiffness = 4e6;
+        let w = s.highest_natural_frequency();
+        let expect = (4e6f64 * (2.0 / 80_000.0)).sqrt();
+        assert!((w - expect).abs() < 1e-9 * expect, "{w} vs {expect}");
+    }
+}
