@@ -1,0 +1,52 @@
+"""crash_env: a Gymnasium environment for train-collision control.
+
+A Rust step function advances a one-dimensional lumped-mass model of a rear-end collision
+(carriages, couplers, dampers, Coulomb stick-slip friction, brakes). This package exposes it as
+
+* :class:`TrainCollisionEnv`, registered as ``crash_env/TrainCollision-v0``;
+* :class:`TrainCollisionVectorEnv`, the native Gymnasium ``VectorEnv`` (``gymnasium.make_vec``);
+* ``crash_env.sb3.TrainCollisionVecEnv``, the native Stable-Baselines3 ``VecEnv``;
+* :func:`simulate`, the plain simulator, and :class:`Scenario` with the built-in presets.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from ._core import Scenario, presets
+from .scenarios import as_scenario
+from .simulate import Simulation, simulate
+
+__version__ = "0.1.0"
+
+ENV_ID = "crash_env/TrainCollision-v0"
+
+#: Backstop on episode length for ``gymnasium.make``; the env truncates itself at ``max_time``.
+MAX_EPISODE_STEPS = 1000
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="crash_env.envs:TrainCollisionEnv",
+        vector_entry_point="crash_env.vector:TrainCollisionVectorEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
+
+from .envs import TrainCollisionEnv  # noqa: E402
+from .plotting import plot_episode, plot_simulation  # noqa: E402
+from .rollout import rollout  # noqa: E402
+from .vector import TrainCollisionVectorEnv  # noqa: E402
+
+__all__ = [
+    "ENV_ID",
+    "Scenario",
+    "Simulation",
+    "TrainCollisionEnv",
+    "TrainCollisionVectorEnv",
+    "as_scenario",
+    "plot_episode",
+    "plot_simulation",
+    "presets",
+    "rollout",
+    "simulate",
+]

@@ -1,0 +1,136 @@
+"""The native Gymnasium ``VectorEnv``: every env stepped in one call into Rust."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ._common import check_actions, make_core, parse_reset_options, seeds_list, spaces_of
+
+#: Per-env scalar entries of the episode summary, copied into the vector ``infos``.
+INFO_SCALARS = ("peak_decel_g", "impact_speed_kmh", "speed_kmh", "gap_m", "end_stop_hit", "impacted", "runout_m", "time")
+
+
+class TrainCollisionVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~crash_env.TrainCollisionEnv` stepped natively.
+
+    Returned by ``gymnasium.make_vec("crash_env/TrainCollision-v0", num_envs=N)``. The batch is
+    stepped in one call into Rust on struct-of-arrays state with the GIL released, on
+    ``num_threads`` worker threads (0: one per core). Finished envs reset inside the same step
+    (``autoreset_mode = SAME_STEP``): the returned observation is the new episode's first, and
+    ``infos["final_obs"]`` / ``infos["final_info"]`` hold the ended episode's last observation
+    and summary (with ``infos["_final_obs"]`` as the mask). ``reset(seed=s)`` seeds env ``i``
+    with ``s + i``, so env ``i`` reproduces ``TrainCollisionEnv`` reset with seed ``s + i``.
+
+    ``infos`` also carries, for every env, the running ``peak_decel_g`` of its current episode.
+    Reset options: ``speed_kmh``, ``gap_m`` (applied to every env reset) and ``reset_mask``
+    (a boolean array: reset only those envs).
+
+    Keyword arguments are the single env's (see its docstring), plus ``num_envs``,
+    ``num_threads`` and ``max_episode_steps`` (a step limit on top of ``max_time``).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        num_threads: int = 1,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+        **env_kwargs: Any,
+    ):
+        if render_mode is not None and render_mode != "rgb_array":
+            raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
+        probe = make_core(**env_kwargs, num_envs=1)
+        if max_episode_steps is not None:
+            if int(max_episode_steps) < 1:
+                raise ValueError(f"max_episode_steps = {max_episode_steps!r}: must be an integer >= 1")
+            limit = int(max_episode_steps) * probe.control_dt
+            if limit < probe.max_time:
+                env_kwargs = {**env_kwargs, "max_time": limit}
+        self._kwargs = dict(env_kwargs, num_envs=num_envs, num_threads=num_threads)
+        self.core = make_core(**env_kwargs, num_envs=num_envs, num_threads=num_threads, autoreset=True)
+        self.num_envs = self.core.num_envs
+        self.num_threads = self.core.num_threads
+        self.scenario = self.core.scenario
+        self.render_mode = render_mode
+        self.single_action_space, self.single_observation_space = spaces_of(self.core)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        n, d = self.num_envs, self.core.obs_dim
+        self._obs = np.zeros((n, d), dtype=np.float32)
+        self._final = np.zeros((n, d), dtype=np.float32)
+        self._rew = np.zeros(n, dtype=np.float32)
+        self._term = np.zeros(n, dtype=bool)
+        self._trunc = np.zeros(n, dtype=bool)
+        self._renderer = None
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+        opts = dict(options or {})
+        mask = opts.pop("reset_mask", None)
+        kw = parse_reset_options(opts)
+        seeds = seeds_list(seed, self.num_envs)
+        only = None
+        if mask is not None:
+            mask = np.asarray(mask, dtype=bool)
+            if mask.shape != (self.num_envs,):
+                raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
+            only = [int(i) for i in np.nonzero(mask)[0]]
+        self.core.reset(self._obs, seeds=seeds, only=only, **kw)
+        return self._obs.copy(), {"peak_decel_g": self.core.peak_decel_g()}
+
+    def step(self, actions):
+        a = check_actions(actions, (self.num_envs, self.core.act_dim))
+        self.core.step(a, self._obs, self._rew, self._term, self._trunc, self._final)
+        infos: dict[str, Any] = {"peak_decel_g": self.core.peak_decel_g()}
+        done = np.logical_or(self._term, self._trunc)
+        if done.any():
+            idx = np.nonzero(done)[0]
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in idx:
+                final_obs[i] = self._final[i].copy()
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = done.copy()
+            infos["final_info"] = self._final_info(idx, done)
+            infos["_final_info"] = done.copy()
+        return self._obs.copy(), self._rew.astype(np.float64), self._term.copy(), self._trunc.copy(), infos
+
+    def _final_info(self, idx: np.ndarray, done: np.ndarray) -> dict[str, Any]:
+        n = self.num_envs
+        out: dict[str, Any] = {}
+        for i in idx:
+            info = self.core.info(int(i), final_episode=True)
+            for k in INFO_SCALARS:
+                if k not in out:
+                    out[k] = np.zeros(n, dtype=type(info[k]))
+                    out["_" + k] = done.copy()
+                out[k][i] = info[k]
+            for k in ("stroke_used", "max_deflection_m"):
+                if k not in out:
+                    out[k] = np.zeros((n, len(info[k])))
+                    out["_" + k] = done.copy()
+                out[k][i] = info[k]
+        return out
+
+    def info(self, i: int, final_episode: bool = False) -> dict[str, Any]:
+        """Full episode summary of env ``i`` (its current episode, or the one that just ended)."""
+        return self.core.info(int(i), final_episode=final_episode)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            from .render import Renderer
+
+            self._renderer = Renderer(self.scenario)
+        return self._renderer.frame(self.core.state(0), self.core.info(0))
+
+    def __getstate__(self):
+        return {"kwargs": self._kwargs, "render_mode": self.render_mode}
+
+    def __setstate__(self, state):
+        self.__init__(**state["kwargs"], render_mode=state["render_mode"])
