@@ -12,6 +12,9 @@ from .scenarios import as_scenario
 
 ACTION_MODES = ("damping", "braking", "both")
 RESET_OPTIONS = ("speed_kmh", "gap_m")
+#: Observation bounds: finite, and far beyond anything the normalised entries reach (order one;
+#: a deflection at an end stop is about 1.1-1.6, a 30 g peak is 3).
+OBS_BOUND = 100.0
 
 
 def make_core(
@@ -55,7 +58,7 @@ def make_core(
 def spaces_of(core: _core.BatchEnv) -> tuple[spaces.Box, spaces.Box]:
     """(single action space, single observation space)."""
     act = spaces.Box(-1.0, 1.0, shape=(core.act_dim,), dtype=np.float32)
-    obs = spaces.Box(-np.inf, np.inf, shape=(core.obs_dim,), dtype=np.float32)
+    obs = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(core.obs_dim,), dtype=np.float32)
     return act, obs
 
 
