@@ -9,7 +9,7 @@ import numpy as np
 
 
 def _as_policy(policy: Any, env) -> Callable[[np.ndarray], np.ndarray]:
-    if policy is None or policy == "passive":
+    if policy is None or (isinstance(policy, str) and policy == "passive"):
         a = env.unwrapped.passive_action()
         return lambda obs: a
     if hasattr(policy, "predict"):  # a Stable-Baselines3 model

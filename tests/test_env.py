@@ -1,0 +1,218 @@
+"""The Gymnasium env, the native vector envs, and their agreement."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from gymnasium.vector import AutoresetMode
+
+import crash_env
+from crash_env import ENV_ID, TrainCollisionEnv, TrainCollisionVectorEnv
+
+MODES = ["damping", "braking", "both"]
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_gymnasium_check_env_passes_without_warnings(mode):
+    env = gym.make(ENV_ID, action_mode=mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env.unwrapped, skip_render_check=False)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_sb3_check_env_passes_without_warnings(mode):
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(TrainCollisionEnv(action_mode=mode), warn=True)
+
+
+def test_registration_and_spaces():
+    spec = gym.spec(ENV_ID)
+    assert spec.entry_point == "crash_env.envs:TrainCollisionEnv"
+    assert spec.vector_entry_point == "crash_env.vector:TrainCollisionVectorEnv"
+    assert spec.max_episode_steps == crash_env.MAX_EPISODE_STEPS
+    env = gym.make(ENV_ID)
+    assert env.action_space.shape == (3,) and env.action_space.dtype == np.float32
+    assert env.observation_space.shape == (18,) and env.observation_space.dtype == np.float32
+    assert len(env.unwrapped.obs_names) == 18
+    assert gym.make(ENV_ID, action_mode="braking").action_space.shape == (2,)
+    assert gym.make(ENV_ID, action_mode="both").action_space.shape == (5,)
+
+
+def run_episode(env, action, seed=None, options=None):
+    obs, info = env.reset(seed=seed, options=options)
+    total, steps = 0.0, 0
+    while True:
+        obs, r, term, trunc, info = env.step(action)
+        total += r
+        steps += 1
+        if term or trunc:
+            return total, info, steps, term
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_return_is_minus_peak_deceleration(mode):
+    env = TrainCollisionEnv(action_mode=mode)
+    rng = np.random.default_rng(0)
+    for seed in range(3):
+        a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        total, info, _, _ = run_episode(env, a, seed=seed)
+        assert total == pytest.approx(-info["peak_decel_g"], rel=1e-5, abs=1e-5)
+        assert info["peak_decel_g"] >= 0
+
+
+def test_reset_options_are_honoured_and_seeds_repeat():
+    env = TrainCollisionEnv(action_mode="both")
+    obs, info = env.reset(seed=3, options={"speed_kmh": 42.0, "gap_m": 12.5})
+    assert info["speed_kmh"] == 42.0 and info["gap_m"] == 12.5
+    v0 = obs[0] * 60 / 3.6  # velocities are scaled by the top of the speed range
+    assert v0 == pytest.approx(42 / 3.6, rel=1e-6)
+    o1, i1 = env.reset(seed=11)
+    o2, i2 = env.reset(seed=11)
+    np.testing.assert_array_equal(o1, o2)
+    assert 20 <= i1["speed_kmh"] <= 60 and 5 <= i1["gap_m"] <= 30
+    o3, _ = env.reset(seed=12)
+    assert not np.array_equal(o1, o3)
+    # Damping mode: a short approach before contact.
+    _, info = TrainCollisionEnv().reset(seed=0)
+    assert info["gap_m"] == 0.5 and not info["impacted"]
+
+
+def test_info_keys_and_episode_end():
+    env = TrainCollisionEnv()
+    total, info, steps, term = run_episode(env, env.passive_action(), seed=1)
+    for k in ("peak_decel_g", "impact_speed_kmh", "stroke_used", "end_stop_hit", "energy", "runout_m"):
+        assert k in info
+    assert info["impacted"] and term
+    assert info["impact_speed_kmh"] == pytest.approx(info["speed_kmh"], rel=0.01)
+    assert info["stroke_used"].shape == (3,)
+    assert abs(info["energy"]["relative_error"]) < 2e-2
+    # Truncation at max_time.
+    env = TrainCollisionEnv(max_time=0.05)
+    _, _, steps, term = run_episode(env, env.passive_action(), seed=1)
+    assert steps == 5 and not term
+
+
+def test_braking_before_impact_lowers_impact_speed():
+    env = TrainCollisionEnv(action_mode="braking")
+    _, free, _, _ = run_episode(env, np.array([-1, -1], np.float32), options={"speed_kmh": 40, "gap_m": 30})
+    _, braked, _, _ = run_episode(env, np.array([1, -1], np.float32), options={"speed_kmh": 40, "gap_m": 30})
+    assert braked["impact_speed_kmh"] < free["impact_speed_kmh"] - 3
+    assert braked["energy"]["brake"] > 0
+
+
+def test_optional_reward_terms():
+    env = TrainCollisionEnv(reward_runout=0.1, reward_jerk=0.01)
+    total, info, _, _ = run_episode(env, env.passive_action(), seed=2)
+    assert total < -info["peak_decel_g"] - 0.1 * info["runout_m"] + 1e-4
+    assert info["runout_m"] > 0
+
+
+def test_make_vec_returns_native_vector_env():
+    venv = gym.make_vec(ENV_ID, num_envs=4)
+    assert isinstance(venv.unwrapped, TrainCollisionVectorEnv)
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    obs, info = venv.reset(seed=0)
+    assert obs.shape == (4, 18)
+    obs, r, te, tr, info = venv.step(venv.action_space.sample())
+    assert r.shape == (4,) and te.dtype == bool
+
+
+def single_trajectory(seed, n_steps, actions, **kwargs):
+    env = TrainCollisionEnv(**kwargs)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rewards, dones = [], []
+    for k in range(n_steps):
+        obs, r, te, tr, _ = env.step(actions[k])
+        if te or tr:
+            obs, _ = env.reset()
+        out.append(obs)
+        rewards.append(r)
+        dones.append(te or tr)
+    return np.array(out), np.array(rewards, np.float32), np.array(dones)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("mode", ["damping", "both"])
+def test_batch_env_i_reproduces_single_env_seeded_s_plus_i(threads, mode):
+    n, steps, seed = 5, 400, 100
+    venv = TrainCollisionVectorEnv(num_envs=n, num_threads=threads, action_mode=mode,
+                                   speed_range_kmh=(20, 60), max_time=1.5)
+    rng = np.random.default_rng(1)
+    acts = rng.uniform(-1.2, 1.2, (steps, n, venv.single_action_space.shape[0])).astype(np.float32)
+    obs, _ = venv.reset(seed=seed)
+    vo, vr, vd = [obs], [], []
+    for k in range(steps):
+        obs, r, te, tr, info = venv.step(acts[k])
+        vo.append(obs)
+        vr.append(r)
+        vd.append(te | tr)
+    vo, vr, vd = np.array(vo), np.array(vr, np.float32), np.array(vd)
+    assert vd.sum() >= n, "episodes must end and auto-reset during the run"
+    for i in range(n):
+        so, sr, sd = single_trajectory(seed + i, steps, acts[:, i], action_mode=mode, speed_range_kmh=(20, 60),
+                                       max_time=1.5)
+        np.testing.assert_array_equal(so, vo[:, i])
+        np.testing.assert_array_equal(sr, vr[:, i])
+        np.testing.assert_array_equal(sd, vd[:, i])
+
+
+def test_vector_final_obs_and_info_on_autoreset():
+    venv = TrainCollisionVectorEnv(num_envs=3, max_time=0.2)
+    venv.reset(seed=0)
+    for _ in range(19):
+        _, _, te, tr, info = venv.step(np.zeros((3, 3), np.float32))
+        assert not (te | tr).any()
+    obs, _, te, tr, info = venv.step(np.zeros((3, 3), np.float32))
+    assert tr.all()
+    assert info["_final_obs"].all()
+    assert info["final_obs"][0].shape == (18,)
+    assert info["final_info"]["peak_decel_g"].shape == (3,)
+    # The returned observation is the new episode's first: time is back to 0.
+    np.testing.assert_array_equal(obs[:, -1], 0.0)
+    assert info["final_obs"][0][-1] == pytest.approx(1.0)
+
+
+def test_vector_reset_mask_and_options():
+    venv = TrainCollisionVectorEnv(num_envs=3)
+    obs, _ = venv.reset(seed=0, options={"speed_kmh": 30.0})
+    np.testing.assert_allclose(obs[:, 0] * 60 / 3.6, 30 / 3.6, rtol=1e-6)
+    venv.step(np.zeros((3, 3), np.float32))
+    obs2, _ = venv.reset(options={"speed_kmh": 50.0, "reset_mask": np.array([False, True, False])})
+    assert obs2[1, 0] * 60 / 3.6 == pytest.approx(50 / 3.6, rel=1e-6)
+    assert obs2[0, -1] > 0 and obs2[1, -1] == 0
+
+
+def test_rgb_array_render_and_episode_plot(tmp_path):
+    env = gym.make(ENV_ID, render_mode="rgb_array")
+    env.reset(seed=0)
+    frames = []
+    for _ in range(10):
+        env.step(env.action_space.sample())
+        frames.append(env.render())
+    assert frames[-1].shape == (200, 640, 3) and frames[-1].dtype == np.uint8
+    assert not np.array_equal(frames[0], frames[-1])
+    path = tmp_path / "episode.png"
+    fig, runs = crash_env.plot_episode(TrainCollisionEnv(), policy=None, seed=0, path=str(path), compare=np.zeros(3))
+    assert path.stat().st_size > 10_000
+    assert runs[0]["return"] == pytest.approx(-runs[0]["info"]["peak_decel_g"], abs=1e-5)
+
+
+def test_env_pickles_and_deepcopies_fresh():
+    import copy
+    import pickle
+
+    env = TrainCollisionEnv(action_mode="both", speed_range_kmh=(30, 40))
+    env2 = pickle.loads(pickle.dumps(env))
+    env3 = copy.deepcopy(env)
+    for e in (env2, env3):
+        assert e.action_space == env.action_space
+        o1, _ = e.reset(seed=5)
+        o0, _ = env.reset(seed=5)
+        np.testing.assert_array_equal(o0, o1)
