@@ -168,7 +168,8 @@ class TrainCollisionVecEnv(VecEnv):
 
     def __getstate__(self):
         return {"kwargs": self._kwargs, "num_envs": self.num_envs, "num_threads": self.core.num_threads,
-                "render_mode": self.render_mode}
+                "render_mode": self.render_mode, "core_state": self.core.snapshot()}
 
     def __setstate__(self, state):
         self.__init__(state["num_envs"], state["num_threads"], state["render_mode"], **state["kwargs"])
+        self.core.restore(state["core_state"])

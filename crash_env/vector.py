@@ -130,7 +130,8 @@ class TrainCollisionVectorEnv(VectorEnv):
         return self._renderer.frame(self.core.state(0), self.core.info(0))
 
     def __getstate__(self):
-        return {"kwargs": self._kwargs, "render_mode": self.render_mode}
+        return {"kwargs": self._kwargs, "render_mode": self.render_mode, "core_state": self.core.snapshot()}
 
     def __setstate__(self, state):
         self.__init__(**state["kwargs"], render_mode=state["render_mode"])
+        self.core.restore(state["core_state"])

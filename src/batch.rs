@@ -7,6 +7,12 @@ use rayon::prelude::*;
 use crate::env::{EnvChunk, EnvSpec, Info, ResetOptions, StepOut, MAX_LANES};
 use crate::error::{Error, Result};
 
+/// One chunk with its slices of the action and output buffers, as the zipped iterators yield it.
+type ChunkWork<'a> = (
+    (((&'a mut EnvChunk, &'a [f32]), &'a mut [f32]), &'a mut [f32]),
+    (&'a mut [bool], (&'a mut [bool], &'a mut [f32])),
+);
+
 /// `N` environments stepped together.
 pub struct Batch {
     /// Shared model and configuration.
@@ -99,7 +105,11 @@ impl Batch {
         let envs = match only {
             Some(e) => {
                 if let Some(&bad) = e.iter().find(|&&e| e >= self.num_envs) {
-                    return Err(Error::invalid("env index", bad, format!("must be < num_envs = {}", self.num_envs)));
+                    return Err(Error::invalid(
+                        "env index",
+                        bad,
+                        format!("must be < num_envs = {}", self.num_envs),
+                    ));
                 }
                 e
             }
@@ -170,16 +180,23 @@ impl Batch {
         final_obs: &mut [f32],
     ) -> Result<()> {
         self.check_actions(actions)?;
-        let (n, od, ad, lpc) = (self.num_envs, self.spec.obs_dim, self.spec.act_dim, self.lanes_per_chunk);
-        if obs.len() != n * od || final_obs.len() != n * od || reward.len() != n || terminated.len() != n || truncated.len() != n {
+        let (n, od, ad, lpc) = (
+            self.num_envs,
+            self.spec.obs_dim,
+            self.spec.act_dim,
+            self.lanes_per_chunk,
+        );
+        if obs.len() != n * od
+            || final_obs.len() != n * od
+            || reward.len() != n
+            || terminated.len() != n
+            || truncated.len() != n
+        {
             return Err(Error::BadInput("output buffers have the wrong size".into()));
         }
         let spec = &self.spec;
         let autoreset = self.autoreset;
-        let work = |((((ch, a), o), r), (te, (tr, fo))): (
-            (((&mut EnvChunk, &[f32]), &mut [f32]), &mut [f32]),
-            (&mut [bool], (&mut [bool], &mut [f32])),
-        )| {
+        let work = |((((ch, a), o), r), (te, (tr, fo))): ChunkWork<'_>| {
             ch.step(
                 spec,
                 a,
@@ -202,7 +219,11 @@ impl Batch {
                 .zip(actions.chunks(act_chunk))
                 .zip(obs.chunks_mut(lpc * od))
                 .zip(reward.chunks_mut(lpc))
-                .zip(terminated.chunks_mut(lpc).zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))))
+                .zip(
+                    terminated
+                        .chunks_mut(lpc)
+                        .zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))),
+                )
                 .for_each(work),
             Some(pool) => pool.install(|| {
                 self.chunks
@@ -225,6 +246,36 @@ impl Batch {
     pub fn info(&self, e: usize, final_episode: bool) -> Info {
         let (c, l) = self.locate(e);
         self.chunks[c].info(&self.spec, l, final_episode)
+    }
+
+    /// The whole mutable state (every lane's physics, episode statistics and generator) as
+    /// bytes; [`Batch::restore`] puts it back exactly.
+    pub fn snapshot(&self) -> Vec<u8> {
+        serde_json::to_vec(&self.chunks).expect("finite state serialises")
+    }
+
+    /// Restore a [`Batch::snapshot`] taken from a batch of the same scenario, configuration and
+    /// number of envs. Nothing changes when the snapshot does not fit.
+    pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
+        let chunks: Vec<EnvChunk> =
+            serde_json::from_slice(bytes).map_err(|e| Error::BadInput(format!("state snapshot: {e}")))?;
+        let m = &self.spec.model;
+        let fits = chunks.len() == self.chunks.len()
+            && chunks.iter().zip(&self.chunks).all(|(a, b)| {
+                a.lanes() == b.lanes()
+                    && a.phys.v.len() == m.n_car * a.lanes()
+                    && a.phys.delta.len() == m.n_if * a.lanes()
+                    && a.phys.u_cmd.len() == m.n_trains * a.lanes()
+                    && a.stats.max_def.len() == m.n_if * a.lanes()
+                    && a.rng.len() == a.lanes()
+            });
+        if !fits {
+            return Err(Error::BadInput(
+                "state snapshot does not fit this batch (different scenario, number of envs or threads layout)".into(),
+            ));
+        }
+        self.chunks = chunks;
+        Ok(())
     }
 
     /// Current observation of env `e`.

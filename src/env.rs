@@ -4,6 +4,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::physics::{Chunk, Ledger, Model};
@@ -27,7 +28,11 @@ impl ActionMode {
             "damping" => Ok(ActionMode::Damping),
             "braking" => Ok(ActionMode::Braking),
             "both" => Ok(ActionMode::Both),
-            _ => Err(Error::invalid("action_mode", format!("{s:?}"), "must be one of \"damping\", \"braking\", \"both\"")),
+            _ => Err(Error::invalid(
+                "action_mode",
+                format!("{s:?}"),
+                "must be one of \"damping\", \"braking\", \"both\"",
+            )),
         }
     }
     /// The name.
@@ -135,7 +140,11 @@ impl EnvSpec {
         check_range("gap_range_m", cfg.gap_range_m, "m")?;
         let h = sc.substep;
         if !(cfg.control_dt.is_finite() && cfg.control_dt > 0.0) {
-            return Err(Error::invalid("control_dt", cfg.control_dt, "must be a finite number > 0 (s)"));
+            return Err(Error::invalid(
+                "control_dt",
+                cfg.control_dt,
+                "must be a finite number > 0 (s)",
+            ));
         }
         let n_sub = (cfg.control_dt / h).round();
         if cfg.control_dt < h * (1.0 - 1e-9) || (n_sub * h - cfg.control_dt).abs() > 1e-9 * cfg.control_dt.max(h) {
@@ -153,10 +162,18 @@ impl EnvSpec {
             ));
         }
         if !(cfg.w_runout.is_finite() && cfg.w_runout >= 0.0) {
-            return Err(Error::invalid("reward_runout", cfg.w_runout, "must be a finite number >= 0"));
+            return Err(Error::invalid(
+                "reward_runout",
+                cfg.w_runout,
+                "must be a finite number >= 0",
+            ));
         }
         if !(cfg.w_jerk.is_finite() && cfg.w_jerk >= 0.0) {
-            return Err(Error::invalid("reward_jerk", cfg.w_jerk, "must be a finite number >= 0"));
+            return Err(Error::invalid(
+                "reward_jerk",
+                cfg.w_jerk,
+                "must be a finite number >= 0",
+            ));
         }
         let model = Model::new(sc);
         let mode = cfg.action_mode;
@@ -171,12 +188,20 @@ impl EnvSpec {
             return Err(Error::invalid(
                 "action_mode",
                 format!("{:?}", mode.as_str()),
-                format!("scenario {:?} has no brakes (every brake_force is 0); use \"damping\"", sc.name),
+                format!(
+                    "scenario {:?} has no brakes (every brake_force is 0); use \"damping\"",
+                    sc.name
+                ),
             ));
         }
-        let act_dim = if mode.damping() { model.semi.len() } else { 0 } + if mode.braking() { model.n_trains } else { 0 };
+        let act_dim =
+            if mode.damping() { model.semi.len() } else { 0 } + if mode.braking() { model.n_trains } else { 0 };
         let obs_dim = model.n_car + 2 * model.n_if + model.semi.len() + model.n_trains + model.contacts.len() + 2;
-        let stroke_scale = model.stroke.iter().map(|&s| if s.is_finite() { s } else { 1.0 }).collect();
+        let stroke_scale = model
+            .stroke
+            .iter()
+            .map(|&s| if s.is_finite() { s } else { 1.0 })
+            .collect();
         Ok(EnvSpec {
             v_scale: (cfg.speed_range_kmh.1 / 3.6).max(1.0 / 3.6),
             gap_scale: cfg.gap_range_m.1.max(1.0),
@@ -236,7 +261,7 @@ impl EnvSpec {
 }
 
 /// Per-lane episode statistics (struct-of-arrays).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Stats {
     /// Control steps taken.
     pub steps: Vec<u32>,
@@ -324,7 +349,7 @@ pub struct Info {
 }
 
 /// A chunk of environment lanes: physics state, episode statistics and per-lane RNGs.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EnvChunk {
     /// Physics state.
     pub phys: Chunk,
@@ -360,12 +385,20 @@ impl ResetOptions {
     pub fn validate(&self) -> Result<()> {
         if let Some(s) = self.speed_kmh {
             if !(s.is_finite() && s >= 0.0) {
-                return Err(Error::invalid("options[\"speed_kmh\"]", s, "must be a finite number >= 0 (km/h)"));
+                return Err(Error::invalid(
+                    "options[\"speed_kmh\"]",
+                    s,
+                    "must be a finite number >= 0 (km/h)",
+                ));
             }
         }
         if let Some(g) = self.gap_m {
             if !(g.is_finite() && g >= 0.0) {
-                return Err(Error::invalid("options[\"gap_m\"]", g, "must be a finite number >= 0 (m)"));
+                return Err(Error::invalid(
+                    "options[\"gap_m\"]",
+                    g,
+                    "must be a finite number >= 0 (m)",
+                ));
             }
         }
         Ok(())
@@ -556,12 +589,20 @@ impl EnvChunk {
             for j in 0..m.n_if {
                 let o = j * nl + l;
                 let d = self.phys.delta[o];
-                let vr = if m.is_barrier[j] { 0.0 } else { self.phys.v[(j + 1) * nl + l] };
+                let vr = if m.is_barrier[j] {
+                    0.0
+                } else {
+                    self.phys.v[(j + 1) * nl + l]
+                };
                 let rate = self.phys.v[j * nl + l] - vr;
                 if m.is_contact[j] {
                     if d > 0.0 && !st.impacted[l] {
                         st.impacted[l] = true;
-                        let vr0 = if m.is_barrier[j] { 0.0 } else { self.v_start[(j + 1) * nl + l] };
+                        let vr0 = if m.is_barrier[j] {
+                            0.0
+                        } else {
+                            self.v_start[(j + 1) * nl + l]
+                        };
                         st.impact_speed[l] = self.v_start[j * nl + l] - vr0;
                         st.com_impact[l] = com(m, &self.phys, l);
                     }
@@ -622,7 +663,11 @@ impl EnvChunk {
             impact_speed_kmh: st.impact_speed[l] * 3.6,
             speed_kmh: st.speed_kmh[l],
             gap_m: st.gap_m[l],
-            stroke_used: max_def.iter().zip(&m.stroke).map(|(d, s)| if s.is_finite() { d / s } else { 0.0 }).collect(),
+            stroke_used: max_def
+                .iter()
+                .zip(&m.stroke)
+                .map(|(d, s)| if s.is_finite() { d / s } else { 0.0 })
+                .collect(),
             max_deflection_m: max_def,
             end_stop_hit: st.end_stop[l],
             runout_m: st.runout[l],

@@ -15,6 +15,8 @@
 //!
 //! Stepping allocates nothing: every buffer is sized when the chunk is made.
 
+use serde::{Deserialize, Serialize};
+
 use crate::scenario::{Kind, Scenario};
 
 /// Carriage-to-carriage index of "no right neighbour" (the fixed barrier).
@@ -189,7 +191,7 @@ impl Model {
 }
 
 /// Energy ledger of one lane, J.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Ledger {
     /// Kinetic energy now.
     pub kinetic: f64,
@@ -221,7 +223,7 @@ impl Ledger {
 }
 
 /// `lanes` independent states of one model, struct-of-arrays.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Chunk {
     /// Number of lanes.
     pub lanes: usize,
@@ -403,8 +405,13 @@ impl Chunk {
         // 3. Velocity update with the stick-slip projection.
         for i in 0..model.n_car {
             let (m_inv, m) = (model.inv_mass[i], model.mass[i]);
-            let (rs0, rk0, db, dc, bmax) =
-                (model.r_static[i], model.r_kin[i], model.davis_b[i], model.davis_c[i], model.brake_max[i]);
+            let (rs0, rk0, db, dc, bmax) = (
+                model.r_static[i],
+                model.r_kin[i],
+                model.davis_b[i],
+                model.davis_c[i],
+                model.brake_max[i],
+            );
             for l in 0..nl {
                 let o = i * nl + l;
                 let mut f = 0.0;
@@ -608,7 +615,10 @@ mod tests {
         let (f, _, _) = interface_force(true, 1e6, 1e6, 1.0, 1e8, 1e6, 0.1, -10.0);
         assert_eq!(f, 0.0);
         // Open gap: nothing at all.
-        assert_eq!(interface_force(true, 1e6, 1e6, 1.0, 1e8, 1e6, -0.1, 5.0), (0.0, 0.0, false));
+        assert_eq!(
+            interface_force(true, 1e6, 1e6, 1.0, 1e8, 1e6, -0.1, 5.0),
+            (0.0, 0.0, false)
+        );
         // Beyond the stroke: the end stop adds k_stop (d - s).
         let (f, fel, stop) = interface_force(true, 0.0, 0.0, 1.0, 1e8, 0.0, 1.01, 0.0);
         assert!(stop && (f - 1e6).abs() < 1e-3 && (fel - 1e6).abs() < 1e-3);
@@ -630,7 +640,10 @@ mod tests {
             assert!(ch.force[0] >= 0.0);
             separated |= ch.delta[0] < 0.0;
         }
-        assert!(separated, "a stiff, lightly damped contact lets the trains rebound apart");
+        assert!(
+            separated,
+            "a stiff, lightly damped contact lets the trains rebound apart"
+        );
         // Momentum conserved without friction.
         let p: f64 = (0..2).map(|i| m.mass[i] * ch.v[i]).sum();
         let p0 = 80_000.0 * 50.0 / 3.6;

@@ -192,7 +192,12 @@ pub fn preset(name: &str) -> Result<Scenario> {
             s.resistance.mu_k = 0.0;
             s
         }
-        "seed-1v1" => seed(name, "report Fig. 8-11: one carriage into one, Coulomb stick-slip friction", 1, 1),
+        "seed-1v1" => seed(
+            name,
+            "report Fig. 8-11: one carriage into one, Coulomb stick-slip friction",
+            1,
+            1,
+        ),
         "seed-extra-cart" => {
             let mut s = seed(
                 name,

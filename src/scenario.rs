@@ -253,7 +253,11 @@ fn check_pos(field: &str, v: f64, unit: &str) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, v, format!("must be a finite number > 0 ({unit})")))
+        Err(Error::invalid(
+            field,
+            v,
+            format!("must be a finite number > 0 ({unit})"),
+        ))
     }
 }
 
@@ -261,7 +265,11 @@ fn check_nonneg(field: &str, v: f64, unit: &str) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, v, format!("must be a finite number >= 0 ({unit})")))
+        Err(Error::invalid(
+            field,
+            v,
+            format!("must be a finite number >= 0 ({unit})"),
+        ))
     }
 }
 
@@ -569,7 +577,10 @@ mod tests {
         let mut s = presets::preset("seed-2v2").unwrap();
         s.trains[1].carriages[0].mass = -3.0;
         let msg = s.validate().unwrap_err().to_string();
-        assert!(msg.contains("trains[1].carriages[0].mass") && msg.contains("> 0"), "{msg}");
+        assert!(
+            msg.contains("trains[1].carriages[0].mass") && msg.contains("> 0"),
+            "{msg}"
+        );
         let mut s = presets::preset("seed-2v2").unwrap();
         s.resistance.mu_k = 0.2;
         assert!(s.validate().unwrap_err().to_string().contains("resistance.mu_k"));

@@ -4,7 +4,9 @@
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use numpy::{PyUntypedArrayMethods, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
@@ -13,9 +15,9 @@ use crate::batch::Batch;
 use crate::env::{ActionMode, EnvConfig, EnvSpec, Info, ResetOptions};
 use crate::error::Error;
 use crate::physics::Ledger;
+use crate::presets as preset_lib;
 use crate::scenario::Scenario;
 use crate::sim::{simulate as run_simulation, Controls};
-use crate::presets as preset_lib;
 use crate::Chunk;
 
 impl From<Error> for PyErr {
@@ -47,16 +49,22 @@ fn guarded<T>(what: &str, f: impl FnOnce() -> Result<T, Error>) -> Result<T, Err
 fn to_value(obj: &Bound<'_, PyAny>, path: &str) -> Result<toml::Value, Error> {
     let bad = |what: &str| Error::Parse(format!("scenario field {path}: {what}"));
     if obj.is_instance_of::<PyBool>() {
-        return Ok(toml::Value::Boolean(obj.extract::<bool>().map_err(|e| bad(&e.to_string()))?));
+        return Ok(toml::Value::Boolean(
+            obj.extract::<bool>().map_err(|e| bad(&e.to_string()))?,
+        ));
     }
     if obj.is_instance_of::<PyInt>() {
         return match obj.extract::<i64>() {
             Ok(i) => Ok(toml::Value::Integer(i)),
-            Err(_) => Ok(toml::Value::Float(obj.extract::<f64>().map_err(|e| bad(&e.to_string()))?)),
+            Err(_) => Ok(toml::Value::Float(
+                obj.extract::<f64>().map_err(|e| bad(&e.to_string()))?,
+            )),
         };
     }
     if obj.is_instance_of::<PyFloat>() {
-        return Ok(toml::Value::Float(obj.extract::<f64>().map_err(|e| bad(&e.to_string()))?));
+        return Ok(toml::Value::Float(
+            obj.extract::<f64>().map_err(|e| bad(&e.to_string()))?,
+        ));
     }
     if let Ok(s) = obj.cast::<PyString>() {
         return Ok(toml::Value::String(s.to_string()));
@@ -64,13 +72,20 @@ fn to_value(obj: &Bound<'_, PyAny>, path: &str) -> Result<toml::Value, Error> {
     if let Ok(d) = obj.cast::<PyDict>() {
         let mut t = toml::map::Map::new();
         for (k, v) in d.iter() {
-            let key: String = k
-                .extract()
-                .map_err(|_| bad(&format!("keys must be strings, got {}", k.repr().map(|r| r.to_string()).unwrap_or_default())))?;
+            let key: String = k.extract().map_err(|_| {
+                bad(&format!(
+                    "keys must be strings, got {}",
+                    k.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?;
             if v.is_none() {
                 continue;
             }
-            let sub = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
+            let sub = if path.is_empty() {
+                key.clone()
+            } else {
+                format!("{path}.{key}")
+            };
             t.insert(key, to_value(&v, &sub)?);
         }
         return Ok(toml::Value::Table(t));
@@ -88,7 +103,9 @@ fn to_value(obj: &Bound<'_, PyAny>, path: &str) -> Result<toml::Value, Error> {
         return Ok(toml::Value::Float(f));
     }
     let tname = obj.get_type().name().map(|n| n.to_string()).unwrap_or_default();
-    Err(bad(&format!("unsupported type {tname}; expected a number, string, list or dict")))
+    Err(bad(&format!(
+        "unsupported type {tname}; expected a number, string, list or dict"
+    )))
 }
 
 fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
@@ -160,7 +177,11 @@ impl PyScenario {
     fn from_file(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Self> {
         let text = std::fs::read_to_string(&path)
             .map_err(|e| PyValueError::new_err(format!("scenario file {}: {e}", path.display())))?;
-        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
         let ctx = |e: PyErr| PyValueError::new_err(format!("scenario file {}: {}", path.display(), e.value(py)));
         match ext.as_str() {
             "toml" => Self::from_toml(&text).map_err(ctx),
@@ -274,7 +295,11 @@ impl PyScenario {
     /// Stroke of each interface, m (`inf` when unlimited).
     #[getter]
     fn strokes(&self) -> Vec<f64> {
-        self.inner.interfaces().iter().map(|s| s.spec.stroke.unwrap_or(f64::INFINITY)).collect()
+        self.inner
+            .interfaces()
+            .iter()
+            .map(|s| s.spec.stroke.unwrap_or(f64::INFINITY))
+            .collect()
     }
     /// Whether a fixed barrier stands ahead of the last train.
     #[getter]
@@ -358,7 +383,7 @@ fn simulate<'py>(
     let s = py.detach(move || guarded("simulate", || run_simulation(&sc, duration, sample_dt, &controls)))?;
     let d = PyDict::new(py);
     let mat = |v: Vec<f64>, cols: usize| -> PyResult<Bound<'py, PyArray2<f64>>> {
-        Ok(PyArray1::from_vec(py, v).reshape([s.n, cols])?)
+        PyArray1::from_vec(py, v).reshape([s.n, cols])
     };
     d.set_item("t", PyArray1::from_vec(py, s.t.clone()))?;
     d.set_item("x", mat(s.x.clone(), s.n_car)?)?;
@@ -428,7 +453,9 @@ impl PyBatch {
             return Err(Error::invalid("num_threads", num_threads, "must be an integer >= 0 (0: one per core)").into());
         }
         let spec = EnvSpec::new(&scenario.inner, cfg)?;
-        let inner = guarded("BatchEnv", || Batch::new(spec, num_envs as usize, num_threads as usize, autoreset))?;
+        let inner = guarded("BatchEnv", || {
+            Batch::new(spec, num_envs as usize, num_threads as usize, autoreset)
+        })?;
         Ok(PyBatch {
             inner,
             scenario: scenario.inner.clone(),
@@ -546,7 +573,9 @@ impl PyBatch {
         gap_m: Option<f64>,
         only: Option<Vec<usize>>,
     ) -> PyResult<()> {
-        let obs = obs.as_slice_mut().map_err(|e| Error::BadInput(format!("obs buffer: {e}")))?;
+        let obs = obs
+            .as_slice_mut()
+            .map_err(|e| Error::BadInput(format!("obs buffer: {e}")))?;
         let opt = ResetOptions {
             seed: None,
             speed_kmh,
@@ -558,6 +587,7 @@ impl PyBatch {
     }
 
     /// One control step of every env, with the GIL released. Buffers are written in place.
+    #[allow(clippy::too_many_arguments)]
     fn step(
         &mut self,
         py: Python<'_>,
@@ -573,7 +603,9 @@ impl PyBatch {
         if shape != [n, ad] {
             return Err(Error::BadInput(format!("action has shape {shape:?}, expected ({n}, {ad})")).into());
         }
-        let a = actions.as_slice().map_err(|e| Error::BadInput(format!("actions: {e}")))?;
+        let a = actions
+            .as_slice()
+            .map_err(|e| Error::BadInput(format!("actions: {e}")))?;
         let slices = (
             obs.as_slice_mut(),
             reward.as_slice_mut(),
@@ -586,6 +618,18 @@ impl PyBatch {
         };
         let b = &mut self.inner;
         py.detach(|| guarded("step", || b.step(a, o, r, te, tr, fo)))?;
+        Ok(())
+    }
+
+    /// The complete mutable state (physics, episode statistics, generators) as bytes.
+    fn snapshot<'py>(&self, py: Python<'py>) -> Bound<'py, pyo3::types::PyBytes> {
+        pyo3::types::PyBytes::new(py, &self.inner.snapshot())
+    }
+
+    /// Restore a `snapshot()` of a batch built with the same arguments; exact round trip.
+    fn restore(&mut self, state: &[u8]) -> PyResult<()> {
+        let b = &mut self.inner;
+        guarded("restore", || b.restore(state))?;
         Ok(())
     }
 
