@@ -53,6 +53,8 @@ figures: $(VENV)/.built
 train: $(VENV)/.built
 	$(BIN)/python training/train.py --algo ppo --action-mode damping
 	$(BIN)/python training/evaluate.py --run runs/ppo/latest
+	$(BIN)/python training/train.py --algo ppo --action-mode damping --scenario single-1v1
+	$(BIN)/python training/evaluate.py --run runs/ppo/latest
 
 bench: $(VENV)/.built
 	$(BIN)/python benchmarks/bench_envs.py

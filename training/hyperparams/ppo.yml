@@ -1,0 +1,58 @@
+# PPO hyperparameters, keyed by env id, then action mode; `scenarios:` holds per-scenario
+# overrides (RL-Zoo style). Keys other than the run keys (n_envs, n_timesteps, policy, normalize,
+# early_end, eval_speeds_kmh, eval_freq, checkpoint_freq, torch_threads) go to the PPO constructor.
+crash_env/TrainCollision-v0:
+  damping:
+    n_envs: 64
+    n_timesteps: 1000000
+    torch_threads: 1
+    policy: MlpPolicy
+    normalize: {norm_obs: true, norm_reward: true}
+    early_end: true
+    eval_speeds_kmh: [20, 25, 30, 35, 40, 45, 50, 55, 60]
+    eval_freq: 50000
+    checkpoint_freq: 250000
+    n_steps: 64
+    batch_size: 1024
+    n_epochs: 10
+    gamma: 0.99
+    gae_lambda: 0.95
+    learning_rate: 3.0e-4
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+    policy_kwargs:
+      net_arch: {pi: [64, 64], vf: [64, 64]}
+      activation_fn: tanh
+      log_std_init: -1.0
+    scenarios:
+      single-1v1:
+        n_timesteps: 600000
+  # Braking modes: longer episodes (5-30 m approach, 8 s limit) and delayed effect of the brakes
+  # (1 s build-up), so a longer horizon. Not tuned as carefully as damping.
+  braking: &braking
+    n_envs: 64
+    n_timesteps: 1000000
+    torch_threads: 1
+    policy: MlpPolicy
+    normalize: {norm_obs: true, norm_reward: true}
+    early_end: true
+    eval_speeds_kmh: [20, 25, 30, 35, 40, 45, 50, 55, 60]
+    eval_freq: 50000
+    checkpoint_freq: 200000
+    n_steps: 128
+    batch_size: 2048
+    n_epochs: 10
+    gamma: 0.995
+    gae_lambda: 0.95
+    learning_rate: 3.0e-4
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+    policy_kwargs:
+      net_arch: {pi: [64, 64], vf: [64, 64]}
+      activation_fn: tanh
+      log_std_init: -1.0
+  both: *braking
