@@ -338,6 +338,13 @@ impl PyScenario {
     }
 }
 
+/// Self-test of the panic guard: panics inside it, which must surface as a `RuntimeError`.
+#[pyfunction]
+fn _panic_self_test() -> PyResult<()> {
+    guarded("panic self-test", || -> Result<(), Error> { panic!("deliberate panic") })?;
+    Ok(())
+}
+
 /// Names of the built-in presets.
 #[pyfunction]
 fn presets() -> Vec<&'static str> {
@@ -714,6 +721,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyBatch>()?;
     m.add_function(wrap_pyfunction!(presets, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(_panic_self_test, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
