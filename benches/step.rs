@@ -1,1 +1,163 @@
-fn main() {}
+//! Nanoseconds per carriage-substep.
+//!
+//! * `batch_step/<preset>/threads=<t>`: one control step of a [`Batch`] of 4096 environments
+//!   (actions, `n_sub` substeps, observations, reward, termination, auto-reset), as the native
+//!   vector envs call it. Throughput is counted in carriage-substeps
+//!   (`num_envs × n_carriages × n_sub` per iteration), so criterion's `thrpt` line is
+//!   carriage-substeps per second and `time / elements` is ns per carriage-substep.
+//! * `chunk_substep/<preset>`: the bare physics, [`Chunk::substep`] over one chunk of
+//!   [`MAX_LANES`] lanes, single-threaded.
+//!
+//! Run with `cargo bench --bench step` (add `-- --quick` for a short run). Besides criterion's
+//! own report, a one-line summary per benchmark with ns per carriage-substep is printed at the end.
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{criterion_group, BenchmarkId, Criterion, Throughput};
+
+use crash_env::env::MAX_LANES;
+use crash_env::{preset, ActionMode, Batch, Chunk, EnvConfig, EnvSpec, Model, ResetOptions};
+
+const NUM_ENVS: usize = 4096;
+const PRESETS: [&str; 2] = ["default-2v2", "realistic"];
+
+struct Buffers {
+    actions: Vec<f32>,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+}
+
+fn make_batch(name: &str, num_envs: usize, threads: usize) -> (Batch, Buffers) {
+    let sc = preset(name).unwrap();
+    let spec = EnvSpec::new(&sc, EnvConfig::defaults(ActionMode::Damping)).unwrap();
+    let (ad, od) = (spec.act_dim, spec.obs_dim);
+    let mut b = Batch::new(spec, num_envs, threads, true).unwrap();
+    let mut buf = Buffers {
+        // A fixed mid-range damping command for every semi-active interface.
+        actions: vec![0.0; num_envs * ad],
+        obs: vec![0.0; num_envs * od],
+        final_obs: vec![0.0; num_envs * od],
+        reward: vec![0.0; num_envs],
+        terminated: vec![false; num_envs],
+        truncated: vec![false; num_envs],
+    };
+    b.reset(&[0], &ResetOptions::default(), None, &mut buf.obs).unwrap();
+    (b, buf)
+}
+
+fn step(b: &mut Batch, buf: &mut Buffers) {
+    b.step(
+        black_box(&buf.actions),
+        &mut buf.obs,
+        &mut buf.reward,
+        &mut buf.terminated,
+        &mut buf.truncated,
+        &mut buf.final_obs,
+    )
+    .unwrap();
+}
+
+/// Carriage-substeps in one batch step.
+fn work(b: &Batch) -> u64 {
+    (b.num_envs * b.spec.model.n_car * b.spec.n_sub) as u64
+}
+
+fn bench_batch(c: &mut Criterion) {
+    let mut g = c.benchmark_group("batch_step");
+    g.measurement_time(Duration::from_secs(4)).sample_size(20);
+    for name in PRESETS {
+        for threads in [1, 2] {
+            let (mut b, mut buf) = make_batch(name, NUM_ENVS, threads);
+            // Warm-up: run well into the episodes so resets and impacts are in the mix.
+            for _ in 0..50 {
+                step(&mut b, &mut buf);
+            }
+            g.throughput(Throughput::Elements(work(&b)));
+            g.bench_function(BenchmarkId::new(name, format!("threads={threads}")), |bch| {
+                bch.iter(|| step(&mut b, &mut buf))
+            });
+        }
+    }
+    g.finish();
+}
+
+fn bench_chunk(c: &mut Criterion) {
+    let mut g = c.benchmark_group("chunk_substep");
+    g.measurement_time(Duration::from_secs(3)).sample_size(20);
+    for name in PRESETS {
+        let m = Model::new(&preset(name).unwrap());
+        let mut ch = Chunk::new(&m, MAX_LANES);
+        g.throughput(Throughput::Elements((m.n_car * MAX_LANES) as u64));
+        g.bench_function(BenchmarkId::new(name, format!("lanes={MAX_LANES}")), |bch| {
+            bch.iter(|| {
+                // Stay in the impact phase: restart the lanes every 2 s of simulated time.
+                ch.substep(black_box(&m));
+            })
+        });
+        black_box(&ch);
+    }
+    g.finish();
+}
+
+/// A plain timing loop (median of rounds) so the summary does not depend on criterion's output
+/// format: ns per carriage-substep for each benchmark above.
+fn summary() {
+    let rounds = 7;
+    println!("\nsummary: ns per carriage-substep (median of {rounds} rounds)");
+    for name in PRESETS {
+        for threads in [1, 2] {
+            let (mut b, mut buf) = make_batch(name, NUM_ENVS, threads);
+            for _ in 0..20 {
+                step(&mut b, &mut buf);
+            }
+            let steps = 20;
+            let mut t: Vec<f64> = (0..rounds)
+                .map(|_| {
+                    let t0 = Instant::now();
+                    for _ in 0..steps {
+                        step(&mut b, &mut buf);
+                    }
+                    t0.elapsed().as_secs_f64() * 1e9 / (steps as f64 * work(&b) as f64)
+                })
+                .collect();
+            t.sort_by(f64::total_cmp);
+            println!(
+                "  batch_step    {name:<12} threads={threads} num_envs={NUM_ENVS}: {:6.2} ns (min {:.2}, max {:.2})",
+                t[rounds / 2],
+                t[0],
+                t[rounds - 1]
+            );
+        }
+        let m = Model::new(&preset(name).unwrap());
+        let mut ch = Chunk::new(&m, MAX_LANES);
+        let n = 2000;
+        let mut t: Vec<f64> = (0..rounds)
+            .map(|_| {
+                let t0 = Instant::now();
+                for _ in 0..n {
+                    ch.substep(black_box(&m));
+                }
+                t0.elapsed().as_secs_f64() * 1e9 / (n as f64 * (m.n_car * MAX_LANES) as f64)
+            })
+            .collect();
+        t.sort_by(f64::total_cmp);
+        println!(
+            "  chunk_substep {name:<12} threads=1 lanes={MAX_LANES}:     {:6.2} ns (min {:.2}, max {:.2})",
+            t[rounds / 2],
+            t[0],
+            t[rounds - 1]
+        );
+    }
+}
+
+criterion_group!(benches, bench_batch, bench_chunk);
+
+fn main() {
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+    summary();
+}

@@ -1,0 +1,421 @@
+"""Env-steps per second of every way to step crash_env, side by side, in one run on one machine.
+
+Paths measured (``kind`` in the results):
+
+* ``make``: one env through ``gymnasium.make("crash_env/TrainCollision-v0")`` (wrappers included);
+  ``unwrapped``: the same env without wrappers;
+* ``gym_sync`` / ``gym_async``: Gymnasium ``SyncVectorEnv`` / ``AsyncVectorEnv`` of single envs;
+* ``sb3_dummy`` / ``sb3_subproc``: Stable-Baselines3 ``DummyVecEnv`` / ``SubprocVecEnv``;
+* ``native_vector``: ``crash_env.TrainCollisionVectorEnv`` (Gymnasium ``VectorEnv``), per thread count;
+* ``native_sb3``: ``crash_env.sb3.TrainCollisionVecEnv`` (SB3 ``VecEnv``), per thread count;
+* ``numpy``: ``crash_env.numpy_model.NumpyVecEnv``, the same model and episode logic in numpy;
+* ``cartpole_make``: CartPole-v1 through ``gymnasium.make``; ``cartpole_vector``: Gymnasium's
+  ``CartPoleVectorEnv`` (outside yardsticks).
+
+Every measurement: build, reset, warm-up, then ``--rounds`` timed rounds of a fixed number of
+steps (sized from the warm-up to take about ``--round-time`` seconds); the median and the spread
+(min, max) of steps/s over the rounds are reported. Actions are drawn once beforehand. Finished
+episodes reset the usual way for each path (inside ``step`` for vector envs, ``reset()`` for
+single envs). Process-based paths are skipped where they make no sense on a small machine (one
+process per env): the table says so.
+
+Outputs in ``--out`` (default ``benchmarks/results/``): ``bench_envs.json``, ``bench_envs.md``,
+``bench_envs.png``. ``--quick`` is the CI mode: small batches, short rounds, every row kind.
+
+Usage::
+
+    python benchmarks/bench_envs.py            # full sweep (several minutes)
+    python benchmarks/bench_envs.py --quick    # < 1 minute
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ENV_ID = "crash_env/TrainCollision-v0"
+
+#: Row kinds in table order: (kind, label, sweeps num_envs, uses threads).
+KINDS: list[tuple[str, str, bool, bool]] = [
+    ("make", "single env, gymnasium.make", False, False),
+    ("unwrapped", "single env, unwrapped", False, False),
+    ("gym_sync", "Gymnasium SyncVectorEnv", True, False),
+    ("gym_async", "Gymnasium AsyncVectorEnv", True, False),
+    ("sb3_dummy", "SB3 DummyVecEnv", True, False),
+    ("sb3_subproc", "SB3 SubprocVecEnv", True, False),
+    ("native_vector", "native TrainCollisionVectorEnv", True, True),
+    ("native_sb3", "native SB3 TrainCollisionVecEnv", True, True),
+    ("numpy", "numpy NumpyVecEnv", True, False),
+    ("cartpole_make", "CartPole-v1, gymnasium.make", False, False),
+    ("cartpole_vector", "CartPoleVectorEnv", True, False),
+]
+LABEL = {k: label for k, label, _, _ in KINDS}
+
+
+@dataclass
+class Row:
+    kind: str
+    label: str
+    num_envs: int
+    threads: int | None = None
+    steps_per_s: float | None = None  # env-steps per second, median over rounds
+    min: float | None = None
+    max: float | None = None
+    rounds: list[float] = field(default_factory=list)
+    steps_per_round: int = 0
+    skipped: str | None = None
+
+
+# --- how to build and step each path ---------------------------------------------------------
+# A "stepper" is (step_fn, close_fn): step_fn() advances every env of the path by one step.
+
+
+def _actions(space_shape: tuple[int, ...], n: int, seed: int = 0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [rng.uniform(-1, 1, size=space_shape).astype(np.float32) for _ in range(n)]
+
+
+def _single(make: Callable[[], Any]):
+    env = make()
+    env.reset(seed=0)
+    acts = _actions(env.action_space.shape, 64)
+    k = 0
+
+    def step():
+        nonlocal k
+        k += 1
+        _, _, term, trunc, _ = env.step(acts[k & 63])
+        if term or trunc:
+            env.reset()
+
+    return step, env.close
+
+
+def _cartpole_single(make: Callable[[], Any]):
+    env = make()
+    env.reset(seed=0)
+    acts = [int(a) for a in np.random.default_rng(0).integers(0, 2, 64)]
+    k = 0
+
+    def step():
+        nonlocal k
+        k += 1
+        _, _, term, trunc, _ = env.step(acts[k & 63])
+        if term or trunc:
+            env.reset()
+
+    return step, env.close
+
+
+def _gym_vector(env, discrete: bool = False):
+    env.reset(seed=0)
+    n = env.num_envs
+    if discrete:
+        acts = list(np.random.default_rng(0).integers(0, 2, (16, n)))
+    else:
+        acts = _actions((n,) + env.single_action_space.shape, 16)
+    k = 0
+
+    def step():
+        nonlocal k
+        k += 1
+        env.step(acts[k & 15])
+
+    return step, env.close
+
+
+def _sb3_vector(env):
+    env.seed(0)
+    env.reset()
+    acts = _actions((env.num_envs,) + env.action_space.shape, 16)
+    k = 0
+
+    def step():
+        nonlocal k
+        k += 1
+        env.step(acts[k & 15])
+
+    return step, env.close
+
+
+def _numpy_env(n: int):
+    from crash_env.numpy_model import NumpyVecEnv
+
+    env = NumpyVecEnv(n, seed=0)
+    env.reset()
+    acts = _actions((n, env.act_dim), 16)
+    k = 0
+
+    def step():
+        nonlocal k
+        k += 1
+        env.step(acts[k & 15])
+
+    return step, lambda: None
+
+
+def build(kind: str, n: int, threads: int | None):
+    import gymnasium as gym
+
+    import crash_env  # noqa: F401  (registers the env id)
+
+    if kind == "make":
+        return _single(lambda: gym.make(ENV_ID))
+    if kind == "unwrapped":
+        return _single(lambda: gym.make(ENV_ID).unwrapped)
+    if kind == "cartpole_make":
+        return _cartpole_single(lambda: gym.make("CartPole-v1"))
+    if kind == "gym_sync":
+        return _gym_vector(gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID)] * n))
+    if kind == "gym_async":
+        return _gym_vector(gym.vector.AsyncVectorEnv([lambda: gym.make(ENV_ID)] * n, context="fork"))
+    if kind == "native_vector":
+        return _gym_vector(crash_env.TrainCollisionVectorEnv(num_envs=n, num_threads=threads))
+    if kind == "cartpole_vector":
+        from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+        return _gym_vector(CartPoleVectorEnv(num_envs=n), discrete=True)
+    if kind in ("sb3_dummy", "sb3_subproc"):
+        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+        fns = [lambda: gym.make(ENV_ID)] * n
+        vec = DummyVecEnv(fns) if kind == "sb3_dummy" else SubprocVecEnv(fns, start_method="fork")
+        return _sb3_vector(vec)
+    if kind == "native_sb3":
+        from crash_env.sb3 import TrainCollisionVecEnv
+
+        return _sb3_vector(TrainCollisionVecEnv(num_envs=n, num_threads=threads))
+    if kind == "numpy":
+        return _numpy_env(n)
+    raise ValueError(kind)
+
+
+def measure(kind: str, n: int, threads: int | None, rounds: int, round_time: float, warmup_time: float) -> Row:
+    row = Row(kind=kind, label=LABEL[kind], num_envs=n, threads=threads)
+    step, close = build(kind, n, threads)
+    try:
+        # Warm-up: at least 3 steps and about `warmup_time`; it also sizes the rounds.
+        t0 = time.perf_counter()
+        k = 0
+        while k < 3 or time.perf_counter() - t0 < warmup_time:
+            step()
+            k += 1
+        per_step = (time.perf_counter() - t0) / k
+        steps = max(1, int(round_time / per_step))
+        row.steps_per_round = steps
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step()
+            row.rounds.append(n * steps / (time.perf_counter() - t0))
+    finally:
+        close()
+    row.steps_per_s = statistics.median(row.rounds)
+    row.min, row.max = min(row.rounds), max(row.rounds)
+    return row
+
+
+# --- the plan ------------------------------------------------------------------------------
+
+
+def plan(args) -> list[Row | tuple[str, int, int | None]]:
+    """Every (kind, num_envs, threads) to measure, or a skipped Row saying why."""
+    out: list[Row | tuple[str, int, int | None]] = []
+    for kind, label, sweeps, threaded in KINDS:
+        if args.only and kind not in args.only:
+            continue
+        if not sweeps:
+            out.append((kind, 1, None))
+            continue
+        for n in args.num_envs:
+            if kind in ("gym_async", "sb3_subproc") and n > args.max_procs:
+                out.append(Row(kind, label, n, skipped=f"one process per env; skipped above {args.max_procs}"))
+                continue
+            if kind in ("gym_sync", "sb3_dummy") and n > args.max_python_envs:
+                out.append(Row(kind, label, n, skipped=f"Python loop over envs; skipped above {args.max_python_envs}"))
+                continue
+            for t in args.threads if threaded else [None]:
+                out.append((kind, n, t))
+    return out
+
+
+def fmt_rate(x: float | None) -> str:
+    if x is None:
+        return "-"
+    for unit, s in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
+        if x >= s:
+            return f"{x / s:.3g}{unit}"
+    return f"{x:.3g}"
+
+
+def table(rows: list[Row], num_envs: list[int]) -> str:
+    """Markdown: one line per path (and thread count), one column per num_envs."""
+    keys: list[tuple[str, int | None]] = []
+    for r in rows:
+        if (r.kind, r.threads) not in keys:
+            keys.append((r.kind, r.threads))
+    # Skipped rows carry no thread count; fold them into every thread line of their kind.
+    cols = sorted({r.num_envs for r in rows} | set(num_envs))
+    lines = [
+        "| path | threads | " + " | ".join(f"N={n}" for n in cols) + " |",
+        "|---|---|" + "---|" * len(cols),
+    ]
+    for kind, threads in keys:
+        if threads is None and any(r.kind == kind and r.threads is not None for r in rows):
+            continue
+        cells = []
+        for n in cols:
+            match = [r for r in rows if r.kind == kind and r.num_envs == n and (r.threads == threads or r.skipped)]
+            if not match:
+                cells.append("")
+                continue
+            r = match[0]
+            if r.skipped:
+                cells.append("skipped")
+            else:
+                spread = (r.max - r.min) / r.steps_per_s * 100 if r.steps_per_s else 0.0
+                cells.append(f"{fmt_rate(r.steps_per_s)} (±{spread / 2:.0f}%)")
+        lines.append(f"| {LABEL[kind]} | {threads if threads is not None else '-'} | " + " | ".join(cells) + " |")
+    notes = sorted({f"{LABEL[r.kind]}: {r.skipped}" for r in rows if r.skipped})
+    text = "\n".join(lines)
+    text += "\n\nEnv-steps per second, median over rounds (± half the min-max spread, % of the median)."
+    if notes:
+        text += "\nSkipped: " + "; ".join(notes) + "."
+    return text
+
+
+def ratios(rows: list[Row]) -> dict[str, float | None]:
+    """The headline ratios of the targets, where both sides were measured."""
+
+    def get(kind, n=None, threads=None):
+        for r in rows:
+            if r.kind == kind and not r.skipped and (n is None or r.num_envs == n) and (threads is None or r.threads == threads):
+                return r.steps_per_s
+        return None
+
+    def ratio(a, b):
+        return None if a is None or b is None else a / b
+
+    nmax = max((r.num_envs for r in rows if r.kind == "native_vector" and not r.skipped), default=None)
+    nsync = max((r.num_envs for r in rows if r.kind == "gym_sync" and not r.skipped), default=None)
+    nat1 = get("native_vector", nmax, 1)
+    nat2 = get("native_vector", nmax, 2)
+    return {
+        "num_envs": nmax,
+        "native_vector_over_gym_sync": ratio(nat1, get("gym_sync", nsync)),
+        "gym_sync_num_envs": nsync,
+        "native_vector_over_numpy": ratio(nat1, get("numpy", nmax)),
+        "native_vector_2_threads_over_1": ratio(nat2, nat1),
+        "native_sb3_2_threads_over_1": ratio(get("native_sb3", nmax, 2), get("native_sb3", nmax, 1)),
+        "make_over_cartpole_make": ratio(get("make"), get("cartpole_make")),
+        "native_vector_over_cartpole_vector": ratio(nat1, get("cartpole_vector", nmax)),
+    }
+
+
+def plot(rows: list[Row], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    keys = []
+    for r in rows:
+        if not r.skipped and (r.kind, r.threads) not in keys:
+            keys.append((r.kind, r.threads))
+    for kind, threads in keys:
+        pts = sorted((r.num_envs, r.steps_per_s, r.min, r.max) for r in rows
+                     if r.kind == kind and r.threads == threads and not r.skipped)
+        n, y, lo, hi = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
+        label = LABEL[kind] + (f", {threads} thread{'s' if threads > 1 else ''}" if threads else "")
+        line = "none" if len(n) == 1 else ("--" if kind.startswith("cartpole") else "-")
+        ax.errorbar(n, y, yerr=[y - lo, hi - y], fmt="o", linestyle=line, capsize=2, label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("num_envs")
+    ax.set_ylabel("env-steps per second")
+    ax.set_title("crash_env: env-steps/s by path (median, min-max bars)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="CI mode: small batches, short rounds (< 1 min)")
+    ap.add_argument("--out", type=Path, default=HERE / "results", help="output directory (default benchmarks/results)")
+    ap.add_argument("--num-envs", type=int, nargs="+", help="batch sizes to sweep (default 1 16 256 4096; quick: 1 4)")
+    ap.add_argument("--threads", type=int, nargs="+", help="native thread counts (default 1 2)")
+    ap.add_argument("--rounds", type=int, help="timed rounds per measurement (default 7; quick 3)")
+    ap.add_argument("--round-time", type=float, help="seconds per round (default 0.3; quick 0.02)")
+    ap.add_argument("--max-procs", type=int, help="largest num_envs for process-based paths (default 16; quick 2)")
+    ap.add_argument("--max-python-envs", type=int, default=4096,
+                    help="largest num_envs for Python-loop vector envs (default 4096)")
+    ap.add_argument("--only", nargs="+", choices=[k for k, *_ in KINDS], help="measure only these paths")
+    args = ap.parse_args(argv)
+    q = args.quick
+    args.num_envs = args.num_envs or ([1, 4] if q else [1, 16, 256, 4096])
+    args.threads = args.threads or [1, 2]
+    args.rounds = args.rounds or (3 if q else 7)
+    args.round_time = args.round_time or (0.02 if q else 0.3)
+    args.max_procs = args.max_procs or (2 if q else 16)
+    warmup_time = 0.02 if q else 0.3
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    rows: list[Row] = []
+    for item in plan(args):
+        if isinstance(item, Row):
+            rows.append(item)
+            print(f"{item.label:38s} N={item.num_envs:<5d} skipped: {item.skipped}", flush=True)
+            continue
+        kind, n, threads = item
+        r = measure(kind, n, threads, args.rounds, args.round_time, warmup_time)
+        rows.append(r)
+        th = f" threads={threads}" if threads else ""
+        print(f"{r.label:38s} N={n:<5d}{th:10s} {fmt_rate(r.steps_per_s):>8s} steps/s "
+              f"(min {fmt_rate(r.min)}, max {fmt_rate(r.max)}, {r.steps_per_round} steps x {args.rounds})", flush=True)
+
+    import crash_env
+
+    meta = {
+        "quick": q,
+        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
+        "crash_env": crash_env.__version__,
+        "rounds": args.rounds,
+        "round_time_s": args.round_time,
+        "wall_time_s": time.perf_counter() - t_start,
+    }
+    summary = ratios(rows)
+    (args.out / "bench_envs.json").write_text(json.dumps(
+        {"meta": meta, "ratios": summary, "rows": [asdict(r) for r in rows]}, indent=1))
+    md = "# crash_env environment benchmark\n\n" + table(rows, args.num_envs) + "\n\n## Ratios\n\n"
+    md += "\n".join(f"- {k}: {v:.3g}" if isinstance(v, float) else f"- {k}: {v}" for k, v in summary.items())
+    md += f"\n\n{meta['platform']}, {meta['cpu_count']} CPUs, load average {meta['load_average']}, {meta['date_utc']}.\n"
+    (args.out / "bench_envs.md").write_text(md)
+    plot(rows, args.out / "bench_envs.png")
+    print("\n" + md)
+    print(f"wrote {args.out}/bench_envs.json, .md, .png in {meta['wall_time_s']:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,529 @@
+"""The collision model in numpy, batched over environments: an independent implementation.
+
+It is written from the model's equations (DESIGN §2, the physics module docs), not translated
+from the Rust code, and serves two purposes:
+
+* a **cross-check** of the Rust dynamics: :func:`simulate` returns the same time series as
+  :func:`crash_env.simulate` and ``tests/test_numpy_model.py`` compares them;
+* the **pure-Python yardstick** of the benchmarks: :class:`NumpyVecEnv` runs the same episode
+  logic (action map, substeps, observation, reward, termination, auto-reset) on arrays of shape
+  ``(rows, num_envs)``, so every numpy operation covers the whole batch.
+
+The model, per substep ``h`` (semi-implicit Euler):
+
+1. damping ``c_j`` and brake application ``u_i`` follow their commands through first-order lags,
+   ``c ← c + α·(c_cmd − c)`` with ``α = 1 − exp(−h/τ)``;
+2. interface forces from the deflection ``δ_j`` and closing rate ``δ̇_j = v_j − v_{j+1}``
+   (``v_{j+1} = 0`` for a barrier): ``F = k·δ + c·δ̇`` plus, beyond the stroke ``s``, the end
+   stop ``k_stop·(δ ∓ s) + c_stop·δ̇``. Couplers are bilateral (end stops in compression and in
+   tension); a contact carries nothing while its gap is open (``δ ≤ 0``) and never pulls
+   (``F ≥ 0``), its end stop acts in compression only;
+3. stick-slip velocity projection per carriage, with the net interface force ``f`` (from behind
+   minus from ahead): friction-free velocity ``v* = v + h·f/m``. At rest (``v = 0``) the carriage
+   stays at rest while ``|f| ≤ R_s`` (static capacity ``μs·m·g + A + u·F_brake``); otherwise, or
+   when moving, the kinetic resistance ``R_k = μk·m·g + A + B·|v| + C·v² + u·F_brake`` acts
+   against the direction of motion (of ``f`` when breaking away): ``v' = v* − dir·h·R_k/m``, but
+   it never carries the carriage through zero: if ``v'`` is not in direction ``dir`` the carriage
+   stops, ``v' = 0``. Davis terms are per tonne, ``F_brake = min(brake_force, adhesion·m·g)``;
+4. ``δ ← δ + h·(v'_j − v'_{j+1})``, ``x ← x + h·v'``. The energy ledger charges dampers with
+   ``(F − F_elastic)·Δδ`` and resistance with ``−m·(v' − v*)·v'`` (the work over this substep's
+   motion), split between brakes and friction by the brake's share of ``R_k``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .scenarios import as_scenario
+
+__all__ = ["NumpyModel", "NumpyVecEnv", "simulate"]
+
+
+@dataclass
+class _Params:
+    """A scenario as flat per-carriage / per-interface arrays (column vectors for broadcasting)."""
+
+    n_car: int
+    n_if: int
+    n_trains: int
+    h: float
+    g: float
+    mass: np.ndarray
+    length: np.ndarray
+    train_of: np.ndarray
+    speed0_kmh: np.ndarray  # per train
+    r_static: np.ndarray
+    r_kin: np.ndarray
+    davis_b: np.ndarray
+    davis_c: np.ndarray
+    brake_max: np.ndarray
+    brake_alpha: np.ndarray
+    contact: np.ndarray  # bool per interface
+    barrier: np.ndarray  # bool per interface
+    k: np.ndarray
+    c_passive: np.ndarray
+    stroke: np.ndarray
+    k_stop: np.ndarray
+    c_stop: np.ndarray
+    c_min: np.ndarray
+    c_max: np.ndarray
+    c_alpha: np.ndarray
+    semi: np.ndarray  # interface indices
+    contacts: np.ndarray  # interface indices
+    x0: np.ndarray
+    gap: float
+
+
+def _lag(h: float, tau: float) -> float:
+    return 1.0 if tau <= 0.0 else 1.0 - float(np.exp(-h / tau))
+
+
+def _params(scenario: Any) -> _Params:
+    d = as_scenario(scenario).to_dict()
+    h, g = float(d["substep"]), float(d["g"])
+    res = d.get("resistance", {})
+    mu_s, mu_k = res.get("mu_s", 0.15), res.get("mu_k", 0.05)
+    da, db, dc = res.get("davis_a", 0.0), res.get("davis_b", 0.0), res.get("davis_c", 0.0)
+    adhesion = d.get("adhesion", 0.15)
+    cars, train_of, ifs = [], [], []  # ifs: (spec, is_contact, is_barrier)
+    trains = d["trains"]
+    for ti, tr in enumerate(trains):
+        for ci, car in enumerate(tr["carriages"]):
+            cars.append(car)
+            train_of.append(ti)
+            if ci + 1 < len(tr["carriages"]):
+                ifs.append((tr.get("coupler", {}), False, False))
+            elif ti + 1 < len(trains):
+                ifs.append((d.get("contact", {}), True, False))
+            elif d.get("barrier") is not None:
+                ifs.append((d["barrier"], True, True))
+    mass = np.array([c["mass"] for c in cars], dtype=float)
+    tonnes = mass / 1000.0
+    length = np.array([c.get("length", 25.0) for c in cars], dtype=float)
+
+    def col(xs):
+        return np.asarray(xs, dtype=float)[:, None]
+
+    semi, c_min, c_max, c_alpha = [], [], [], []
+    for j, (s, _, _) in enumerate(ifs):
+        sa = s.get("semi_active")
+        if sa is not None:
+            semi.append(j)
+            c_min.append(sa["c_min"])
+            c_max.append(sa["c_max"])
+            c_alpha.append(_lag(h, sa.get("lag", 0.02)))
+        else:
+            c_min.append(s.get("damping", 0.0))
+            c_max.append(s.get("damping", 0.0))
+            c_alpha.append(1.0)
+    # Centres end to end, rear to front, the striking train's front at x = 0.
+    len0 = sum(c.get("length", 25.0) for c in trains[0]["carriages"])
+    x0 = -len0 + np.cumsum(length) - 0.5 * length
+    brake_force = np.array([c.get("brake_force", 0.0) for c in cars], dtype=float)
+    return _Params(
+        n_car=len(cars),
+        n_if=len(ifs),
+        n_trains=len(trains),
+        h=h,
+        g=g,
+        mass=col(mass),
+        length=length,
+        train_of=np.array(train_of, dtype=np.intp),
+        speed0_kmh=np.array([t.get("speed_kmh", 0.0) for t in trains], dtype=float),
+        r_static=col(mu_s * mass * g + da * tonnes),
+        r_kin=col(mu_k * mass * g + da * tonnes),
+        davis_b=col(db * tonnes),
+        davis_c=col(dc * tonnes),
+        brake_max=col(np.minimum(brake_force, adhesion * mass * g)),
+        brake_alpha=col([_lag(h, c.get("brake_lag", 1.0)) for c in cars]),
+        contact=np.array([c for _, c, _ in ifs], dtype=bool)[:, None],
+        barrier=np.array([b for _, _, b in ifs], dtype=bool),
+        k=col([s.get("stiffness", 0.0) for s, _, _ in ifs]),
+        c_passive=col([s.get("damping", 0.0) for s, _, _ in ifs]),
+        stroke=col([s.get("stroke", np.inf) if s.get("stroke") is not None else np.inf for s, _, _ in ifs]),
+        k_stop=col([s.get("end_stop_stiffness", 1e8) for s, _, _ in ifs]),
+        c_stop=col([s.get("end_stop_damping", 1e6) for s, _, _ in ifs]),
+        c_min=col(c_min),
+        c_max=col(c_max),
+        c_alpha=col(c_alpha),
+        semi=np.array(semi, dtype=np.intp),
+        contacts=np.array([j for j, (_, c, _) in enumerate(ifs) if c], dtype=np.intp),
+        x0=x0,
+        gap=float(d.get("gap", 0.0)),
+    )
+
+
+class NumpyModel:
+    """``num_envs`` independent copies of a scenario's state, arrays ``(rows, num_envs)``.
+
+    Attributes: ``x``, ``v``, ``u`` (brake application) per carriage; ``delta``, ``force``,
+    ``force_el``, ``c``, ``c_cmd`` per interface; ``u_cmd`` per train; the ledger ``e_damper``,
+    ``e_friction``, ``e_brake``, ``e_initial`` per env; ``end_stop_now`` per env.
+    """
+
+    def __init__(self, scenario: Any, num_envs: int = 1):
+        self.p = p = _params(scenario)
+        self.num_envs = n = int(num_envs)
+        self.x = np.zeros((p.n_car, n))
+        self.v = np.zeros((p.n_car, n))
+        self.u = np.zeros((p.n_car, n))
+        self.u_cmd = np.zeros((p.n_trains, n))
+        self.delta = np.zeros((p.n_if, n))
+        self.force = np.zeros((p.n_if, n))
+        self.force_el = np.zeros((p.n_if, n))
+        self.c = np.zeros((p.n_if, n))
+        self.c_cmd = np.zeros((p.n_if, n))
+        self.e_damper = np.zeros(n)
+        self.e_friction = np.zeros(n)
+        self.e_brake = np.zeros(n)
+        self.e_initial = np.zeros(n)
+        self.end_stop_now = np.zeros(n, dtype=bool)
+        self._m_inv = 1.0 / p.mass
+        # Right-hand neighbour of every interface (the barrier reads a row of zeros).
+        self._right = np.where(p.barrier, p.n_car, np.arange(p.n_if) + 1)
+        self._v_ext = np.zeros((p.n_car + 1, n))
+        self.reset(np.ones(n, dtype=bool), p.speed0_kmh[None, :].repeat(n, 0), np.full(n, p.gap))
+
+    # --- state -----------------------------------------------------------------------------
+    def reset(self, mask: np.ndarray, speeds_kmh: np.ndarray, gap: np.ndarray) -> None:
+        """Put the envs in ``mask`` at rest-length deflections with train speeds ``speeds_kmh``
+        (``[num_envs, n_trains]`` or ``[k, n_trains]`` for the k masked envs, km/h) and contact
+        gap ``gap`` (m), passive damping, brakes released, ledger cleared."""
+        p = self.p
+        idx = np.nonzero(mask)[0]
+        if len(idx) == 0:
+            return
+        speeds = np.asarray(speeds_kmh, dtype=float)
+        gap = np.asarray(gap, dtype=float)
+        if speeds.shape[0] == self.num_envs:
+            speeds = speeds[idx]
+        if gap.shape[0] == self.num_envs:
+            gap = gap[idx]
+        # Every contact ahead of a carriage shifts it by the gap.
+        n_contacts_behind = np.concatenate([[0], np.cumsum(p.contact[:, 0])])[: p.n_car]
+        self.x[:, idx] = p.x0[:, None] + n_contacts_behind[:, None] * gap[None, :]
+        self.v[:, idx] = speeds[:, p.train_of].T / 3.6
+        self.u[:, idx] = 0.0
+        self.u_cmd[:, idx] = 0.0
+        self.delta[:, idx] = np.where(p.contact, -gap[None, :], 0.0)
+        self.force[:, idx] = 0.0
+        self.force_el[:, idx] = 0.0
+        self.c[:, idx] = p.c_passive
+        self.c_cmd[:, idx] = p.c_passive
+        self.e_damper[idx] = 0.0
+        self.e_friction[idx] = 0.0
+        self.e_brake[idx] = 0.0
+        self.end_stop_now[idx] = False
+        self.e_initial[idx] = (self.kinetic() + self.spring())[idx]
+
+    def set_damping(self, semi_cmd: np.ndarray) -> None:
+        """Damping commands ``[n_semi, num_envs]`` (N·s/m), clipped to each range."""
+        p = self.p
+        j = p.semi
+        self.c_cmd[j] = np.clip(semi_cmd, p.c_min[j], p.c_max[j])
+
+    def set_brake(self, cmd: np.ndarray) -> None:
+        """Brake commands ``[n_trains, num_envs]`` in [0, 1] (clipped)."""
+        self.u_cmd[:] = np.clip(cmd, 0.0, 1.0)
+
+    def kinetic(self) -> np.ndarray:
+        """Kinetic energy per env, J."""
+        return (0.5 * self.p.mass * self.v**2).sum(axis=0)
+
+    def spring(self) -> np.ndarray:
+        """Elastic energy per env, J."""
+        p, d = self.p, self.delta
+        over = np.maximum(np.where(p.contact, d, np.abs(d)) - p.stroke, 0.0)
+        e = 0.5 * p.k * d * d + 0.5 * p.k_stop * over * over
+        return np.where(p.contact & (d <= 0.0), 0.0, e).sum(axis=0)
+
+    def ledger(self) -> dict[str, np.ndarray]:
+        """The energy ledger per env, J."""
+        out = {
+            "kinetic": self.kinetic(),
+            "spring": self.spring(),
+            "damper": self.e_damper.copy(),
+            "friction": self.e_friction.copy(),
+            "brake": self.e_brake.copy(),
+            "initial": self.e_initial.copy(),
+        }
+        out["balance_error"] = (
+            out["kinetic"] + out["spring"] + out["damper"] + out["friction"] + out["brake"] - out["initial"]
+        )
+        return out
+
+    # --- dynamics --------------------------------------------------------------------------
+    def substep(self) -> None:
+        """Advance every env by one substep ``h`` (see the module docs)."""
+        p = self.p
+        h = p.h
+        # 1. Lags.
+        self.c += p.c_alpha * (self.c_cmd - self.c)
+        self.u += p.brake_alpha * (self.u_cmd[p.train_of] - self.u)
+
+        # 2. Interface forces from the old velocities.
+        v_ext = self._v_ext
+        v_ext[:-1] = self.v
+        rate = self.v[: p.n_if] - v_ext[self._right]
+        d = self.delta
+        kd = p.k * d
+        f = kd + self.c * rate
+        over_c = d > p.stroke
+        over_t = ~p.contact & (d < -p.stroke)
+        stop = over_c | over_t
+        with np.errstate(invalid="ignore"):  # inf stroke: 0 * inf in rows without an end stop
+            e = np.where(over_c, p.k_stop * (d - p.stroke), p.k_stop * (d + p.stroke))
+        fel = np.where(stop, kd + e, kd)
+        f = np.where(stop, f + (e + p.c_stop * rate), f)
+        closed = ~p.contact | (d > 0.0)
+        f = np.where(closed & ~(p.contact & (f < 0.0)), f, 0.0)
+        fel = np.where(closed, fel, 0.0)
+        self.force, self.force_el = f, fel
+        self.end_stop_now = stop.any(axis=0)
+
+        # 3. Velocities: net force, then the stick-slip projection.
+        fn = np.zeros_like(self.v)
+        fn[1:] += f[: p.n_car - 1]  # interface i - 1 pushes carriage i from behind
+        fn[: p.n_if] -= f  # interface i holds it back from ahead
+        v = self.v
+        fb = self.u * p.brake_max
+        r_kin = p.r_kin + p.davis_b * np.abs(v) + p.davis_c * v * v + fb
+        r_static = p.r_static + fb
+        vs = v + h * fn * self._m_inv
+        at_rest = v == 0.0
+        direction = np.where(at_rest, np.sign(fn), np.sign(v))
+        vk = vs - direction * h * r_kin * self._m_inv
+        vk = np.where(vk * direction > 0.0, vk, 0.0)
+        vn = np.where(at_rest & (np.abs(fn) <= r_static), 0.0, vk)
+        work = np.maximum(-p.mass * (vn - vs) * vn, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            share = np.where(r_kin > 0.0, fb / r_kin, 0.0)
+        self.e_brake += (share * work).sum(axis=0)
+        self.e_friction += ((1.0 - share) * work).sum(axis=0)
+        self.v = vn
+
+        # 4. Deflections and positions with the new velocities; damper work.
+        v_ext[:-1] = vn
+        dd = h * (vn[: p.n_if] - v_ext[self._right])
+        self.delta = d + dd
+        self.e_damper += ((f - fel) * dd).sum(axis=0)
+        self.x += h * vn
+
+    def advance(self, n: int) -> None:
+        """``n`` substeps."""
+        for _ in range(n):
+            self.substep()
+
+
+def simulate(
+    scenario: Any,
+    duration: float,
+    damping: Any = None,
+    brake: Any = None,
+    sample_dt: float = 0.01,
+) -> dict[str, Any]:
+    """Open-loop run of one scenario, the numpy twin of :func:`crash_env.simulate`.
+
+    ``damping`` (N·s/m, one column per semi-active interface) and ``brake`` (0–1, one column per
+    train): a scalar, one row, or rows applied from sample ``k`` on (the last held). Returns a
+    dict with ``t``, ``x``, ``v``, ``a``, ``force``, ``deflection``, ``damping``, ``brake`` (rows =
+    samples) and ``energy`` (the ledger series).
+    """
+    m = NumpyModel(scenario, 1)
+    p = m.p
+    n_sub = int(round(sample_dt / p.h))
+    steps = max(int(round(duration / sample_dt)), 1)
+
+    def schedule(values, cols):
+        if values is None:
+            return None
+        a = np.asarray(values, dtype=float)
+        return np.broadcast_to(a, (1, cols)) if a.ndim < 2 else a
+
+    dmp, brk = schedule(damping, len(p.semi)), schedule(brake, p.n_trains)
+    rec: dict[str, list] = {k: [] for k in ("x", "v", "force", "deflection", "damping", "brake")}
+    energy: dict[str, list] = {k: [] for k in ("kinetic", "spring", "damper", "friction", "brake", "balance_error")}
+
+    def record():
+        rec["x"].append(m.x[:, 0].copy())
+        rec["v"].append(m.v[:, 0].copy())
+        rec["force"].append(m.force[:, 0].copy())
+        rec["deflection"].append(m.delta[:, 0].copy())
+        rec["damping"].append(m.c[:, 0].copy())
+        rec["brake"].append(m.u[:, 0].copy())
+        for k, val in m.ledger().items():
+            if k in energy:
+                energy[k].append(float(val[0]))
+
+    record()
+    for k in range(steps):
+        if dmp is not None:
+            m.set_damping(dmp[min(k, len(dmp) - 1)][:, None])
+        if brk is not None:
+            m.set_brake(brk[min(k, len(brk) - 1)][:, None])
+        m.advance(n_sub)
+        record()
+    out: dict[str, Any] = {k: np.array(v) for k, v in rec.items()}
+    out["t"] = np.arange(steps + 1) * sample_dt
+    a = np.zeros_like(out["v"])
+    a[1:] = np.diff(out["v"], axis=0) / sample_dt
+    a[0] = a[1]
+    out["a"] = a
+    out["energy"] = {k: np.array(v) for k, v in energy.items()}
+    out["energy"]["initial"] = float(m.e_initial[0])
+    return out
+
+
+class NumpyVecEnv:
+    """The environment's episode logic over a :class:`NumpyModel` batch (benchmark yardstick).
+
+    Same spaces, action map, observation layout, reward (``−Δ(peak deceleration)/g``),
+    termination and truncation rules and same-step auto-reset as the native vector envs; its
+    random draws come from numpy, so episodes are not the native ones. ``step`` takes actions
+    ``[num_envs, act_dim]`` in [−1, 1] and returns ``(obs, reward, terminated, truncated)``.
+    """
+
+    SETTLED_RATE = 0.05
+
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: Any = "default-2v2",
+        action_mode: str = "damping",
+        speed_range_kmh: tuple[float, float] = (20.0, 60.0),
+        control_dt: float = 0.01,
+        seed: int | None = None,
+        reward_jerk: float = 0.0,
+    ):
+        self.model = m = NumpyModel(scenario, num_envs)
+        p = m.p
+        braking = action_mode in ("braking", "both")
+        self.damping = action_mode in ("damping", "both")
+        self.braking = braking
+        self.num_envs = num_envs
+        self.speed_range = speed_range_kmh
+        self.gap_range = (5.0, 30.0) if braking else (0.5, 0.5)
+        self.dt = control_dt
+        self.w_jerk = reward_jerk
+        self.n_sub = int(round(control_dt / p.h))
+        self.max_steps = max(int(round((8.0 if braking else 3.0) / control_dt)), 1)
+        self.v_scale = max(speed_range_kmh[1] / 3.6, 1.0 / 3.6)
+        self.gap_scale = max(self.gap_range[1], 1.0)
+        self.stroke_scale = np.where(np.isfinite(p.stroke), p.stroke, 1.0)
+        self.act_dim = (len(p.semi) if self.damping else 0) + (p.n_trains if braking else 0)
+        self.obs_dim = p.n_car + 2 * p.n_if + len(p.semi) + p.n_trains + len(p.contacts) + 2
+        self.rng = np.random.default_rng(seed)
+        self._ln_lo = np.log(p.c_min[p.semi])
+        self._ln_hi = np.log(p.c_max[p.semi])
+        self._train_count = np.bincount(p.train_of, minlength=p.n_trains)[:, None]
+        n = num_envs
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.peak = np.zeros(n)
+        self.impacted = np.zeros(n, dtype=bool)
+        self.impact_speed = np.zeros(n)
+        self.com_impact = np.zeros(n)
+        self.runout = np.zeros(n)
+        self.accel = np.zeros((p.n_car, n))
+        self.max_def = np.zeros((p.n_if, n))
+
+    def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
+        m, p = self.model, self.model.p
+        mask = np.ones(self.num_envs, dtype=bool) if mask is None else mask
+        k = int(mask.sum())
+        lo, hi = self.speed_range
+        glo, ghi = self.gap_range
+        speeds = np.broadcast_to(p.speed0_kmh, (k, p.n_trains)).copy()
+        speeds[:, 0] = lo + (hi - lo) * self.rng.random(k)
+        m.reset(mask, speeds, glo + (ghi - glo) * self.rng.random(k))
+        self.steps[mask] = 0
+        self.peak[mask] = 0.0
+        self.impacted[mask] = False
+        self.impact_speed[mask] = 0.0
+        self.com_impact[mask] = 0.0
+        self.runout[mask] = 0.0
+        self.accel[:, mask] = 0.0
+        self.max_def[:, mask] = 0.0
+        return self._obs()
+
+    def _com(self) -> np.ndarray:
+        p = self.model.p
+        return (p.mass * self.model.x).sum(axis=0) / p.mass.sum()
+
+    def _obs(self) -> np.ndarray:
+        m, p = self.model, self.model.p
+        rate = m.v[: p.n_if] - np.vstack([m.v, np.zeros((1, self.num_envs))])[m._right]
+        parts = [m.v / self.v_scale, m.delta / self.stroke_scale, rate / self.v_scale]
+        if len(p.semi):
+            c = np.clip(m.c[p.semi], p.c_min[p.semi], p.c_max[p.semi])
+            span = self._ln_hi - self._ln_lo
+            with np.errstate(invalid="ignore", divide="ignore"):
+                a = np.where(span > 0, np.clip(2.0 * (np.log(c) - self._ln_lo) / span - 1.0, -1.0, 1.0), 0.0)
+            parts.append(a)
+        brake = np.zeros((p.n_trains, self.num_envs))
+        np.add.at(brake, p.train_of, m.u)
+        parts.append(brake / self._train_count)
+        parts.append(np.maximum(-m.delta[p.contacts], 0.0) / self.gap_scale)
+        parts.append((self.peak / (10.0 * p.g))[None, :])
+        parts.append((self.steps / self.max_steps)[None, :])
+        return np.concatenate(parts, axis=0).T.astype(np.float32)
+
+    def step(self, actions: np.ndarray):
+        m, p = self.model, self.model.p
+        a = np.clip(np.asarray(actions, dtype=float).T, -1.0, 1.0)  # [act_dim, num_envs]
+        k = 0
+        if self.damping:
+            t = 0.5 * (a[: len(p.semi)] + 1.0)
+            m.set_damping(np.exp(self._ln_lo + t * (self._ln_hi - self._ln_lo)))
+            k = len(p.semi)
+        if self.braking:
+            m.set_brake(0.5 * (a[k : k + p.n_trains] + 1.0))
+        v_start = m.v.copy()
+        stop_seen = np.zeros(self.num_envs, dtype=bool)
+        for _ in range(self.n_sub):
+            m.substep()
+            stop_seen |= m.end_stop_now
+        acc = (m.v - v_start) / self.dt
+        jerk = np.abs(acc - self.accel).max(axis=0)
+        self.accel = acc
+        a_max = np.abs(acc).max(axis=0)
+        p_prev = self.peak
+        peak = np.maximum(p_prev, a_max)
+        self.peak = peak
+        self.steps += 1
+        # Impact detection, stroke use and closing rates.
+        right = np.vstack([m.v, np.zeros((1, self.num_envs))])[m._right]
+        rate = m.v[: p.n_if] - right
+        d = m.delta
+        cont = p.contacts
+        hit = (d[cont] > 0.0).any(axis=0) & ~self.impacted
+        if hit.any():
+            right0 = np.vstack([v_start, np.zeros((1, self.num_envs))])[m._right]
+            first = np.argmax(d[cont] > 0.0, axis=0)
+            j = cont[first]
+            cols = np.arange(self.num_envs)
+            self.impact_speed = np.where(hit, v_start[j, cols] - right0[j, cols], self.impact_speed)
+            self.com_impact = np.where(hit, self._com(), self.com_impact)
+            self.impacted |= hit
+        self.max_def = np.maximum(self.max_def, np.where(p.contact, d, np.abs(d)))
+        ok = np.where(p.contact, ((d <= 0.0) & (rate <= 0.0)) | (np.abs(rate) < self.SETTLED_RATE),
+                      np.abs(rate) < self.SETTLED_RATE)
+        settled = ok.all(axis=0)
+        spread_ok = a_max <= 0.5 * peak
+        reward = -(peak - p_prev) / p.g - self.w_jerk * jerk / p.g
+        runout = np.where(self.impacted, self._com() - self.com_impact, self.runout)
+        self.runout = runout
+        all_rest = (m.v == 0.0).all(axis=0)
+        terminated = all_rest | (self.impacted & settled & spread_ok)
+        truncated = ~terminated & (self.steps >= self.max_steps)
+        done = terminated | truncated
+        m.kinetic()  # the ledger the native env keeps per step
+        m.spring()
+        if done.any():
+            self.final_obs = self._obs()
+            obs = self.reset(done)
+        else:
+            obs = self._obs()
+        return obs, reward.astype(np.float32), terminated, truncated

@@ -1,0 +1,77 @@
+"""The benchmark scripts' quick modes run end to end and produce every row (no timing checks)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+BENCH = ROOT / "benchmarks"
+
+
+def _run(script: str, out: Path, timeout: float) -> None:
+    proc = subprocess.run(
+        [sys.executable, str(BENCH / script), "--quick", "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+
+
+@pytest.fixture(scope="module")
+def env_results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench_envs")
+    _run("bench_envs.py", out, timeout=240)
+    return out
+
+
+def test_bench_envs_quick_produces_every_row(env_results):
+    sys.path.insert(0, str(BENCH))
+    try:
+        import bench_envs
+    finally:
+        sys.path.remove(str(BENCH))
+    data = json.loads((env_results / "bench_envs.json").read_text())
+    rows = data["rows"]
+    assert data["meta"]["quick"] is True
+    measured = {(r["kind"], r["num_envs"], r["threads"]) for r in rows if not r["skipped"]}
+    kinds = {r["kind"] for r in rows if not r["skipped"]}
+    assert kinds == {k for k, *_ in bench_envs.KINDS}, "every path measured at least once"
+    for kind, _, sweeps, threaded in bench_envs.KINDS:
+        if not sweeps:
+            assert (kind, 1, None) in measured
+            continue
+        for n in (1, 4):
+            if threaded:
+                assert {(kind, n, 1), (kind, n, 2)} <= measured, (kind, n)
+            else:
+                assert any((kind, n, None) == m for m in measured) or any(
+                    r["kind"] == kind and r["num_envs"] == n and r["skipped"] for r in rows
+                ), (kind, n)
+    for r in rows:
+        if r["skipped"]:
+            assert r["steps_per_s"] is None
+        else:
+            assert r["steps_per_s"] > 0 and len(r["rounds"]) == data["meta"]["rounds"]
+            assert r["min"] <= r["steps_per_s"] <= r["max"]
+    assert set(data["ratios"]) >= {"native_vector_over_gym_sync", "native_vector_over_numpy", "make_over_cartpole_make"}
+    md = (env_results / "bench_envs.md").read_text()
+    for _, label, _, _ in bench_envs.KINDS:
+        assert label in md
+    assert (env_results / "bench_envs.png").stat().st_size > 1000
+
+
+def test_bench_training_quick(tmp_path):
+    _run("bench_training.py", tmp_path, timeout=240)
+    data = json.loads((tmp_path / "bench_training.json").read_text())
+    assert set(data["results"]) == {"native", "dummy"}
+    for r in data["results"].values():
+        assert r["timesteps"] > 0 and r["steps_per_s"] > 0
+        assert 0.0 < r["env_share"] < 1.0
+    assert "env share" in (tmp_path / "bench_training.md").read_text()
