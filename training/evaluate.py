@@ -226,6 +226,10 @@ def markdown(report: dict) -> str:
     if "policy_ratio_to_bound_mean" in go:
         lines.append(f"- policy / lower bound: {go['policy_ratio_to_bound_mean']:.3f} on average per episode "
                      f"(bound: {go['bound_kind']})")
+    if report["action_mode"] == "damping":
+        lines.append("- emergency braking: not applicable (braking is not an action in damping mode)")
+    if "policy_ratio_to_bound_mean" not in go:
+        lines.append("- lower bound: none derived for this scenario (barrier or more than two trains)")
     if "feedback_margin" in report["baselines"]:
         lines.append(f"- feedback law stroke margin {report['baselines']['feedback_margin']:g} (tuned on the random set)")
     return "\n".join(lines) + "\n"
