@@ -168,3 +168,16 @@ def test_off_policy_smoke(tmp_path: Path, algo: str):
     assert (run / "model.zip").exists() and (run / "config.yml").exists()
     model, cfg, norm, _ = train.load_run(run, "final")
     assert cfg["algo"] == algo
+
+
+def test_fixed_speed_sets_repeat_in_braking_modes():
+    # The gap is drawn in braking modes: fixed-speed sets are seeded so they repeat exactly.
+    kw = {"scenario": "default-2v2", "action_mode": "both"}
+    layout = common.Layout(kw)
+    act = common.constant_damping(layout, 5e5, brake=1.0)
+    a = common.run_episodes(kw, act, speeds_kmh=[30.0, 50.0])
+    b = common.run_episodes(kw, act, speeds_kmh=[30.0, 50.0])
+    assert [i["gap_m"] for i in a] == [i["gap_m"] for i in b]
+    assert [i["peak_decel_g"] for i in a] == [i["peak_decel_g"] for i in b]
+    bound = common.lower_bounds_g(kw["scenario"], [i["impact_speed_kmh"] for i in a])
+    assert np.all(common.peaks(a) >= bound)

@@ -72,7 +72,8 @@ def env_kwargs_of(cfg: dict[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 class FixedSpeedVecEnv(TrainCollisionVecEnv):
     """A native SB3 VecEnv whose env ``i`` starts every ``reset()`` at ``speeds_kmh[i]`` (and
-    ``gap_m``, if given): a deterministic evaluation set for ``EvalCallback``. (The plain
+    ``gap_m``, if given), seeded ``GRID_SEED + i``: a deterministic evaluation set for
+    ``EvalCallback``. (The plain
     ``set_options`` lasts for one ``reset()`` only; ``evaluate_policy`` resets at every
     evaluation.) Episodes that auto-reset inside the batch draw random speeds, but
     ``evaluate_policy`` with ``n_eval_episodes = num_envs`` counts only the first of each env."""
@@ -85,6 +86,7 @@ class FixedSpeedVecEnv(TrainCollisionVecEnv):
     def reset(self):
         opts = [{"speed_kmh": v} | ({} if self.gap_m is None else {"gap_m": self.gap_m}) for v in self.speeds_kmh]
         self.set_options(opts)
+        self.seed(GRID_SEED)  # env i: GRID_SEED + i, so the gap (braking modes) repeats too
         return super().reset()
 
     def __getstate__(self):
@@ -100,6 +102,8 @@ class FixedSpeedVecEnv(TrainCollisionVecEnv):
 # Batched evaluation
 # --------------------------------------------------------------------------------------------
 Controller = Callable[[np.ndarray], np.ndarray]
+#: Base seed of the fixed-speed evaluation envs (only what is not fixed, e.g. the gap, is drawn).
+GRID_SEED = 1_000_000
 
 
 def run_episodes(
@@ -111,12 +115,17 @@ def run_episodes(
 ) -> list[dict[str, Any]]:
     """One episode per entry of ``speeds_kmh`` (fixed initial speeds) or of ``seeds`` (env reset
     with that seed: a seeded random speed, the same as ``TrainCollisionEnv.reset(seed=s)``), all
-    stepped together in one native batch. ``controller`` maps the batch's observations
-    ``(n, obs_dim)`` to actions ``(n, act_dim)``, or is one constant action. Returns the final
-    ``info`` of every episode, in order."""
-    if (speeds_kmh is None) == (seeds is None):
-        raise ValueError("give exactly one of speeds_kmh and seeds")
+    stepped together in one native batch. With fixed speeds, env ``i`` is also seeded with
+    ``GRID_SEED + i`` so whatever else is drawn (the gap in braking modes) is reproducible.
+    ``controller`` maps the batch's observations ``(n, obs_dim)`` to actions ``(n, act_dim)``,
+    or is one constant action. Returns the final ``info`` of every episode, in order."""
+    if speeds_kmh is None and seeds is None:
+        raise ValueError("give speeds_kmh or seeds")
     n = len(speeds_kmh) if speeds_kmh is not None else len(seeds)
+    if seeds is None:
+        seeds = [GRID_SEED + i for i in range(n)]
+    if len(seeds) != n:
+        raise ValueError("speeds_kmh and seeds must have the same length")
     venv = TrainCollisionVecEnv(n, num_threads, **env_kwargs)
     if speeds_kmh is not None:
         venv.set_options([{"speed_kmh": float(v)} for v in speeds_kmh])

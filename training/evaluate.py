@@ -131,13 +131,14 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
             if damping else np.ones(layout.act_dim, dtype=np.float32)
         run_all(BRAKING, brake_full)
 
-    # Lower bound per episode, from that episode's impact speed (passive run: in damping mode the
-    # approach does not depend on the controller).
+    # Lower bound per episode, from an impact speed no controller can go below: in damping mode
+    # the approach does not depend on the controller (passive run); with braking, full braking
+    # from the start gives the lowest impact speed. (Per controller, "ratio to bound" uses the
+    # bound at that controller's own impact speed.)
+    ref_label = BRAKING if braking else PASSIVE
     results: dict[str, Any] = {}
-    bounds = {}
     for name in sets:
-        b = common.lower_bounds_g(env_kwargs["scenario"], [i["impact_speed_kmh"] for i in infos[name][PASSIVE]])
-        bounds[name] = b
+        b = common.lower_bounds_g(env_kwargs["scenario"], [i["impact_speed_kmh"] for i in infos[name][ref_label]])
         res = {}
         for label, inf in infos[name].items():
             own = common.lower_bounds_g(env_kwargs["scenario"], [i["impact_speed_kmh"] for i in inf])
@@ -151,7 +152,7 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
                 "mean_g": float(np.mean(b)), "median_g": float(np.median(b)), "worst_g": float(np.max(b)),
                 "end_stop_hits": None, "episodes": len(b), "ratio_to_bound_mean": 1.0, "ratio_to_bound_worst": 1.0,
                 "mean_over_mean_bound": 1.0, "peaks_g": [float(x) for x in b],
-                "impact_speed_kmh": res[PASSIVE]["impact_speed_kmh"], "speed_kmh": res[PASSIVE]["speed_kmh"],
+                "impact_speed_kmh": res[ref_label]["impact_speed_kmh"], "speed_kmh": res[ref_label]["speed_kmh"],
             }
         results[name] = res
 
