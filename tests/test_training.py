@@ -163,9 +163,10 @@ def test_off_policy_smoke(tmp_path: Path, algo: str):
     run = train.train(train.parse_args([
         "--runs", str(tmp_path / "runs"), "--algo", algo, "--n-envs", "4", "--n-timesteps", "400",
         "--eval-freq", "200", "--no-progress", "--hp", "learning_starts=100", "--hp", "gradient_steps=1",
-        "--hp", "eval_speeds_kmh=[30, 50]",
+        "--hp", "eval_speeds_kmh=[30, 50]", "--tensorboard",
     ]))
     assert (run / "model.zip").exists() and (run / "config.yml").exists()
+    assert any(p.name.startswith("events.out.tfevents") for p in run.iterdir())
     model, cfg, norm, _ = train.load_run(run, "final")
     assert cfg["algo"] == algo
 

@@ -7,8 +7,8 @@ Every run gets its own folder ``runs/<algo>/<env>_<n>/`` (``n`` counts up) holdi
 * ``config.yml``: the resolved configuration (everything needed to rebuild the env and agent);
 * ``model.zip`` (final), ``best_model.zip`` (best on the fixed-speed evaluation set) and the
   ``VecNormalize`` statistics belonging to each (``vecnormalize.pkl``, ``vecnormalize_best.pkl``);
-* ``checkpoints/``, ``eval/evaluations.npz``, ``monitor.csv``-style progress in ``progress.csv``
-  and, with ``--tensorboard``, TensorBoard logs;
+* ``checkpoints/``, ``eval/evaluations.npz``, SB3's log in ``progress.csv`` and, with
+  ``--tensorboard``, TensorBoard event files (``tensorboard --logdir runs``);
 
 and ``runs/<algo>/latest`` points at the newest run (a symlink, or a ``latest.txt`` pointer
 where symlinks are unavailable).
@@ -216,7 +216,7 @@ def make_eval_env(cfg: dict, env_kwargs: dict, train_env):
     return venv
 
 
-def make_model(cfg: dict, env, run_dir: Path | None, tensorboard: bool):
+def make_model(cfg: dict, env):
     import torch
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.noise import NormalActionNoise
@@ -232,8 +232,7 @@ def make_model(cfg: dict, env, run_dir: Path | None, tensorboard: bool):
     if cfg["algo"] in ("sac", "td3") and cfg.get("noise_type") == "normal":
         n = env.action_space.shape[0]
         hp["action_noise"] = NormalActionNoise(np.zeros(n), float(cfg["noise_std"]) * np.ones(n))
-    tb = str(run_dir / "tb") if (tensorboard and run_dir is not None) else None
-    return cls(cfg["policy"], env, seed=cfg["seed"], device="cpu", verbose=0, tensorboard_log=tb, **hp)
+    return cls(cfg["policy"], env, seed=cfg["seed"], device="cpu", verbose=0, **hp)
 
 
 def build_callbacks(cfg: dict, train_env, eval_env, run_dir: Path, progress: bool):
@@ -370,9 +369,9 @@ def train(args: argparse.Namespace) -> Path:
 
     train_env = make_train_env(cfg, env_kwargs)
     eval_env = make_eval_env(cfg, env_kwargs, train_env)
-    model = make_model(cfg, train_env, run_dir, args.tensorboard)
-    fmts = ["csv"] + (["tensorboard"] if args.tensorboard else [])
-    model.set_logger(configure(str(run_dir), fmts if not args.tensorboard else fmts))
+    model = make_model(cfg, train_env)
+    # progress.csv (and TensorBoard event files with --tensorboard) in the run folder.
+    model.set_logger(configure(str(run_dir), ["csv"] + (["tensorboard"] if args.tensorboard else [])))
     progress = not args.no_progress and _has_progress_deps()
     print(f"training {cfg['algo'].upper()} on {env_label(cfg)} for {cfg['n_timesteps']} steps "
           f"({cfg['n_envs']} envs) -> {run_dir}", flush=True)
