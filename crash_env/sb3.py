@@ -50,7 +50,8 @@ class TrainCollisionVecEnv(VecEnv):
     Same-step reset: when an env's episode ends, the observation returned for it is the new
     episode's first, and its ``info`` holds ``terminal_observation``, ``TimeLimit.truncated``
     and the ended episode's summary (``peak_decel_g``, ``impact_speed_kmh``, ``stroke_used``,
-    ``end_stop_hit``, ``energy`` ...). Infos of envs still running are empty dicts. Works under
+    ``end_stop_hit``, ``energy`` ...). Infos of envs still running are empty (one dict shared
+    by them within a step: replace such an entry rather than writing into it). Works under
     ``VecMonitor`` and ``VecNormalize``.
 
     ``seed(s)`` seeds env ``i`` with ``s + i`` at the next ``reset()``, matching a single
@@ -121,8 +122,11 @@ class TrainCollisionVecEnv(VecEnv):
         self._actions = None
         self.core.step(a, self._obs, self._rew, self._term, self._trunc, self._final)
         dones = self._term | self._trunc
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for i in np.nonzero(dones)[0]:
+        # Envs still running share one empty dict (building thousands of fresh empty dicts per
+        # step cost as much as the native step itself at 4096 envs); envs whose episode ended get
+        # their own dict. SB3 and its wrappers only ever write into the infos of ended envs.
+        infos: list[dict[str, Any]] = [{}] * self.num_envs
+        for i in np.flatnonzero(dones):
             info = self.core.info(int(i), final_episode=True)
             info["terminal_observation"] = self._final[i].copy()
             info["TimeLimit.truncated"] = bool(self._trunc[i] and not self._term[i])

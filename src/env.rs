@@ -245,18 +245,50 @@ impl EnvSpec {
     /// Damping for a normalised command `a ∈ [−1, 1]`, log-scaled onto `[c_min, c_max]`, N·s/m.
     #[inline]
     pub fn damping_of_action(&self, j: usize, a: f64) -> f64 {
-        let (lo, hi) = (self.model.c_min[j], self.model.c_max[j]);
-        let t = 0.5 * (a.clamp(-1.0, 1.0) + 1.0);
-        (lo.ln() + t * (hi.ln() - lo.ln())).exp()
+        LogRange::new(self.model.c_min[j], self.model.c_max[j]).damping(a)
     }
 
     /// Normalised command `a ∈ [−1, 1]` for a damping value (inverse of [`Self::damping_of_action`]).
     pub fn action_of_damping(&self, j: usize, c: f64) -> f64 {
-        let (lo, hi) = (self.model.c_min[j], self.model.c_max[j]);
-        if hi <= lo {
+        LogRange::new(self.model.c_min[j], self.model.c_max[j]).action(c)
+    }
+}
+
+/// A damping range with its logarithms, so that loops over lanes take them once per interface.
+/// The one place the log-scaled action map is written.
+#[derive(Debug, Clone, Copy)]
+struct LogRange {
+    lo: f64,
+    hi: f64,
+    ln_lo: f64,
+    ln_hi: f64,
+}
+
+impl LogRange {
+    #[inline]
+    fn new(lo: f64, hi: f64) -> Self {
+        LogRange {
+            lo,
+            hi,
+            ln_lo: lo.ln(),
+            ln_hi: hi.ln(),
+        }
+    }
+
+    /// Damping for a normalised command `a ∈ [−1, 1]`.
+    #[inline]
+    fn damping(&self, a: f64) -> f64 {
+        let t = 0.5 * (a.clamp(-1.0, 1.0) + 1.0);
+        (self.ln_lo + t * (self.ln_hi - self.ln_lo)).exp()
+    }
+
+    /// Normalised command for a damping value.
+    #[inline]
+    fn action(&self, c: f64) -> f64 {
+        if self.hi <= self.lo {
             return 0.0;
         }
-        (2.0 * (c.clamp(lo, hi).ln() - lo.ln()) / (hi.ln() - lo.ln()) - 1.0).clamp(-1.0, 1.0)
+        (2.0 * (c.clamp(self.lo, self.hi).ln() - self.ln_lo) / (self.ln_hi - self.ln_lo) - 1.0).clamp(-1.0, 1.0)
     }
 }
 
@@ -419,6 +451,20 @@ pub struct StepOut<'a> {
     pub final_obs: &'a mut [f32],
 }
 
+/// Writes observation entries in order.
+struct ObsWriter<'a> {
+    obs: &'a mut [f32],
+    k: usize,
+}
+
+impl ObsWriter<'_> {
+    #[inline(always)]
+    fn put(&mut self, x: f64) {
+        self.obs[self.k] = x as f32;
+        self.k += 1;
+    }
+}
+
 impl EnvChunk {
     /// `lanes` lanes, seeded from `base_seed + lane` (or OS entropy when `None`). Not reset yet.
     pub fn new(spec: &EnvSpec, lanes: usize, first_lane: usize) -> Self {
@@ -488,26 +534,33 @@ impl EnvChunk {
 
     /// Write lane `l`'s observation into `obs` (length `obs_dim`).
     pub fn write_obs(&self, spec: &EnvSpec, l: usize, obs: &mut [f32]) {
+        self.write_obs_impl::<true>(spec, l, obs);
+    }
+
+    /// [`Self::write_obs`]; without `DAMPING` the damping entries are left as they are (the step
+    /// writes them for all lanes at once, see [`Self::write_damping_obs`]).
+    #[inline]
+    fn write_obs_impl<const DAMPING: bool>(&self, spec: &EnvSpec, l: usize, obs: &mut [f32]) {
         let m = &spec.model;
         let ph = &self.phys;
         let nl = self.lanes();
-        let mut k = 0;
-        let mut put = |x: f64| {
-            obs[k] = x as f32;
-            k += 1;
-        };
+        let mut w = ObsWriter { obs, k: 0 };
         for i in 0..m.n_car {
-            put(ph.v[i * nl + l] / spec.v_scale);
+            w.put(ph.v[i * nl + l] / spec.v_scale);
         }
         for j in 0..m.n_if {
-            put(ph.delta[j * nl + l] / spec.stroke_scale[j]);
+            w.put(ph.delta[j * nl + l] / spec.stroke_scale[j]);
         }
         for j in 0..m.n_if {
             let vr = if m.is_barrier[j] { 0.0 } else { ph.v[(j + 1) * nl + l] };
-            put((ph.v[j * nl + l] - vr) / spec.v_scale);
+            w.put((ph.v[j * nl + l] - vr) / spec.v_scale);
         }
-        for &j in &m.semi {
-            put(spec.action_of_damping(j, ph.c[j * nl + l]));
+        if DAMPING {
+            for &j in &m.semi {
+                w.put(spec.action_of_damping(j, ph.c[j * nl + l]));
+            }
+        } else {
+            w.k += m.semi.len();
         }
         for t in 0..m.n_trains {
             let (mut s, mut n) = (0.0, 0.0);
@@ -517,13 +570,13 @@ impl EnvChunk {
                     n += 1.0;
                 }
             }
-            put(s / n);
+            w.put(s / n);
         }
         for &j in &m.contacts {
-            put((-ph.delta[j * nl + l]).max(0.0) / spec.gap_scale);
+            w.put((-ph.delta[j * nl + l]).max(0.0) / spec.gap_scale);
         }
-        put(self.stats.peak[l] / (10.0 * m.g));
-        put(self.stats.steps[l] as f64 / spec.max_steps as f64);
+        w.put(self.stats.peak[l] / (10.0 * m.g));
+        w.put(self.stats.steps[l] as f64 / spec.max_steps as f64);
     }
 
     /// Apply one lane's action row (already checked finite); out-of-range values are clipped.
@@ -546,6 +599,50 @@ impl EnvChunk {
         }
     }
 
+    /// [`Self::apply_action`] for every lane, interface by interface (so each damping range's
+    /// logarithms are taken once per step, not once per lane). Same results.
+    fn apply_actions(&mut self, spec: &EnvSpec, actions: &[f32]) {
+        let m = &spec.model;
+        let (nl, ad) = (self.lanes(), spec.act_dim);
+        let mut k = 0;
+        if spec.cfg.action_mode.damping() {
+            for &j in &m.semi {
+                let r = LogRange::new(m.c_min[j], m.c_max[j]);
+                let cmd = &mut self.phys.c_cmd[j * nl..(j + 1) * nl];
+                for (c, a) in cmd.iter_mut().zip(actions.chunks_exact(ad)) {
+                    // As `Chunk::set_damping`: clipped to the range.
+                    *c = r.damping(a[k] as f64).clamp(m.c_min[j], m.c_max[j]);
+                }
+                k += 1;
+            }
+        }
+        if spec.cfg.action_mode.braking() {
+            for t in 0..m.n_trains {
+                let cmd = &mut self.phys.u_cmd[t * nl..(t + 1) * nl];
+                for (u, a) in cmd.iter_mut().zip(actions.chunks_exact(ad)) {
+                    // As `Chunk::set_brake`: clipped to [0, 1].
+                    *u = (0.5 * ((a[k] as f64).clamp(-1.0, 1.0) + 1.0)).clamp(0.0, 1.0);
+                }
+                k += 1;
+            }
+        }
+    }
+
+    /// The damping entries of every lane's observation (`obs` is `[lanes × obs_dim]`), interface
+    /// by interface; the rest of [`Self::write_obs`] is per lane.
+    fn write_damping_obs(&self, spec: &EnvSpec, obs: &mut [f32]) {
+        let m = &spec.model;
+        let nl = self.lanes();
+        let off = m.n_car + 2 * m.n_if;
+        for (q, &j) in m.semi.iter().enumerate() {
+            let r = LogRange::new(m.c_min[j], m.c_max[j]);
+            let c = &self.phys.c[j * nl..(j + 1) * nl];
+            for (row, &c) in obs.chunks_exact_mut(spec.obs_dim).zip(c) {
+                row[off + q] = r.action(c) as f32;
+            }
+        }
+    }
+
     /// Advance every lane of the chunk by one control step: actions `[lanes × act_dim]` (checked
     /// finite by the caller), outputs into `out`. Lanes whose episode ends are reset in place
     /// when `autoreset` is set (their final observation and statistics are kept), otherwise they
@@ -554,9 +651,7 @@ impl EnvChunk {
         let m = &spec.model;
         let nl = self.lanes();
         let (ad, od) = (spec.act_dim, spec.obs_dim);
-        for l in 0..nl {
-            self.apply_action(spec, l, &actions[l * ad..(l + 1) * ad]);
-        }
+        self.apply_actions(spec, &actions[..nl * ad]);
         self.v_start.copy_from_slice(&self.phys.v);
         self.stop_seen.iter_mut().for_each(|b| *b = false);
         for _ in 0..spec.n_sub {
@@ -567,6 +662,7 @@ impl EnvChunk {
         }
         let dt = spec.cfg.control_dt;
         let g = m.g;
+        self.write_damping_obs(spec, &mut out.obs[..nl * od]);
         for l in 0..nl {
             let mut a_max: f64 = 0.0;
             let mut jerk: f64 = 0.0;
@@ -639,7 +735,8 @@ impl EnvChunk {
             out.terminated[l] = terminated;
             out.truncated[l] = truncated;
             let obs = &mut out.obs[l * od..(l + 1) * od];
-            self.write_obs(spec, l, obs);
+            // The damping entries were written for every lane above.
+            self.write_obs_impl::<false>(spec, l, obs);
             if terminated || truncated {
                 out.final_obs[l * od..(l + 1) * od].copy_from_slice(obs);
                 self.final_stats.copy_lane(&self.stats, l, nl, m.n_if);

@@ -291,7 +291,8 @@ impl Chunk {
     pub fn reset_lane(&mut self, model: &Model, l: usize, speeds_kmh: &[f64], gap: f64) {
         let nl = self.lanes;
         let mut shift = 0.0;
-        for (i, v0) in model.speeds_from_trains(speeds_kmh).enumerate() {
+        // As `Model::speeds_from_trains`, without its buffer: resets inside a step allocate nothing.
+        for (i, v0) in model.train_of.iter().map(|&t| speeds_kmh[t] / 3.6).enumerate() {
             if i > 0 && model.is_contact[i - 1] {
                 shift += gap;
             }
@@ -363,94 +364,266 @@ impl Chunk {
     }
 
     /// Advance every lane by one substep. See the module docs.
+    ///
+    /// The loops run row by row (one interface or carriage at a time) over all lanes, branch-free
+    /// inside a row so that they vectorise; on x86-64 CPUs with AVX2 a copy compiled for it is
+    /// picked at run time. Both copies do the same IEEE operations in the same order (no fused
+    /// multiply-add), so results are bit-identical whichever runs.
     pub fn substep(&mut self, model: &Model) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { self.substep_avx2(model) };
+                return;
+            }
+        }
+        self.substep_impl(model);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn substep_avx2(&mut self, model: &Model) {
+        self.substep_impl(model);
+    }
+
+    #[inline(always)]
+    fn substep_impl(&mut self, model: &Model) {
         let nl = self.lanes;
         let h = model.h;
+        let Chunk {
+            x,
+            v,
+            delta,
+            force,
+            force_el,
+            c,
+            c_cmd,
+            u,
+            u_cmd,
+            e_damper,
+            e_friction,
+            e_brake,
+            end_stop_now,
+            ..
+        } = self;
+        let (n_car, n_if) = (model.n_car, model.n_if);
+        let v_rows = &mut v[..n_car * nl];
+        let e_damper = &mut e_damper[..nl];
+        let e_friction = &mut e_friction[..nl];
+        let e_brake = &mut e_brake[..nl];
+        let end_stop_now = &mut end_stop_now[..nl];
 
         // 1. Lags.
-        for j in 0..model.n_if {
-            let a = model.c_alpha[j];
-            let row = j * nl..(j + 1) * nl;
-            for (c, &cmd) in self.c[row.clone()].iter_mut().zip(&self.c_cmd[row]) {
+        for ((c, cmd), &a) in c
+            .chunks_exact_mut(nl)
+            .zip(c_cmd.chunks_exact(nl))
+            .zip(&model.c_alpha[..n_if])
+        {
+            for (c, &cmd) in c.iter_mut().zip(cmd) {
                 *c += a * (cmd - *c);
             }
         }
-        for i in 0..model.n_car {
-            let a = model.brake_alpha[i];
-            let t = model.train_of[i];
-            let (u, cmd) = (&mut self.u[i * nl..(i + 1) * nl], &self.u_cmd[t * nl..(t + 1) * nl]);
-            for (u, &cmd) in u.iter_mut().zip(cmd) {
+        for ((u, &a), &t) in u
+            .chunks_exact_mut(nl)
+            .zip(&model.brake_alpha[..n_car])
+            .zip(&model.train_of[..n_car])
+        {
+            for (u, &cmd) in u.iter_mut().zip(&u_cmd[t * nl..(t + 1) * nl]) {
                 *u += a * (cmd - *u);
             }
         }
 
         // 2. Interface forces from the old velocities.
-        self.end_stop_now.iter_mut().for_each(|e| *e = false);
-        for j in 0..model.n_if {
+        end_stop_now.fill(false);
+        for j in 0..n_if {
             let (k, s, ks, cs) = (model.k[j], model.stroke[j], model.k_stop[j], model.c_stop[j]);
-            let contact = model.is_contact[j];
-            let barrier = model.is_barrier[j];
-            for l in 0..nl {
-                let o = j * nl + l;
-                let vr = if barrier { 0.0 } else { self.v[(j + 1) * nl + l] };
-                let rate = self.v[j * nl + l] - vr;
-                let d = self.delta[o];
-                let (f, fel, stop) = interface_force(contact, k, self.c[o], s, ks, cs, d, rate);
-                self.force[o] = f;
-                self.force_el[o] = fel;
-                self.end_stop_now[l] |= stop;
+            let row = j * nl..(j + 1) * nl;
+            let vl = &v_rows[row.clone()];
+            // The barrier's "velocity" row is never read (see `forces_row`); any row will do.
+            let vr = if model.is_barrier[j] {
+                vl
+            } else {
+                &v_rows[(j + 1) * nl..(j + 2) * nl]
+            };
+            let rows = (vl, vr, &delta[row.clone()], &c[row.clone()]);
+            let outs = (&mut force[row.clone()], &mut force_el[row], &mut *end_stop_now);
+            match (model.is_contact[j], model.is_barrier[j]) {
+                (false, false) => forces_row::<false, false>(k, s, ks, cs, rows, outs),
+                (false, true) => forces_row::<false, true>(k, s, ks, cs, rows, outs),
+                (true, false) => forces_row::<true, false>(k, s, ks, cs, rows, outs),
+                (true, true) => forces_row::<true, true>(k, s, ks, cs, rows, outs),
             }
         }
 
         // 3. Velocity update with the stick-slip projection.
-        for i in 0..model.n_car {
-            let (m_inv, m) = (model.inv_mass[i], model.mass[i]);
-            let (rs0, rk0, db, dc, bmax) = (
-                model.r_static[i],
-                model.r_kin[i],
-                model.davis_b[i],
-                model.davis_c[i],
-                model.brake_max[i],
-            );
-            for l in 0..nl {
-                let o = i * nl + l;
-                let mut f = 0.0;
-                if i > 0 {
-                    f += self.force[(i - 1) * nl + l];
-                }
-                if i < model.n_if {
-                    f -= self.force[i * nl + l];
-                }
-                let v = self.v[o];
-                let fb = self.u[o] * bmax;
-                let vn = project(v, f, h, m_inv, rs0 + fb, rk0 + db * v.abs() + dc * v * v + fb);
-                // Work done against resistance over this substep's motion (x advances by h·vn).
-                let vs = v + h * f * m_inv;
-                let work = -m * (vn - vs) * vn;
-                if work > 0.0 {
-                    let r_total = rk0 + db * v.abs() + dc * v * v + fb;
-                    let share = if r_total > 0.0 { fb / r_total } else { 0.0 };
-                    self.e_brake[l] += share * work;
-                    self.e_friction[l] += (1.0 - share) * work;
-                }
-                self.v[o] = vn;
+        for (i, (v, u)) in v_rows.chunks_exact_mut(nl).zip(u.chunks_exact(nl)).enumerate() {
+            let p = CarriageRow {
+                h,
+                m_inv: model.inv_mass[i],
+                m: model.mass[i],
+                rs0: model.r_static[i],
+                rk0: model.r_kin[i],
+                db: model.davis_b[i],
+                dc: model.davis_c[i],
+                bmax: model.brake_max[i],
+            };
+            // Interface i - 1 pushes from behind, interface i from ahead (when they exist).
+            let behind = if i > 0 {
+                &force[(i - 1) * nl..i * nl]
+            } else {
+                &force[..0]
+            };
+            let ahead = if i < n_if {
+                &force[i * nl..(i + 1) * nl]
+            } else {
+                &force[..0]
+            };
+            let acc = (&mut *e_brake, &mut *e_friction);
+            match (i > 0, i < n_if) {
+                (true, true) => velocity_row::<true, true>(&p, v, u, behind, ahead, acc),
+                (false, true) => velocity_row::<false, true>(&p, v, u, ahead, ahead, acc),
+                (true, false) => velocity_row::<true, false>(&p, v, u, behind, behind, acc),
+                (false, false) => velocity_row::<false, false>(&p, v, u, u, u, acc),
             }
         }
 
         // 4. Deflections and positions with the new velocities; damper work.
-        for j in 0..model.n_if {
-            let barrier = model.is_barrier[j];
-            for l in 0..nl {
-                let o = j * nl + l;
-                let vr = if barrier { 0.0 } else { self.v[(j + 1) * nl + l] };
-                let dd = h * (self.v[j * nl + l] - vr);
-                self.delta[o] += dd;
-                self.e_damper[l] += (self.force[o] - self.force_el[o]) * dd;
+        for j in 0..n_if {
+            let row = j * nl..(j + 1) * nl;
+            let vl = &v_rows[row.clone()];
+            let (d, f, fel) = (&mut delta[row.clone()], &force[row.clone()], &force_el[row]);
+            if model.is_barrier[j] {
+                for ((((d, &vl), &f), &fel), ed) in d.iter_mut().zip(vl).zip(f).zip(fel).zip(e_damper.iter_mut()) {
+                    let dd = h * (vl - 0.0);
+                    *d += dd;
+                    *ed += (f - fel) * dd;
+                }
+            } else {
+                let vr = &v_rows[(j + 1) * nl..(j + 2) * nl];
+                for (((((d, &vl), &vr), &f), &fel), ed) in
+                    d.iter_mut().zip(vl).zip(vr).zip(f).zip(fel).zip(e_damper.iter_mut())
+                {
+                    let dd = h * (vl - vr);
+                    *d += dd;
+                    *ed += (f - fel) * dd;
+                }
             }
         }
-        for (x, &v) in self.x.iter_mut().zip(&self.v) {
+        for (x, &v) in x.iter_mut().zip(v_rows.iter()) {
             *x += h * v;
         }
+    }
+}
+
+/// Per-carriage constants of one row of the velocity update.
+struct CarriageRow {
+    h: f64,
+    m_inv: f64,
+    m: f64,
+    rs0: f64,
+    rk0: f64,
+    db: f64,
+    dc: f64,
+    bmax: f64,
+}
+
+/// Interface forces of one interface row over all lanes: [`interface_force`] written branch-free
+/// (selects instead of jumps) with the element's kind fixed at compile time. Same operations in
+/// the same order, so the same bits.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn forces_row<const CONTACT: bool, const BARRIER: bool>(
+    k: f64,
+    s: f64,
+    ks: f64,
+    cs: f64,
+    (vl, vr, delta, c): (&[f64], &[f64], &[f64], &[f64]),
+    (force, force_el, stop_now): (&mut [f64], &mut [f64], &mut [bool]),
+) {
+    let ins = vl.iter().zip(vr).zip(delta).zip(c);
+    for ((((&vl, &vr), &d), &c), ((f_out, fel_out), stop_out)) in
+        ins.zip(force.iter_mut().zip(force_el.iter_mut()).zip(stop_now.iter_mut()))
+    {
+        let rate = if BARRIER { vl - 0.0 } else { vl - vr };
+        let kd = k * d;
+        let f0 = kd + c * rate;
+        let over_c = d > s;
+        let over_t = !CONTACT && d < -s;
+        let stop = over_c | over_t;
+        let e = if over_c { ks * (d - s) } else { ks * (d + s) };
+        let mut fel = if stop { kd + e } else { kd };
+        let mut f = if stop { f0 + (e + cs * rate) } else { f0 };
+        if CONTACT {
+            // Open gap: nothing at all; closed: compression only.
+            let open = d <= 0.0;
+            f = if open || f < 0.0 { 0.0 } else { f };
+            fel = if open { 0.0 } else { fel };
+        }
+        *f_out = f;
+        *fel_out = fel;
+        *stop_out |= stop;
+    }
+}
+
+/// Velocity update of one carriage row over all lanes: [`project`] and the resistance work,
+/// branch-free. `behind` / `ahead` are the force rows of the interfaces behind and ahead of the
+/// carriage (ignored when the const flags say there is none).
+#[inline(always)]
+fn velocity_row<const BEHIND: bool, const AHEAD: bool>(
+    p: &CarriageRow,
+    v: &mut [f64],
+    u: &[f64],
+    behind: &[f64],
+    ahead: &[f64],
+    (e_brake, e_friction): (&mut [f64], &mut [f64]),
+) {
+    let CarriageRow {
+        h,
+        m_inv,
+        m,
+        rs0,
+        rk0,
+        db,
+        dc,
+        bmax,
+    } = *p;
+    // Zip with the rows that exist only; a missing neighbour contributes nothing.
+    let n = v.len();
+    let behind = if BEHIND { &behind[..n] } else { &u[..n] };
+    let ahead = if AHEAD { &ahead[..n] } else { &u[..n] };
+    let lanes = v
+        .iter_mut()
+        .zip(u)
+        .zip(behind)
+        .zip(ahead)
+        .zip(e_brake.iter_mut().zip(e_friction.iter_mut()));
+    for ((((v, &u), &fb_row), &fa_row), (eb, ef)) in lanes {
+        let mut f = 0.0;
+        if BEHIND {
+            f += fb_row;
+        }
+        if AHEAD {
+            f -= fa_row;
+        }
+        let v0 = *v;
+        let fb = u * bmax;
+        let r_kin = rk0 + db * v0.abs() + dc * v0 * v0 + fb;
+        let r_static = rs0 + fb;
+        // `project`, branch-free.
+        let vs = v0 + h * f * m_inv;
+        let at_rest = v0 == 0.0;
+        let dir = if at_rest { f.signum() } else { v0.signum() };
+        let vk = vs - dir * h * r_kin * m_inv;
+        let vk = if vk * dir > 0.0 { vk } else { 0.0 };
+        let vn = if at_rest && f.abs() <= r_static { 0.0 } else { vk };
+        // Work done against resistance over this substep's motion (x advances by h·vn).
+        let work = -m * (vn - vs) * vn;
+        let share = if r_kin > 0.0 { fb / r_kin } else { 0.0 };
+        let w = if work > 0.0 { work } else { 0.0 };
+        *eb += share * w;
+        *ef += (1.0 - share) * w;
+        *v = vn;
     }
 }
 
