@@ -31,11 +31,10 @@ def make_core(
     autoreset: bool = False,
 ) -> _core.BatchEnv:
     """Validate the env arguments and build the native batch."""
-    if action_mode not in ACTION_MODES:
+    if not isinstance(action_mode, str) or action_mode not in ACTION_MODES:
         raise ValueError(f'action_mode = {action_mode!r}: must be one of "damping", "braking", "both"')
-    for name, r in (("speed_range_kmh", speed_range_kmh), ("gap_range_m", gap_range_m)):
-        if r is not None and (np.ndim(r) != 1 or len(r) != 2):
-            raise ValueError(f"{name} = {r!r}: must be a (low, high) pair")
+    speed = _pair("speed_range_kmh", speed_range_kmh, "km/h")
+    gap = None if gap_range_m is None else _pair("gap_range_m", gap_range_m, "m")
     if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
         raise ValueError(f"num_envs = {num_envs!r}: must be an integer >= 1")
     if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)) or num_threads < 0:
@@ -43,16 +42,35 @@ def make_core(
     return _core.BatchEnv(
         as_scenario(scenario),
         action_mode=action_mode,
-        speed_range_kmh=tuple(float(x) for x in speed_range_kmh),
-        gap_range_m=None if gap_range_m is None else tuple(float(x) for x in gap_range_m),
-        control_dt=float(control_dt),
-        max_time=None if max_time is None else float(max_time),
-        reward_runout=float(reward_runout),
-        reward_jerk=float(reward_jerk),
+        speed_range_kmh=speed,
+        gap_range_m=gap,
+        control_dt=_number("control_dt", control_dt, "a finite number > 0 (s), a whole multiple of the substep"),
+        max_time=None if max_time is None else _number("max_time", max_time, "a finite number >= control_dt (s)"),
+        reward_runout=_number("reward_runout", reward_runout, "a finite number >= 0"),
+        reward_jerk=_number("reward_jerk", reward_jerk, "a finite number >= 0"),
         num_envs=int(num_envs),
         num_threads=int(num_threads),
         autoreset=autoreset,
     )
+
+
+def _number(name: str, value: Any, allowed: str) -> float:
+    """``value`` as a float, or ValueError naming ``name`` and the allowed range (the range
+    itself is checked by the core, which words its error the same way)."""
+    if isinstance(value, (bool, np.bool_)) or isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} = {value!r}: must be {allowed}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}: must be {allowed}") from None
+
+
+def _pair(name: str, r: Any, unit: str) -> tuple[float, float]:
+    allowed = f"a (low, high) pair of finite numbers with 0 <= low <= high ({unit})"
+    if isinstance(r, (str, bytes)) or np.ndim(r) != 1 or len(r) != 2:
+        raise ValueError(f"{name} = {r!r}: must be {allowed}")
+    lo, hi = (_number(name, x, allowed) for x in r)
+    return lo, hi
 
 
 def spaces_of(core: _core.BatchEnv) -> tuple[spaces.Box, spaces.Box]:
@@ -64,45 +82,60 @@ def spaces_of(core: _core.BatchEnv) -> tuple[spaces.Box, spaces.Box]:
 
 def parse_reset_options(options: dict[str, Any] | None, extra: tuple[str, ...] = ()) -> dict[str, Any]:
     """Check reset options; returns keyword arguments for the core's reset."""
+    if options is not None and not isinstance(options, dict):
+        raise ValueError(f"options = {options!r}: must be a dict with keys {list(RESET_OPTIONS + extra)}")
     options = dict(options or {})
     unknown = set(options) - set(RESET_OPTIONS) - set(extra)
     if unknown:
-        raise ValueError(f"options: unknown keys {sorted(unknown)}; allowed: {list(RESET_OPTIONS + extra)}")
+        raise ValueError(f"options: unknown keys {sorted(unknown, key=str)}; allowed: {list(RESET_OPTIONS + extra)}")
     out = {}
-    for k in RESET_OPTIONS:
+    for k, unit in zip(RESET_OPTIONS, ("km/h", "m"), strict=True):
         v = options.get(k)
         if v is not None:
-            try:
-                out[k] = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(f'options["{k}"] = {v!r}: must be a finite number >= 0') from None
+            x = _number(f'options["{k}"]', v, f"a finite number >= 0 ({unit})")
+            if not (np.isfinite(x) and x >= 0.0):
+                raise ValueError(f'options["{k}"] = {v!r}: must be a finite number >= 0 ({unit})')
+            out[k] = x
     return out
 
 
 def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """Actions as a C-contiguous float32 array of exactly ``shape``; ValueError otherwise."""
+    """Actions as a C-contiguous float32 array of exactly ``shape``; ValueError otherwise.
+
+    NaN/inf are rejected; finite values outside [-1, 1] are clipped (the core clips again), so a
+    float64 action too large for float32 is clipped rather than turned into inf.
+    """
     try:
-        a = np.asarray(actions, dtype=np.float32)
+        a = np.asarray(actions)
+        if a.dtype.kind in "USVcmM":  # strings, bytes, records, complex, dates
+            raise TypeError(f"dtype {a.dtype} is not a real number type")
+        if a.dtype != np.float32:
+            a = np.asarray(a, dtype=np.float64)
     except (TypeError, ValueError) as e:
         raise ValueError(f"action must be a numeric array of shape {shape}: {e}") from None
     if a.shape != shape:
         raise ValueError(f"action has shape {a.shape}, expected {shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError("action contains NaN or inf; every entry must be finite (values outside [-1, 1] are clipped)")
+    if a.dtype != np.float32:
+        a = np.clip(a, -1.0, 1.0).astype(np.float32)
     return np.ascontiguousarray(a)
+
+
+def check_seed(seed: Any, name: str = "seed") -> int:
+    """One seed: an integer in [0, 2**64)."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**64:
+        raise ValueError(f"{name} = {seed!r}: must be an integer in [0, 2**64)")
+    return int(seed)
 
 
 def seeds_list(seed: Any, num_envs: int) -> list[int]:
     """None -> [], int -> [seed] (env i gets seed + i), sequence -> one per env."""
     if seed is None:
         return []
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-        if seed < 0:
-            raise ValueError(f"seed = {seed}: must be a non-negative integer")
-        return [int(seed)]
-    seeds = list(seed)
-    if len(seeds) != num_envs or any(s is None for s in seeds):
-        raise ValueError(f"seed: give one integer, or one integer per env ({num_envs}); got {seed!r}")
-    if any(int(s) < 0 for s in seeds):
-        raise ValueError("seed: seeds must be non-negative integers")
-    return [int(s) for s in seeds]
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+        return [check_seed(seed)]
+    allowed = f"must be an integer in [0, 2**64), or a list of one such integer per env ({num_envs})"
+    if isinstance(seed, (str, bytes, bool, np.bool_)) or not hasattr(seed, "__len__") or len(seed) != num_envs:
+        raise ValueError(f"seed = {seed!r}: {allowed}")
+    return [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]

@@ -7,7 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ._common import check_actions, make_core, parse_reset_options, spaces_of
+from ._common import check_actions, check_seed, make_core, parse_reset_options, spaces_of
 
 
 class TrainCollisionEnv(gym.Env):
@@ -160,9 +160,11 @@ class TrainCollisionEnv(gym.Env):
         return a
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+        # Check everything before anything is touched: a rejected reset leaves the episode as it was.
+        seeds = [] if seed is None else [check_seed(seed)]
         kw = parse_reset_options(options)
-        self.core.reset(self._obs, seeds=[] if seed is None else [int(seed)], **kw)
+        super().reset(seed=seed)
+        self.core.reset(self._obs, seeds=seeds, **kw)
         return self._obs[0].copy(), self.core.info(0)
 
     def step(self, action):

@@ -1,0 +1,707 @@
+"""The bad-input matrix (DESIGN.md §6), row by row.
+
+Every invalid scenario field, env argument, reset option, action and call order must raise
+``ValueError`` (Gymnasium's own ``ResetNeeded`` for a step before reset through ``gymnasium.make``'s
+``OrderEnforcing``) whose message names the field and the allowed range. Calls on a live env that
+are rejected must leave it untouched: after the rejected call the env is stepped beside a twin that
+never saw it (same seed, same actions) and their observations and physical state must be identical.
+
+Rows that the current code does not meet are written to the spec and marked ``xfail`` with the
+fix they need (``XFAIL_*`` below); the README's bad-input table is generated from the same rows.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import crash_env
+from crash_env import ENV_ID, Scenario, TrainCollisionEnv, TrainCollisionVectorEnv
+from crash_env.sb3 import TrainCollisionVecEnv
+
+NAN, INF = float("nan"), float("inf")
+BASE = Scenario.preset("default-2v2").to_dict()
+
+# Known gaps. The fix each needs:
+# * TOML message: src/scenario.rs `path_error` keeps only the first line of a toml::de::Error
+#   ("TOML parse error at line L, column C"), dropping the message on its last line ("unknown field
+#   `x`, expected one of ...", "invalid type: ..., expected ...", "missing field ..."). Keep the
+#   message (toml::de::Error::message(), or the last non-empty line) and append the location.
+# * SB3 dtype: crash_env/sb3.py `step_wait` runs np.asarray(actions, dtype=float32) before
+#   check_actions, so a non-numeric action raises numpy's unnamed ValueError. Hand the raw actions
+#   to check_actions (after the act_dim == 1 reshape).
+# * SB3 seed: crash_env/sb3.py stores any seed and reset() passes it to the core as u64
+#   (OverflowError for -1). Validate with _common.check_seed in a seed() override.
+# * SB3 partial reset: crash_env/sb3.py `reset` parses and applies per-env options env by env, so a
+#   bad option for env 1 fires after env 0 was reset. Parse every env's options and seeds first.
+# * Vector options type: crash_env/vector.py `reset` runs dict(options) before validating; a
+#   non-dict raises dict()'s unnamed ValueError. Check isinstance(options, dict) first.
+XFAIL_TOML_MESSAGE = pytest.mark.xfail(reason="TOML error message truncated (src/scenario.rs path_error)", strict=False)
+XFAIL_SB3_DTYPE = pytest.mark.xfail(reason="unnamed numpy error (crash_env/sb3.py step_wait)", strict=False)
+XFAIL_SB3_SEED = pytest.mark.xfail(reason="seed not validated (crash_env/sb3.py seed/reset)", strict=False)
+XFAIL_SB3_PARTIAL_RESET = pytest.mark.xfail(reason="partial reset (crash_env/sb3.py reset)", strict=False)
+XFAIL_VECTOR_OPTIONS_TYPE = pytest.mark.xfail(reason="unnamed dict() error (crash_env/vector.py reset)", strict=False)
+
+
+def raises_named(fn: Callable[[], Any], *fragments: str, exc: type[BaseException] = ValueError) -> str:
+    """``fn()`` raises ``exc`` whose message contains every fragment; returns the message."""
+    with pytest.raises(exc) as ei:
+        fn()
+    msg = str(ei.value)
+    assert type(ei.value) is not RuntimeError, msg  # a Rust panic surfaces as RuntimeError
+    for f in fragments:
+        assert f in msg, f"{f!r} not in message {msg!r}"
+    return msg
+
+
+# --------------------------------------------------------------------------------------------
+# Scenario documents: every field, through every loader.
+# --------------------------------------------------------------------------------------------
+
+
+def at(d: dict, path: tuple) -> Any:
+    for k in path:
+        d = d[k]
+    return d
+
+
+def mutated(path: tuple, value: Any) -> dict:
+    d = copy.deepcopy(BASE)
+    at(d, path[:-1])[path[-1]] = value
+    return d
+
+
+CAR = ("trains", 0, "carriages", 1)
+CPL = ("trains", 1, "coupler")
+
+# (row id, document, field named in the message, allowed-range fragments)
+VALUE_ROWS: list[tuple[str, dict, str, tuple[str, ...]]] = []
+
+
+def vrow(path: tuple, value: Any, field: str, *allowed: str) -> None:
+    VALUE_ROWS.append((f"{field}={value!r}", mutated(path, value), field, allowed))
+
+
+for v in (0.0, -80000.0, NAN, INF):
+    vrow(CAR + ("mass",), v, "trains[0].carriages[1].mass", "> 0", "kg")
+for v in (0.0, -25.0, NAN):
+    vrow(CAR + ("length",), v, "trains[0].carriages[1].length", "> 0", "m")
+for v in (-1.0, NAN, INF):
+    vrow(CAR + ("brake_force",), v, "trains[0].carriages[1].brake_force", ">= 0", "N")
+for v in (-1.0, INF):
+    vrow(CAR + ("brake_lag",), v, "trains[0].carriages[1].brake_lag", ">= 0", "s")
+for v in (-1.0, NAN):
+    vrow(CPL + ("stiffness",), v, "trains[1].coupler.stiffness", ">= 0", "N/m")
+vrow(CPL + ("damping",), -1.0, "trains[1].coupler.damping", ">= 0")
+vrow(CPL + ("damping",), 5e6, "trains[1].coupler.damping", "inside its range [20000, 3000000]")
+for v in (0.0, -0.25, NAN):
+    vrow(CPL + ("stroke",), v, "trains[1].coupler.stroke", "> 0", "unlimited")
+for v in (-1.0, INF):
+    vrow(CPL + ("end_stop_stiffness",), v, "trains[1].coupler.end_stop_stiffness", ">= 0")
+vrow(CPL + ("end_stop_damping",), -1.0, "trains[1].coupler.end_stop_damping", ">= 0")
+for v in (0.0, -2e4, NAN):
+    vrow(CPL + ("semi_active", "c_min"), v, "trains[1].coupler.semi_active.c_min", "> 0")
+vrow(CPL + ("semi_active", "c_max"), 1e4, "trains[1].coupler.semi_active.c_max", ">= c_min = 20000")
+vrow(CPL + ("semi_active", "c_max"), INF, "trains[1].coupler.semi_active.c_max", "> 0")
+for v in (-0.02, NAN):
+    vrow(CPL + ("semi_active", "lag"), v, "trains[1].coupler.semi_active.lag", ">= 0", "s")
+vrow(("contact", "stiffness"), -5.0, "contact.stiffness", ">= 0")
+vrow(("contact", "damping"), NAN, "contact.damping", ">= 0")
+vrow(("contact", "stroke"), 0.0, "contact.stroke", "> 0")
+vrow(("contact", "semi_active", "c_min"), 4e6, "contact.semi_active.c_max", ">= c_min = 4000000")
+vrow(("barrier",), {"damping": -5.0}, "barrier.damping", ">= 0")
+vrow(("barrier",), {"damping": 1e5, "stroke": -1.0}, "barrier.stroke", "> 0")
+for v in (NAN, INF, -INF):
+    vrow(("trains", 0, "speed_kmh"), v, "trains[0].speed_kmh", "finite")
+vrow(("resistance", "mu_k"), 0.2, "resistance.mu_k", "<= mu_s = 0.15")
+vrow(("resistance", "mu_k"), -0.01, "resistance.mu_k", ">= 0")
+for v in (-1.0, NAN):
+    vrow(("resistance", "mu_s"), v, "resistance.mu_s", ">= 0")
+vrow(("resistance", "davis_a"), -1.0, "resistance.davis_a", ">= 0")
+vrow(("resistance", "davis_b"), NAN, "resistance.davis_b", ">= 0")
+vrow(("resistance", "davis_c"), INF, "resistance.davis_c", ">= 0")
+for v in (-0.1, NAN):
+    vrow(("adhesion",), v, "adhesion", ">= 0")
+for v in (0.0, -9.81, NAN):
+    vrow(("g",), v, "g", "> 0", "m/s^2")
+for v in (0.0, -1e-3, NAN, INF):
+    vrow(("substep",), v, "substep", "> 0", "s")
+vrow(("substep",), 0.05, "substep", "stability limit", "largest stable substep is 1.034451e-2 s")
+for v in (-1.0, NAN):
+    vrow(("gap",), v, "gap", ">= 0", "m")
+vrow(("trains",), [], "trains", "1 to 8 trains")
+vrow(("trains",), [copy.deepcopy(BASE["trains"][1]) for _ in range(9)], "trains", "1 to 8 trains")
+vrow(("trains", 0, "carriages"), [], "trains[0].carriages", "1 to 32 carriages")
+vrow(("trains", 0, "carriages"), [copy.deepcopy(BASE["trains"][0]["carriages"][0]) for _ in range(33)],
+     "trains[0].carriages", "1 to 32 carriages")
+
+# Parse errors: unknown / misspelled fields and wrong types. (id, document, fragments)
+PARSE_ROWS: list[tuple[str, dict, tuple[str, ...]]] = []
+
+
+def prow(rid: str, doc: dict, *fragments: str) -> None:
+    PARSE_ROWS.append((rid, doc, fragments))
+
+
+def with_key(path: tuple, key: str, value: Any) -> dict:
+    d = copy.deepcopy(BASE)
+    at(d, path)[key] = value
+    return d
+
+
+prow("unknown top-level substpe", with_key((), "substpe", 1e-3), "substpe", "unknown field", "substep")
+prow("unknown carriage masss", with_key(CAR, "masss", 1.0), "trains[0].carriages[1]", "masss", "unknown field", "`mass`")
+prow("unknown coupler stifness", with_key(CPL, "stifness", 1.0), "trains[1].coupler", "stifness", "unknown field", "`stiffness`")
+prow("unknown semi_active cmin", with_key(CPL + ("semi_active",), "cmin", 1.0), "semi_active", "cmin", "unknown field", "`c_min`")
+prow("unknown resistance mu", with_key(("resistance",), "mu", 0.1), "resistance", "unknown field", "`mu_s`")
+prow("unknown train speed", with_key(("trains", 0), "speed", 50.0), "trains[0]", "unknown field", "`speed_kmh`")
+prow("mass is a string", mutated(CAR + ("mass",), "heavy"), "trains[0].carriages[1].mass", "invalid type", "expected f64")
+prow("mass is a bool", mutated(CAR + ("mass",), True), "trains[0].carriages[1].mass", "invalid type", "expected f64")
+prow("substep is a list", mutated(("substep",), [1e-3]), "substep", "invalid type", "expected f64")
+prow("trains is a string", mutated(("trains",), "abc"), "trains", "invalid type", "expected a sequence")
+prow("carriages is a table", mutated(("trains", 0, "carriages"), {"mass": 1.0}), "trains[0].carriages", "invalid type", "expected a sequence")
+prow("name is a number", mutated(("name",), 5), "name", "invalid type", "expected a string")
+prow("semi_active is a string", mutated(CPL + ("semi_active",), "yes"), "trains[1].coupler.semi_active", "invalid type")
+_no_mass = copy.deepcopy(BASE)
+del _no_mass["trains"][0]["carriages"][1]["mass"]
+prow("mass missing", _no_mass, "trains[0].carriages[1]", "missing field `mass`")
+prow("trains missing", {"name": "x"}, "missing field `trains`")
+
+
+def toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v == INF else "-inf" if v == -INF else repr(v))
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list):
+        return "[ " + ", ".join(toml_value(x) for x in v) + " ]"
+    raise TypeError(v)
+
+
+def to_toml(d: dict) -> str:
+    return "".join(f"{k} = {toml_value(v)}\n" for k, v in d.items())
+
+
+def finite_doc(d: Any) -> bool:
+    if isinstance(d, float):
+        return math.isfinite(d)
+    if isinstance(d, dict):
+        return all(finite_doc(x) for x in d.values())
+    if isinstance(d, list):
+        return all(finite_doc(x) for x in d)
+    return True
+
+
+def load_file(tmp_path, doc: dict, ext: str) -> Scenario:
+    p = tmp_path / f"scenario{ext}"
+    if ext == ".toml":
+        p.write_text(to_toml(doc))
+    elif ext == ".yaml":
+        p.write_text(yaml.safe_dump(doc))
+    else:
+        p.write_text(json.dumps(doc, allow_nan=False))
+    return Scenario.from_file(str(p))
+
+
+LOADERS = ["from_dict", "from_toml", "from_file.toml", "from_file.yaml", "from_file.json", "env(scenario=dict)"]
+
+
+def load(loader: str, doc: dict, tmp_path) -> Any:
+    if loader == "from_dict":
+        return Scenario.from_dict(doc)
+    if loader == "from_toml":
+        return Scenario.from_toml(to_toml(doc))
+    if loader.startswith("from_file"):
+        return load_file(tmp_path, doc, loader.split("from_file")[1])
+    return TrainCollisionEnv(scenario=doc)
+
+
+def test_base_document_loads_through_every_loader(tmp_path):
+    want = Scenario.preset("default-2v2")
+    for loader in LOADERS[:-1]:
+        assert load(loader, BASE, tmp_path) == want, loader
+
+
+@pytest.mark.parametrize("loader", LOADERS)
+@pytest.mark.parametrize("rid,doc,field,allowed", VALUE_ROWS, ids=[r[0] for r in VALUE_ROWS])
+def test_scenario_value_out_of_range(loader, rid, doc, field, allowed, tmp_path):
+    if loader == "from_file.json" and not finite_doc(doc):
+        pytest.skip("JSON has no NaN/inf (see test_json_nan_literal_names_the_field)")
+    raises_named(lambda: load(loader, doc, tmp_path), field, *allowed)
+
+
+@pytest.mark.parametrize(
+    "loader",
+    [pytest.param(x, marks=XFAIL_TOML_MESSAGE) if "toml" in x else x for x in LOADERS],
+)
+@pytest.mark.parametrize("rid,doc,fragments", PARSE_ROWS, ids=[r[0] for r in PARSE_ROWS])
+def test_scenario_unknown_field_or_wrong_type(loader, rid, doc, fragments, tmp_path):
+    raises_named(lambda: load(loader, doc, tmp_path), *fragments)
+
+
+@pytest.mark.parametrize("loader", ["from_toml", "from_file.toml"])
+@pytest.mark.parametrize("rid,doc,fragments", PARSE_ROWS, ids=[r[0] for r in PARSE_ROWS])
+def test_scenario_toml_parse_error_at_least_names_the_path(loader, rid, doc, fragments, tmp_path):
+    """What the TOML path gives today: the field's path (the first fragment), no panic."""
+    if "`" in fragments[0]:
+        pytest.skip("no path to name (top-level missing field)")
+    raises_named(lambda: load(loader, doc, tmp_path), fragments[0])
+
+
+def test_json_nan_literal_names_the_field():
+    text = json.dumps(mutated(CAR + ("mass",), NAN))  # NaN is not JSON
+    raises_named(lambda: Scenario.from_json(text), "trains[0].carriages[1].mass")
+
+
+def test_toml_syntax_error_names_the_line():
+    raises_named(lambda: Scenario.from_toml("trains = [ { carriages = [ { mass = } ] } ]"), "scenario TOML", "line 1")
+
+
+def test_unknown_file_extension_and_missing_file(tmp_path):
+    p = tmp_path / "scenario.txt"
+    p.write_text("x")
+    raises_named(lambda: Scenario.from_file(str(p)), "unknown extension", ".toml, .json, .yaml")
+    raises_named(lambda: Scenario.from_file(str(tmp_path / "nope.toml")), "scenario file", "nope.toml")
+
+
+def test_yaml_file_that_is_not_a_mapping(tmp_path):
+    p = tmp_path / "scenario.yaml"
+    p.write_text("- 1\n- 2\n")
+    raises_named(lambda: Scenario.from_file(str(p)), "scenario", "expected a dict")
+
+
+def test_from_dict_non_dict_and_bad_keys():
+    raises_named(lambda: Scenario.from_dict([1, 2]), "scenario", "expected a dict")
+    raises_named(lambda: Scenario.from_dict({**BASE, 3: 1.0}), "keys must be strings")
+    raises_named(lambda: Scenario.from_dict(mutated(CAR + ("mass",), object())), "trains[0].carriages[1].mass", "unsupported type")
+
+
+@pytest.mark.parametrize("make", [Scenario.preset, lambda s: TrainCollisionEnv(scenario=s), crash_env.as_scenario])
+def test_unknown_preset(make):
+    raises_named(lambda: make("seed-9v9"), "unknown preset", '"seed-9v9"', "default-2v2", "seed-1v1-frictionless")
+
+
+def test_scenario_of_wrong_type():
+    raises_named(lambda: TrainCollisionEnv(scenario=42), "scenario = 42", "preset name")
+    raises_named(lambda: TrainCollisionEnv(scenario="missing.toml"), "scenario file", "missing.toml")
+
+
+# --------------------------------------------------------------------------------------------
+# Env arguments, through every constructor.
+# --------------------------------------------------------------------------------------------
+
+# (id, kwargs, fragments, constructors it applies to: None = all)
+ARG_ROWS: list[tuple[str, dict, tuple[str, ...], tuple[str, ...] | None]] = []
+
+
+def arow(kwargs: dict, *fragments: str, only: tuple[str, ...] | None = None) -> None:
+    ARG_ROWS.append((",".join(f"{k}={v!r}" for k, v in kwargs.items()), kwargs, fragments, only))
+
+
+for v in ("dampnig", "Damping", None, 3):
+    arow({"action_mode": v}, "action_mode", '"damping", "braking", "both"')
+arow({"scenario": "seed-2v2", "action_mode": "damping"}, "action_mode", "no semi-active interface")
+arow({"scenario": "seed-2v2", "action_mode": "braking"}, "action_mode", "no brakes")
+for v in ((60.0, 20.0), (-10.0, 20.0), (NAN, 60.0), (20.0, INF), (20.0,), (1, 2, 3), "fast", ("a", "b"), None, 50.0):
+    arow({"speed_range_kmh": v}, "speed_range_kmh", "0 <= low <= high", "km/h")
+for v in ((5.0, 1.0), (-1.0, 1.0), (NAN, 1.0), (0.0, INF), (1.0, 2.0, 3.0), "near"):
+    arow({"gap_range_m": v}, "gap_range_m", "0 <= low <= high", "(m)")
+for v in (0.0, -0.01, NAN, INF, "x", None):
+    arow({"control_dt": v}, "control_dt", "> 0")
+arow({"control_dt": 0.0005}, "control_dt", "whole multiple (>= 1) of the scenario's substep 0.001 s")
+arow({"control_dt": 0.0105}, "control_dt", "whole multiple (>= 1) of the scenario's substep 0.001 s")
+for v in (0.0, -1.0, NAN, INF, 0.005, "x"):
+    arow({"max_time": v}, "max_time", ">= control_dt")
+for name in ("reward_runout", "reward_jerk"):
+    for v in (-1.0, NAN, INF, "x", None):
+        arow({name: v}, name, ">= 0")
+for v in (0, -1, 2.5, True, "4"):
+    arow({"num_envs": v}, "num_envs", ">= 1", only=("vector", "make_vec", "sb3"))
+for v in (-1, 1.5, "2"):
+    arow({"num_threads": v}, "num_threads", ">= 0", only=("vector", "sb3"))
+arow({"render_mode": "human"}, "render_mode", "rgb_array", only=("env", "vector", "make_vec", "sb3"))
+arow({"render_mode": "rgb"}, "render_mode", "rgb_array")
+
+CONSTRUCTORS: dict[str, Callable[..., Any]] = {
+    "env": lambda **kw: TrainCollisionEnv(**kw),
+    "gym.make": lambda **kw: gym.make(ENV_ID, **kw),
+    "vector": lambda **kw: TrainCollisionVectorEnv(**{"num_envs": 2, **kw}),
+    "make_vec": lambda **kw: gym.make_vec(ENV_ID, **{"num_envs": 2, **kw}),
+    "sb3": lambda **kw: TrainCollisionVecEnv(**{"num_envs": 2, **kw}),
+}
+
+
+ARG_CASES = [
+    pytest.param(ctor, kwargs, fragments, id=f"{ctor}-{rid}")
+    for rid, kwargs, fragments, only in ARG_ROWS
+    for ctor in CONSTRUCTORS
+    if only is None or ctor in only
+]
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("ctor,kwargs,fragments", ARG_CASES)
+def test_env_argument_out_of_range(ctor, kwargs, fragments):
+    raises_named(lambda: CONSTRUCTORS[ctor](**kwargs), *fragments)
+
+
+# --------------------------------------------------------------------------------------------
+# Calls on a live env: rejected, and the env untouched (compared with a twin that never saw it).
+# --------------------------------------------------------------------------------------------
+
+N = 3  # envs in the vector faces
+SEED = 11
+
+
+class Face:
+    """One way of driving the core: the single env (raw or through gymnasium.make), the native
+    Gymnasium vector env or the SB3 VecEnv, with a common reset/step/state interface."""
+
+    def __init__(self, kind: str, **kw: Any):
+        self.kind = kind
+        if kind == "env":
+            self.env = TrainCollisionEnv(**kw)
+        elif kind == "gym.make":
+            self.env = gym.make(ENV_ID, **kw)
+        elif kind == "vector":
+            self.env = TrainCollisionVectorEnv(num_envs=N, **kw)
+        else:
+            self.env = TrainCollisionVecEnv(num_envs=N, **kw)
+        self.core = self.env.unwrapped.core if kind == "gym.make" else self.env.core
+        self.single = kind in ("env", "gym.make")
+        self.act_dim = self.core.act_dim
+        self.shape = (self.act_dim,) if self.single else (N, self.act_dim)
+
+    def reset(self, seed: int = SEED, options: dict | None = None) -> np.ndarray:
+        if self.kind == "sb3":
+            self.env.seed(seed)
+            if options is not None:
+                self.env.set_options(options)
+            return self.env.reset()
+        return self.env.reset(seed=seed, options=options)[0]
+
+    def step(self, a: Any):
+        if self.kind == "sb3":
+            obs, rew, done, _ = self.env.step(a)
+            return obs, rew, done
+        obs, rew, term, trunc, _ = self.env.step(a)
+        return obs, rew, np.logical_or(term, trunc)
+
+    def state(self) -> list[dict]:
+        return [self.core.state(i) for i in range(self.core.num_envs)]
+
+
+def actions_for(face: Face, k: int) -> np.ndarray:
+    return np.random.default_rng(k).uniform(-1, 1, size=face.shape).astype(np.float32)
+
+
+def assert_same_state(a: Face, b: Face) -> None:
+    for sa, sb in zip(a.state(), b.state(), strict=True):
+        assert sa.keys() == sb.keys()
+        for k in sa:
+            np.testing.assert_array_equal(sa[k], sb[k], err_msg=k)
+
+
+def assert_twins(a: Face, b: Face, steps: int = 5, start: int = 100) -> None:
+    """The env that saw the rejected call and its untouched twin stay identical."""
+    assert_same_state(a, b)
+    for k in range(steps):
+        act = actions_for(a, start + k)
+        oa, ra, da = a.step(act)
+        ob, rb, db = b.step(act)
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(da, db)
+    assert_same_state(a, b)
+
+
+def twins(kind: str, warm: int = 3, **kw: Any) -> tuple[Face, Face]:
+    a, b = Face(kind, **kw), Face(kind, **kw)
+    np.testing.assert_array_equal(a.reset(), b.reset())
+    for k in range(warm):
+        a.step(actions_for(a, k))
+        b.step(actions_for(b, k))
+    return a, b
+
+
+FACES = ["env", "gym.make", "vector", "sb3"]
+
+
+def bad_actions(shape: tuple[int, ...]) -> list[tuple[str, Any, tuple[str, ...]]]:
+    good = np.zeros(shape, dtype=np.float32)
+    n_flat = int(np.prod(shape))
+
+    def with_value(x):
+        a = good.copy()
+        a.flat[n_flat - 1] = x
+        return a
+
+    rows = [
+        ("too few entries", np.zeros(shape[:-1] + (shape[-1] - 1,), np.float32), ("action", "shape", "expected")),
+        ("too many entries", np.zeros(shape[:-1] + (shape[-1] + 1,), np.float32), ("action", "shape", "expected")),
+        ("extra leading axis", good[None], ("action", "shape", "expected")),
+        ("scalar", np.float32(0.5), ("action", "shape", "expected")),
+        ("empty", np.zeros((0,), np.float32), ("action", "shape", "expected")),
+        ("strings", np.full(shape, "a"), ("action", "numeric")),
+        ("list of strings", np.full(shape, "up").tolist(), ("action", "numeric")),
+        ("None entries", np.full(shape, None, dtype=object), ("action", "finite")),  # numpy reads None as NaN
+        ("NaN", with_value(np.nan), ("action", "NaN or inf", "finite")),
+        ("+inf", with_value(np.inf), ("action", "NaN or inf", "finite")),
+        ("-inf", with_value(-np.inf), ("action", "NaN or inf", "finite")),
+        ("float64 NaN", with_value(np.nan).astype(np.float64), ("action", "NaN or inf", "finite")),
+        ("digit strings", np.full(shape, "1"), ("action", "numeric")),
+        ("complex", with_value(0).astype(np.complex128) + 1j, ("action", "numeric")),
+        ("objects", np.full(shape, object(), dtype=object), ("action", "numeric")),
+    ]
+    if len(shape) == 2:
+        rows.append(("one env missing", np.zeros((shape[0] - 1, shape[1]), np.float32), ("action", "shape", "expected")))
+        rows.append(("flat batch", np.zeros(shape[0] * shape[1], np.float32), ("action", "shape", "expected")))
+    return rows
+
+
+ACTION_CASES = []
+for face in FACES:
+    shape = (3,) if face in ("env", "gym.make") else (N, 3)
+    for rid, a, frags in bad_actions(shape):
+        marks = [XFAIL_SB3_DTYPE] if face == "sb3" and "numeric" in frags else []
+        ACTION_CASES.append(pytest.param(face, a, frags, id=f"{face}-{rid}", marks=marks))
+
+
+@pytest.mark.filterwarnings("ignore:Casting complex values")
+@pytest.mark.parametrize("face,action,fragments", ACTION_CASES)
+def test_bad_action_rejected_and_state_untouched(face, action, fragments):
+    a, b = twins(face)
+    raises_named(lambda: a.step(action), *fragments)
+    assert_twins(a, b)
+
+
+@pytest.mark.parametrize("face", FACES)
+def test_finite_out_of_range_actions_are_clipped(face):
+    a, b = twins(face)
+    ones = np.ones(a.shape, dtype=np.float32)
+    for k in range(6):
+        s = 1.0 if k % 2 else -1.0
+        oa = a.step(7.5 * s * ones)[0]
+        ob = b.step(s * ones)[0]
+        np.testing.assert_array_equal(oa, ob)
+    assert_same_state(a, b)
+
+
+@pytest.mark.parametrize("face", [*FACES[:3], pytest.param("sb3", marks=XFAIL_SB3_DTYPE)])
+def test_float64_beyond_float32_range_is_clipped_not_inf(face):
+    a, b = twins(face)
+    big = np.full(a.shape, 1e300)
+    with np.errstate(over="ignore"):
+        np.testing.assert_array_equal(a.step(big)[0], b.step(np.ones(a.shape, np.float32))[0])
+    assert_same_state(a, b)
+
+
+def test_float64_and_list_actions_are_accepted():
+    a, b = twins("env")
+    act = actions_for(a, 42)
+    np.testing.assert_array_equal(a.step(act.astype(np.float64).tolist())[0], b.step(act)[0])
+
+
+BAD_OPTIONS = [
+    ("unknown key", {"speed": 30.0}, ("options", "unknown keys ['speed']", "speed_kmh", "gap_m")),
+    ("misspelled key", {"speed_kph": 30.0}, ("options", "speed_kph", "speed_kmh")),
+    ("negative speed", {"speed_kmh": -5.0}, ('options["speed_kmh"]', ">= 0", "km/h")),
+    ("NaN speed", {"speed_kmh": NAN}, ('options["speed_kmh"]', "finite", ">= 0")),
+    ("inf speed", {"speed_kmh": INF}, ('options["speed_kmh"]', "finite", ">= 0")),
+    ("string speed", {"speed_kmh": "fast"}, ('options["speed_kmh"]', ">= 0")),
+    ("negative gap", {"gap_m": -1.0}, ('options["gap_m"]', ">= 0", "(m)")),
+    ("NaN gap", {"gap_m": NAN}, ('options["gap_m"]', "finite")),
+    ("good speed, bad gap", {"speed_kmh": 30.0, "gap_m": -INF}, ('options["gap_m"]', "finite")),
+]
+
+
+@pytest.mark.parametrize("face", FACES)
+@pytest.mark.parametrize("rid,options,fragments", BAD_OPTIONS, ids=[r[0] for r in BAD_OPTIONS])
+def test_bad_reset_options_rejected_and_state_untouched(face, rid, options, fragments):
+    a, b = twins(face)
+    raises_named(lambda: a.reset(seed=SEED + 1, options=options), *fragments)
+    if face == "sb3":
+        a.env.set_options(None)  # SB3 keeps set_options until a reset succeeds
+    assert_twins(a, b)
+
+
+@pytest.mark.parametrize(
+    "face", ["env", "gym.make", pytest.param("vector", marks=XFAIL_VECTOR_OPTIONS_TYPE)]
+)
+def test_reset_options_not_a_dict(face):
+    a, b = twins(face)
+    raises_named(lambda: a.env.reset(options="fast"), "options", "speed_kmh")
+    assert_twins(a, b)
+
+
+@pytest.mark.parametrize("seed", [-1, 2**64, 1.5, "7", True])
+@pytest.mark.parametrize("face", ["env", "gym.make", "vector"])
+def test_bad_reset_seed_rejected_and_state_untouched(face, seed):
+    a, b = twins(face)
+    raises_named(lambda: a.env.reset(seed=seed), "seed", "[0, 2**64)")
+    assert_twins(a, b)
+
+
+@pytest.mark.parametrize("seed", [[1, 2], [1, 2, 3, 4], "abc", [0, -1, 2], [0, None, 2]])
+def test_bad_vector_seed_list(seed):
+    a, b = twins("vector")
+    raises_named(lambda: a.env.reset(seed=seed), "seed")
+    assert_twins(a, b)
+
+
+@XFAIL_SB3_SEED
+def test_sb3_negative_seed():
+    a, b = twins("sb3")
+
+    def bad():
+        a.env.seed(-1)
+        a.env.reset()
+
+    raises_named(bad, "seed", "[0, 2**64)")
+    assert_twins(a, b)
+
+
+def test_vector_reset_mask_of_wrong_shape():
+    a, b = twins("vector")
+    raises_named(lambda: a.env.reset(options={"reset_mask": np.ones(N + 1, bool)}), "reset_mask", f"({N},)")
+    assert_twins(a, b)
+
+
+@XFAIL_SB3_PARTIAL_RESET
+def test_sb3_per_env_options_one_bad_resets_nothing():
+    a, b = twins("sb3")
+
+    def bad():
+        a.env.set_options([{"speed_kmh": 30.0}, {"speed_kmh": -5.0}, {}])
+        a.env.reset()
+
+    raises_named(bad, 'options["speed_kmh"]', ">= 0")
+    a.env.set_options(None)
+    assert_twins(a, b)
+
+
+# --------------------------------------------------------------------------------------------
+# Call order.
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("face", ["env", "vector", "sb3"])
+def test_step_before_reset(face):
+    f = Face(face)
+    raises_named(lambda: f.step(np.zeros(f.shape, np.float32)), "step() before reset()")
+    twin = Face(face)
+    np.testing.assert_array_equal(f.reset(), twin.reset())
+    assert_twins(f, twin)
+
+
+def test_step_before_reset_through_gymnasium_make_is_gymnasiums_error():
+    env = gym.make(ENV_ID)
+    raises_named(lambda: env.step(np.zeros(3, np.float32)), "reset", exc=gym.error.ResetNeeded)
+
+
+def test_step_before_reset_through_make_vec():
+    env = gym.make_vec(ENV_ID, num_envs=2)
+    raises_named(lambda: env.step(np.zeros((2, 3), np.float32)), "step() before reset()")
+
+
+def run_to_end(face: Face, options: dict) -> int:
+    face.reset(options=options)
+    for k in range(2000):
+        if face.step(actions_for(face, k))[2]:
+            return k
+    raise AssertionError("episode did not end")
+
+
+@pytest.mark.parametrize(
+    "face,options",
+    [
+        ("env", {"speed_kmh": 40.0}),  # terminated
+        ("gym.make", {"speed_kmh": 40.0}),
+        ("env", {"speed_kmh": 0.0, "gap_m": 1000.0}),  # everything at rest: terminated at once
+    ],
+)
+def test_step_after_the_episode_ended(face, options):
+    a, b = Face(face), Face(face)
+    assert run_to_end(a, options) == run_to_end(b, options)
+    obs_before = a.core.state(0)
+    raises_named(lambda: a.step(np.zeros(3, np.float32)), "after the episode ended", "reset()")
+    for k, v in a.core.state(0).items():
+        np.testing.assert_array_equal(v, obs_before[k])
+    assert_same_state(a, b)
+    np.testing.assert_array_equal(a.reset(), b.reset())
+    assert_twins(a, b)
+
+
+def test_step_after_truncation():
+    kw = {"max_time": 0.05}
+    a, b = Face("env", **kw), Face("env", **kw)
+    a.reset()
+    b.reset()
+    for k in range(5):
+        _, _, term, trunc, _ = a.env.step(actions_for(a, k))
+        b.env.step(actions_for(b, k))
+    assert trunc and not term
+    raises_named(lambda: a.step(np.zeros(3, np.float32)), "after the episode ended")
+    assert_same_state(a, b)
+
+
+# --------------------------------------------------------------------------------------------
+# The README table, from the rows above: `python tests/test_bad_input.py` prints it.
+# --------------------------------------------------------------------------------------------
+
+
+def readme_table() -> str:
+    lines = ["| input | error (`ValueError` unless noted) |", "|---|---|"]
+
+    def msg_of(fn):
+        try:
+            fn()
+        except Exception as e:  # noqa: BLE001
+            return f"{type(e).__name__}: {str(e).splitlines()[0]}"
+        return "(accepted)"
+
+    seen = set()
+    for rid, doc, _, _ in VALUE_ROWS:
+        key = rid.split("=")[0]
+        if key in seen:
+            continue
+        seen.add(key)
+        lines.append(f"| scenario `{rid}` | `{msg_of(lambda doc=doc: Scenario.from_dict(doc))}` |")
+    for rid, doc, _ in PARSE_ROWS:
+        lines.append(f"| scenario: {rid} | `{msg_of(lambda doc=doc: Scenario.from_dict(doc))}` |")
+    lines.append(f"| `Scenario.preset(\"seed-9v9\")` | `{msg_of(lambda: Scenario.preset('seed-9v9'))}` |")
+    seen = set()
+    for rid, kwargs, _, _ in ARG_ROWS:
+        key = next(iter(kwargs))
+        if key in seen:
+            continue
+        seen.add(key)
+        lines.append(f"| env `{rid}` | `{msg_of(lambda kwargs=kwargs: TrainCollisionVectorEnv(**{'num_envs': 2, **kwargs}))}` |")
+    env = TrainCollisionEnv()
+    lines.append(f"| `step` before `reset` | `{msg_of(lambda: env.step(np.zeros(3, np.float32)))}` |")
+    lines.append("| `step` before `reset` via `gymnasium.make` | `ResetNeeded` (Gymnasium's OrderEnforcing) |")
+    env.reset(seed=0)
+    for rid, a, _ in bad_actions((3,)):
+        lines.append(f"| action: {rid} | `{msg_of(lambda a=a: env.step(a))}` |")
+    for rid, o, _ in BAD_OPTIONS:
+        lines.append(f"| reset options: {rid} `{o}` | `{msg_of(lambda o=o: env.reset(options=o))}` |")
+    lines.append(f"| reset `seed=-1` | `{msg_of(lambda: env.reset(seed=-1))}` |")
+    return "\n".join(x.replace("nan", "NaN") if x.startswith("| scenario `") else x for x in lines)
+
+
+if __name__ == "__main__":
+    print(readme_table())
