@@ -372,6 +372,11 @@ impl Chunk {
     pub fn substep(&mut self, model: &Model) {
         #[cfg(target_arch = "x86_64")]
         {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                unsafe { self.substep_avx512(model) };
+                return;
+            }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
                 unsafe { self.substep_avx2(model) };
@@ -384,6 +389,12 @@ impl Chunk {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn substep_avx2(&mut self, model: &Model) {
+        self.substep_impl(model);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn substep_avx512(&mut self, model: &Model) {
         self.substep_impl(model);
     }
 
