@@ -143,12 +143,14 @@ class TrainCollisionEnv(gym.Env):
         self._trunc = np.zeros(1, dtype=bool)
         self._renderer = None
 
-    # The native state is rebuilt from the constructor arguments when pickled (SubprocVecEnv).
+    # Pickling (SubprocVecEnv, checkpoints, deepcopy) rebuilds the env from its arguments and
+    # restores the native state exactly.
     def __getstate__(self):
-        return {"kwargs": self._kwargs, "render_mode": self.render_mode}
+        return {"kwargs": self._kwargs, "render_mode": self.render_mode, "core_state": self.core.snapshot()}
 
     def __setstate__(self, state):
         self.__init__(**state["kwargs"], render_mode=state["render_mode"])
+        self.core.restore(state["core_state"])
 
     def passive_action(self) -> np.ndarray:
         """The action that holds every damper at its passive (seed) setting, brakes released."""

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::physics::{Chunk, Ledger, Model};
-use crate::scenario::Scenario;
+use crate::scenario::{check_between, Scenario, MAX_LENGTH, MAX_SPEED_KMH};
 
 /// What the agent commands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -120,13 +120,20 @@ pub struct EnvSpec {
     pub obs_dim: usize,
 }
 
-fn check_range(field: &str, r: (f64, f64), unit: &str) -> Result<()> {
+/// Longest control step, s.
+pub const MAX_CONTROL_DT: f64 = 10.0;
+/// Longest time limit, s.
+pub const MAX_EPISODE_TIME: f64 = 1e5;
+/// Largest optional reward weight.
+pub const MAX_WEIGHT: f64 = 1e6;
+
+fn check_range(field: &str, r: (f64, f64), max: f64, unit: &str) -> Result<()> {
     let (lo, hi) = r;
-    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi >= lo) {
+    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi >= lo && hi <= max) {
         return Err(Error::invalid(
             field,
             format!("({lo}, {hi})"),
-            format!("must be a (low, high) pair of finite numbers with 0 <= low <= high ({unit})"),
+            format!("must be a (low, high) pair of finite numbers with 0 <= low <= high <= {max} ({unit})"),
         ));
     }
     Ok(())
@@ -136,16 +143,10 @@ impl EnvSpec {
     /// Validate the configuration against the scenario.
     pub fn new(sc: &Scenario, cfg: EnvConfig) -> Result<Self> {
         sc.validate()?;
-        check_range("speed_range_kmh", cfg.speed_range_kmh, "km/h")?;
-        check_range("gap_range_m", cfg.gap_range_m, "m")?;
+        check_range("speed_range_kmh", cfg.speed_range_kmh, MAX_SPEED_KMH, "km/h")?;
+        check_range("gap_range_m", cfg.gap_range_m, MAX_LENGTH, "m")?;
         let h = sc.substep;
-        if !(cfg.control_dt.is_finite() && cfg.control_dt > 0.0) {
-            return Err(Error::invalid(
-                "control_dt",
-                cfg.control_dt,
-                "must be a finite number > 0 (s)",
-            ));
-        }
+        check_between("control_dt", cfg.control_dt, 0.0, false, MAX_CONTROL_DT, "s")?;
         let n_sub = (cfg.control_dt / h).round();
         if cfg.control_dt < h * (1.0 - 1e-9) || (n_sub * h - cfg.control_dt).abs() > 1e-9 * cfg.control_dt.max(h) {
             return Err(Error::invalid(
@@ -154,27 +155,9 @@ impl EnvSpec {
                 format!("must be a whole multiple (>= 1) of the scenario's substep {h} s"),
             ));
         }
-        if !(cfg.max_time.is_finite() && cfg.max_time >= cfg.control_dt) {
-            return Err(Error::invalid(
-                "max_time",
-                cfg.max_time,
-                format!("must be a finite number >= control_dt = {} (s)", cfg.control_dt),
-            ));
-        }
-        if !(cfg.w_runout.is_finite() && cfg.w_runout >= 0.0) {
-            return Err(Error::invalid(
-                "reward_runout",
-                cfg.w_runout,
-                "must be a finite number >= 0",
-            ));
-        }
-        if !(cfg.w_jerk.is_finite() && cfg.w_jerk >= 0.0) {
-            return Err(Error::invalid(
-                "reward_jerk",
-                cfg.w_jerk,
-                "must be a finite number >= 0",
-            ));
-        }
+        check_between("max_time", cfg.max_time, cfg.control_dt, true, MAX_EPISODE_TIME, "s; at least control_dt")?;
+        check_between("reward_runout", cfg.w_runout, 0.0, true, MAX_WEIGHT, "per m")?;
+        check_between("reward_jerk", cfg.w_jerk, 0.0, true, MAX_WEIGHT, "per g")?;
         let model = Model::new(sc);
         let mode = cfg.action_mode;
         if mode.damping() && model.semi.is_empty() {

@@ -241,50 +241,60 @@ pub struct InterfaceSlot<'a> {
     pub field: String,
 }
 
-fn check_finite(field: &str, v: f64) -> Result<()> {
-    if v.is_finite() {
-        Ok(())
+/// Largest stiffness (springs, end stops), N/m, and damping, N·s/m, a scenario may hold.
+pub const MAX_COEFF: f64 = 1e12;
+/// Largest carriage mass, kg, and smallest (keeps `1/m` and the eigenvalues finite).
+pub const MASS_RANGE: (f64, f64) = (1.0, 1e7);
+/// Largest length, stroke and gap, m.
+pub const MAX_LENGTH: f64 = 1e4;
+/// Largest |initial speed|, km/h.
+pub const MAX_SPEED_KMH: f64 = 1000.0;
+/// Largest time constant (lags) and substep, s.
+pub const MAX_TIME: f64 = 1e4;
+
+fn fmt_bound(x: f64) -> String {
+    if x != 0.0 && (x.abs() >= 1e5 || x.abs() < 1e-3) {
+        format!("{x:e}")
     } else {
-        Err(Error::invalid(field, v, "must be a finite number"))
+        format!("{x}")
     }
 }
 
-fn check_pos(field: &str, v: f64, unit: &str) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
+/// `lo < v <= hi` (or `lo <= v` when `closed`), finite.
+pub(crate) fn check_between(field: &str, v: f64, lo: f64, closed: bool, hi: f64, unit: &str) -> Result<()> {
+    let low_ok = if closed { v >= lo } else { v > lo };
+    if v.is_finite() && low_ok && v <= hi {
         Ok(())
     } else {
+        let op = if closed { ">=" } else { ">" };
         Err(Error::invalid(
             field,
             v,
-            format!("must be a finite number > 0 ({unit})"),
+            format!("must be a finite number {op} {} and <= {} ({unit})", fmt_bound(lo), fmt_bound(hi)),
         ))
     }
 }
 
-fn check_nonneg(field: &str, v: f64, unit: &str) -> Result<()> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            field,
-            v,
-            format!("must be a finite number >= 0 ({unit})"),
-        ))
-    }
+fn check_pos(field: &str, v: f64, hi: f64, unit: &str) -> Result<()> {
+    check_between(field, v, 0.0, false, hi, unit)
+}
+
+fn check_nonneg(field: &str, v: f64, hi: f64, unit: &str) -> Result<()> {
+    check_between(field, v, 0.0, true, hi, unit)
 }
 
 impl Interface {
     fn validate(&self, field: &str) -> Result<()> {
-        check_nonneg(&format!("{field}.stiffness"), self.stiffness, "N/m")?;
-        check_nonneg(&format!("{field}.damping"), self.damping, "N*s/m")?;
+        check_nonneg(&format!("{field}.stiffness"), self.stiffness, MAX_COEFF, "N/m")?;
+        check_nonneg(&format!("{field}.damping"), self.damping, MAX_COEFF, "N*s/m")?;
         if let Some(s) = self.stroke {
-            check_pos(&format!("{field}.stroke"), s, "m; omit it for an unlimited stroke")?;
+            check_pos(&format!("{field}.stroke"), s, MAX_LENGTH, "m; omit it for an unlimited stroke")?;
         }
-        check_nonneg(&format!("{field}.end_stop_stiffness"), self.end_stop_stiffness, "N/m")?;
-        check_nonneg(&format!("{field}.end_stop_damping"), self.end_stop_damping, "N*s/m")?;
+        check_nonneg(&format!("{field}.end_stop_stiffness"), self.end_stop_stiffness, MAX_COEFF, "N/m")?;
+        check_nonneg(&format!("{field}.end_stop_damping"), self.end_stop_damping, MAX_COEFF, "N*s/m")?;
         if let Some(sa) = &self.semi_active {
-            check_pos(&format!("{field}.semi_active.c_min"), sa.c_min, "N*s/m")?;
-            check_pos(&format!("{field}.semi_active.c_max"), sa.c_max, "N*s/m")?;
+            check_pos(&format!("{field}.semi_active.c_min"), sa.c_min, MAX_COEFF, "N*s/m")?;
+            check_pos(&format!("{field}.semi_active.c_max"), sa.c_max, MAX_COEFF, "N*s/m")?;
             if sa.c_max < sa.c_min {
                 return Err(Error::invalid(
                     format!("{field}.semi_active.c_max"),
@@ -292,7 +302,7 @@ impl Interface {
                     format!("must be >= c_min = {} (N*s/m)", sa.c_min),
                 ));
             }
-            check_nonneg(&format!("{field}.semi_active.lag"), sa.lag, "s")?;
+            check_nonneg(&format!("{field}.semi_active.lag"), sa.lag, MAX_TIME, "s")?;
             if self.damping < sa.c_min || self.damping > sa.c_max {
                 return Err(Error::invalid(
                     format!("{field}.damping"),
@@ -413,21 +423,21 @@ impl Scenario {
             }
             for (ci, c) in t.carriages.iter().enumerate() {
                 let f = format!("trains[{ti}].carriages[{ci}]");
-                check_pos(&format!("{f}.mass"), c.mass, "kg")?;
-                check_pos(&format!("{f}.length"), c.length, "m")?;
-                check_nonneg(&format!("{f}.brake_force"), c.brake_force, "N")?;
-                check_nonneg(&format!("{f}.brake_lag"), c.brake_lag, "s")?;
+                check_between(&format!("{f}.mass"), c.mass, MASS_RANGE.0, true, MASS_RANGE.1, "kg")?;
+                check_pos(&format!("{f}.length"), c.length, MAX_LENGTH, "m")?;
+                check_nonneg(&format!("{f}.brake_force"), c.brake_force, MAX_COEFF, "N")?;
+                check_nonneg(&format!("{f}.brake_lag"), c.brake_lag, MAX_TIME, "s")?;
             }
             t.coupler.validate(&format!("trains[{ti}].coupler"))?;
-            check_finite(&format!("trains[{ti}].speed_kmh"), t.speed_kmh)?;
+            check_between(&format!("trains[{ti}].speed_kmh"), t.speed_kmh, -MAX_SPEED_KMH, true, MAX_SPEED_KMH, "km/h")?;
         }
         self.contact.validate("contact")?;
         if let Some(b) = &self.barrier {
             b.validate("barrier")?;
         }
         let r = &self.resistance;
-        check_nonneg("resistance.mu_k", r.mu_k, "dimensionless")?;
-        check_nonneg("resistance.mu_s", r.mu_s, "dimensionless")?;
+        check_nonneg("resistance.mu_k", r.mu_k, 10.0, "dimensionless")?;
+        check_nonneg("resistance.mu_s", r.mu_s, 10.0, "dimensionless")?;
         if r.mu_k > r.mu_s {
             return Err(Error::invalid(
                 "resistance.mu_k",
@@ -435,13 +445,13 @@ impl Scenario {
                 format!("must be <= mu_s = {} (kinetic friction cannot exceed static)", r.mu_s),
             ));
         }
-        check_nonneg("resistance.davis_a", r.davis_a, "N per tonne")?;
-        check_nonneg("resistance.davis_b", r.davis_b, "N*s/m per tonne")?;
-        check_nonneg("resistance.davis_c", r.davis_c, "N*s^2/m^2 per tonne")?;
-        check_nonneg("adhesion", self.adhesion, "dimensionless")?;
-        check_pos("g", self.g, "m/s^2")?;
-        check_pos("substep", self.substep, "s")?;
-        check_nonneg("gap", self.gap, "m")?;
+        check_nonneg("resistance.davis_a", r.davis_a, 1e6, "N per tonne")?;
+        check_nonneg("resistance.davis_b", r.davis_b, 1e6, "N*s/m per tonne")?;
+        check_nonneg("resistance.davis_c", r.davis_c, 1e6, "N*s^2/m^2 per tonne")?;
+        check_nonneg("adhesion", self.adhesion, 10.0, "dimensionless")?;
+        check_pos("g", self.g, 1000.0, "m/s^2")?;
+        check_pos("substep", self.substep, 10.0, "s")?;
+        check_nonneg("gap", self.gap, MAX_LENGTH, "m")?;
         let h_max = self.max_stable_substep();
         if self.substep > h_max {
             return Err(Error::invalid(
@@ -500,16 +510,20 @@ impl Scenario {
     /// Largest substep for which semi-implicit Euler is stable on the stiffest, most damped mode.
     ///
     /// For `ẍ = −ω²x − γẋ` the scheme is stable iff `hγ ≤ 2` and `h²ω² + 2hγ ≤ 4`, i.e.
-    /// `h ≤ (√(γ² + 4ω²) − γ)/ω²` (`2/ω` without damping, `2/γ` without stiffness). `ω²` and `γ`
-    /// are the largest eigenvalues of the mass-normalised stiffness and damping matrices.
+    /// `h ≤ (√(γ² + 4ω²) − γ)/ω² = 4/(γ + √(γ² + 4ω²))` (`2/ω` without damping, `2/γ` without
+    /// stiffness). `ω²` and `γ` are the largest eigenvalues of the mass-normalised stiffness and
+    /// damping matrices.
     pub fn max_stable_substep(&self) -> f64 {
         let (k, c) = self.normalised_matrices();
         let w2 = SymmetricEigen::new(k).eigenvalues.max().max(0.0);
         let gamma = SymmetricEigen::new(c).eigenvalues.max().max(0.0);
-        if w2 > 0.0 {
-            ((gamma * gamma + 4.0 * w2).sqrt() - gamma) / w2
-        } else if gamma > 0.0 {
-            2.0 / gamma
+        if !(w2.is_finite() && gamma.is_finite()) {
+            return 0.0;
+        }
+        // The same limit rationalised: no cancellation for γ² ≫ ω², no overflow of γ².
+        let denom = gamma + gamma.hypot(2.0 * w2.sqrt());
+        if denom > 0.0 {
+            4.0 / denom
         } else {
             f64::INFINITY
         }
@@ -538,8 +552,15 @@ impl Scenario {
 
 fn path_error<E: std::fmt::Display>(e: serde_path_to_error::Error<E>) -> Error {
     let path = e.path().to_string();
-    let inner = e.into_inner().to_string();
-    let inner = inner.lines().next().unwrap_or("").trim().to_string();
+    let full = e.into_inner().to_string();
+    // TOML errors span several lines: "TOML parse error at line L, column C", the source excerpt,
+    // then the message. Keep the message and the location.
+    let lines: Vec<&str> = full.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let inner = match lines.as_slice() {
+        [] => String::new(),
+        [one] => one.to_string(),
+        [first, .., last] => format!("{last} ({})", first.trim_start_matches("TOML parse error ")),
+    };
     if path == "." || path.is_empty() {
         Error::Parse(format!("scenario: {inner}"))
     } else {
@@ -578,7 +599,7 @@ mod tests {
         s.trains[1].carriages[0].mass = -3.0;
         let msg = s.validate().unwrap_err().to_string();
         assert!(
-            msg.contains("trains[1].carriages[0].mass") && msg.contains("> 0"),
+            msg.contains("trains[1].carriages[0].mass") && msg.contains(">= 1 and <= 1e7 (kg)"),
             "{msg}"
         );
         let mut s = presets::preset("seed-2v2").unwrap();

@@ -16,7 +16,6 @@
 use std::collections::BTreeMap;
 
 use crash_env::env::{ActionMode, EnvConfig, EnvSpec, ResetOptions};
-use crash_env::scenario::Interface;
 use crash_env::{preset, Batch, Chunk, Model, Scenario};
 use proptest::prelude::*;
 use proptest::test_runner::Config;
@@ -404,45 +403,9 @@ proptest! {
     }
 }
 
-/// Known validation gaps (issue 6), excluded from the default runs so that they keep guarding
-/// everything else; the `*_spec` tests below check without exclusions and are ignored until the
-/// validation is tightened in `src/scenario.rs` / `src/env.rs`:
-/// * A: `trains[t].speed_kmh` is only checked finite, so e.g. -4e162 km/h is accepted and the
-///   initial kinetic energy overflows to inf (ledger NaN). Likewise `speed_range_kmh` (3e52 km/h:
-///   inf observations, -inf reward).
-/// * B: a subnormal or tiny `mass` (e.g. 9.2e-309 kg) passes `> 0`; `1/m` is inf, the
-///   mass-normalised matrices hold inf/NaN, `max_stable_substep()` does not reject it, and the
-///   velocities become inf at the first substep.
-/// * C: a huge `gap` / `gap_range_m` (e.g. 2.5e116 m) is accepted; deflections overflow f32 in
-///   the observation (-inf).
-/// * D: `reward_runout` / `reward_jerk` are only checked finite and >= 0; a huge weight (e.g.
-///   4e57) overflows the f32 reward to -inf.
-/// * E: `Scenario::max_stable_substep` computes `(√(γ² + 4ω²) − γ)/ω²`; for a damping above
-///   ~1e154 N·s/m (e.g. `end_stop_damping = 5e275`) `γ²` overflows, the limit comes out inf and
-///   the scenario is accepted at h = 1 ms; the velocities blow up to 1e268 within 0.1 s. (The
-///   form also cancels catastrophically for γ ≫ ω.)
-fn known_scenario_gap(sc: &Scenario) -> bool {
-    let huge_damping = |i: &Interface| {
-        i.damping
-            .max(i.end_stop_damping)
-            .max(i.semi_active.as_ref().map_or(0.0, |s| s.c_max))
-            > 1e150
-    };
-    sc.trains
-        .iter()
-        .any(|t| t.speed_kmh.abs() > 1e4 || t.carriages.iter().any(|c| c.mass < 1.0) || huge_damping(&t.coupler))
-        || sc.gap > 1e6
-        || huge_damping(&sc.contact)
-        || sc.barrier.as_ref().is_some_and(huge_damping)
-}
-
-fn known_env_gap(cfg: &EnvConfig) -> bool {
-    cfg.speed_range_kmh.1.abs() > 1e4 || cfg.gap_range_m.1.abs() > 1e6 || cfg.w_runout > 1e6 || cfg.w_jerk > 1e6
-}
-
-fn stays_finite(v: toml::Value, exclude_known: bool) -> Result<(), TestCaseError> {
+fn stays_finite(v: toml::Value) -> Result<(), TestCaseError> {
     if let Ok(sc) = Scenario::from_value(v) {
-        if sc.n_carriages() <= 64 && !(exclude_known && known_scenario_gap(&sc)) {
+        if sc.n_carriages() <= 64 {
             check_finite(&sc)?;
         }
     }
@@ -460,7 +423,6 @@ fn env_steps_finite(
     w: (f64, f64),
     reset_speed: Option<f64>,
     actions: &[f32],
-    exclude_known: bool,
 ) -> Result<(), TestCaseError> {
     let sc = preset(crash_env::presets::NAMES[p]).unwrap();
     let action_mode = [ActionMode::Damping, ActionMode::Braking, ActionMode::Both][mode];
@@ -468,15 +430,12 @@ fn env_steps_finite(
         action_mode,
         speed_range_kmh: speed,
         gap_range_m: gap,
-        // An upper bound the core does not impose: a huge control step is a very long step.
+        // Keep accepted control steps short enough for a quick test (the core allows up to 10 s).
         control_dt: if control_dt.abs() > 1.0 { 1.0 } else { control_dt },
         max_time,
         w_runout: w.0,
         w_jerk: w.1,
     };
-    if exclude_known && known_env_gap(&cfg) {
-        return Ok(());
-    }
     let Ok(spec) = EnvSpec::new(&sc, cfg) else {
         return Ok(());
     };
@@ -507,7 +466,7 @@ proptest! {
     /// number, including subnormal, huge and non-finite ones, or by random subtrees).
     #[test]
     fn accepted_scenarios_stay_finite(v in perturbed_preset()) {
-        stays_finite(v, true)?;
+        stays_finite(v)?;
     }
 
     /// Random environment configurations: an `Err`, or an env that resets and steps finitely.
@@ -523,47 +482,14 @@ proptest! {
         reset_speed in prop::option::of(any_number()),
         actions in prop::collection::vec(-3.0f32..3.0, 1..64),
     ) {
-        env_steps_finite(p, mode, speed, gap, control_dt, max_time, w, reset_speed, &actions, true)?;
+        env_steps_finite(p, mode, speed, gap, control_dt, max_time, w, reset_speed, &actions)?;
     }
 }
 
-/// [`accepted_scenarios_stay_finite`] without the known-gap exclusions.
+/// What the fuzzer found (issue 6), as concrete documents that validation must reject: each was
+/// once accepted and then overflowed to inf/NaN while stepping.
 #[test]
-#[ignore = "known validation gaps, see known_scenario_gap (issue 6)"]
-fn accepted_scenarios_stay_finite_spec() {
-    let mut runner = proptest::test_runner::TestRunner::new(cfg(2000));
-    runner.run(&perturbed_preset(), |v| stays_finite(v, false)).unwrap();
-}
-
-/// [`env_configs_never_panic`] without the known-gap exclusions.
-#[test]
-#[ignore = "known validation gaps, see known_env_gap (issue 6)"]
-fn env_configs_stay_finite_spec() {
-    let mut runner = proptest::test_runner::TestRunner::new(cfg(2000));
-    let strat = (
-        0..crash_env::presets::NAMES.len(),
-        0..3usize,
-        (any_number(), any_number()),
-        (any_number(), any_number()),
-        any_number(),
-        any_number(),
-        (any_number(), any_number()),
-        prop::option::of(any_number()),
-        prop::collection::vec(-3.0f32..3.0, 1..64),
-    );
-    runner
-        .run(&strat, |(p, mode, speed, gap, dt, t, w, rs, a)| {
-            env_steps_finite(p, mode, speed, gap, dt, t, w, rs, &a, false)
-        })
-        .unwrap();
-}
-
-/// The fuzzer's findings as concrete documents that validation must reject (or, for A's env
-/// counterpart and C, D, that `EnvSpec::new` must reject). Ignored until fixed in
-/// `src/scenario.rs` (`validate`, `max_stable_substep`) and `src/env.rs` (`EnvSpec::new`).
-#[test]
-#[ignore = "known validation gaps A-F (issue 6)"]
-fn known_gaps_are_rejected_spec() {
+fn fuzz_findings_are_rejected() {
     let base = || preset("default-2v2").unwrap();
     let mut bad: Vec<(&str, Scenario)> = vec![];
     let mut s = base();

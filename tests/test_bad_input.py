@@ -44,7 +44,6 @@ BASE = Scenario.preset("default-2v2").to_dict()
 #   bad option for env 1 fires after env 0 was reset. Parse every env's options and seeds first.
 # * Vector options type: crash_env/vector.py `reset` runs dict(options) before validating; a
 #   non-dict raises dict()'s unnamed ValueError. Check isinstance(options, dict) first.
-XFAIL_TOML_MESSAGE = pytest.mark.xfail(reason="TOML error message truncated (src/scenario.rs path_error)", strict=False)
 XFAIL_SB3_DTYPE = pytest.mark.xfail(reason="unnamed numpy error (crash_env/sb3.py step_wait)", strict=False)
 XFAIL_SB3_SEED = pytest.mark.xfail(reason="seed not validated (crash_env/sb3.py seed/reset)", strict=False)
 XFAIL_SB3_PARTIAL_RESET = pytest.mark.xfail(reason="partial reset (crash_env/sb3.py reset)", strict=False)
@@ -90,8 +89,8 @@ def vrow(path: tuple, value: Any, field: str, *allowed: str) -> None:
     VALUE_ROWS.append((f"{field}={value!r}", mutated(path, value), field, allowed))
 
 
-for v in (0.0, -80000.0, NAN, INF):
-    vrow(CAR + ("mass",), v, "trains[0].carriages[1].mass", "> 0", "kg")
+for v in (0.0, -80000.0, NAN, INF, 9.2e-309, 0.5, 2e7):
+    vrow(CAR + ("mass",), v, "trains[0].carriages[1].mass", ">= 1 and <= 1e7", "kg")
 for v in (0.0, -25.0, NAN):
     vrow(CAR + ("length",), v, "trains[0].carriages[1].length", "> 0", "m")
 for v in (-1.0, NAN, INF):
@@ -246,7 +245,7 @@ def test_scenario_value_out_of_range(loader, rid, doc, field, allowed, tmp_path)
 
 @pytest.mark.parametrize(
     "loader",
-    [pytest.param(x, marks=XFAIL_TOML_MESSAGE) if "toml" in x else x for x in LOADERS],
+    LOADERS,
 )
 @pytest.mark.parametrize("rid,doc,fragments", PARSE_ROWS, ids=[r[0] for r in PARSE_ROWS])
 def test_scenario_unknown_field_or_wrong_type(loader, rid, doc, fragments, tmp_path):

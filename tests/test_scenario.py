@@ -68,7 +68,7 @@ def test_yaml_and_json_files(tmp_path):
 @pytest.mark.parametrize(
     "path, value, words",
     [
-        (("trains", 0, "carriages", 0, "mass"), -1.0, ["trains[0].carriages[0].mass", "> 0", "kg"]),
+        (("trains", 0, "carriages", 0, "mass"), -1.0, ["trains[0].carriages[0].mass", ">= 1 and <= 1e7", "kg"]),
         (("trains", 0, "carriages", 0, "mass"), float("nan"), ["trains[0].carriages[0].mass", "finite"]),
         (("trains", 1, "carriages", 0, "length"), 0.0, ["trains[1].carriages[0].length", "> 0"]),
         (("contact", "stroke"), -0.5, ["contact.stroke", "> 0"]),

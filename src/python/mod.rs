@@ -341,7 +341,9 @@ impl PyScenario {
 /// Self-test of the panic guard: panics inside it, which must surface as a `RuntimeError`.
 #[pyfunction]
 fn _panic_self_test() -> PyResult<()> {
-    guarded("panic self-test", || -> Result<(), Error> { panic!("deliberate panic") })?;
+    guarded("panic self-test", || -> Result<(), Error> {
+        panic!("deliberate panic")
+    })?;
     Ok(())
 }
 
