@@ -270,7 +270,11 @@ pub(crate) fn check_between(field: &str, v: f64, lo: f64, closed: bool, hi: f64,
         Err(Error::invalid(
             field,
             v,
-            format!("must be a finite number {op} {} and <= {} ({unit})", fmt_bound(lo), fmt_bound(hi)),
+            format!(
+                "must be a finite number {op} {} and <= {} ({unit})",
+                fmt_bound(lo),
+                fmt_bound(hi)
+            ),
         ))
     }
 }
@@ -288,10 +292,25 @@ impl Interface {
         check_nonneg(&format!("{field}.stiffness"), self.stiffness, MAX_COEFF, "N/m")?;
         check_nonneg(&format!("{field}.damping"), self.damping, MAX_COEFF, "N*s/m")?;
         if let Some(s) = self.stroke {
-            check_pos(&format!("{field}.stroke"), s, MAX_LENGTH, "m; omit it for an unlimited stroke")?;
+            check_pos(
+                &format!("{field}.stroke"),
+                s,
+                MAX_LENGTH,
+                "m; omit it for an unlimited stroke",
+            )?;
         }
-        check_nonneg(&format!("{field}.end_stop_stiffness"), self.end_stop_stiffness, MAX_COEFF, "N/m")?;
-        check_nonneg(&format!("{field}.end_stop_damping"), self.end_stop_damping, MAX_COEFF, "N*s/m")?;
+        check_nonneg(
+            &format!("{field}.end_stop_stiffness"),
+            self.end_stop_stiffness,
+            MAX_COEFF,
+            "N/m",
+        )?;
+        check_nonneg(
+            &format!("{field}.end_stop_damping"),
+            self.end_stop_damping,
+            MAX_COEFF,
+            "N*s/m",
+        )?;
         if let Some(sa) = &self.semi_active {
             check_pos(&format!("{field}.semi_active.c_min"), sa.c_min, MAX_COEFF, "N*s/m")?;
             check_pos(&format!("{field}.semi_active.c_max"), sa.c_max, MAX_COEFF, "N*s/m")?;
@@ -429,7 +448,14 @@ impl Scenario {
                 check_nonneg(&format!("{f}.brake_lag"), c.brake_lag, MAX_TIME, "s")?;
             }
             t.coupler.validate(&format!("trains[{ti}].coupler"))?;
-            check_between(&format!("trains[{ti}].speed_kmh"), t.speed_kmh, -MAX_SPEED_KMH, true, MAX_SPEED_KMH, "km/h")?;
+            check_between(
+                &format!("trains[{ti}].speed_kmh"),
+                t.speed_kmh,
+                -MAX_SPEED_KMH,
+                true,
+                MAX_SPEED_KMH,
+                "km/h",
+            )?;
         }
         self.contact.validate("contact")?;
         if let Some(b) = &self.barrier {
