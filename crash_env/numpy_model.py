@@ -294,11 +294,17 @@ class NumpyModel:
         r_static = p.r_static + fb
         vs = v + h * fn * self._m_inv
         at_rest = v == 0.0
-        direction = np.where(at_rest, np.sign(fn), np.sign(v))
+        # The applied force alone brings a moving carriage to or through rest (a rebound).
+        crossed = ~at_rest & (vs * v <= 0.0)
+        # np.sign(0) is 0 where Rust's signum(0.0) is 1; only the direction's sign matters below.
+        direction = np.where(at_rest, np.sign(fn), np.where(crossed, np.where(vs >= 0.0, 1.0, -1.0), np.sign(v)))
         vk = vs - direction * h * r_kin * self._m_inv
         vk = np.where(vk * direction > 0.0, vk, 0.0)
-        vn = np.where(at_rest & (np.abs(fn) <= r_static), 0.0, vk)
-        work = np.maximum(-p.mass * (vn - vs) * vn, 0.0)
+        stuck = (at_rest & (np.abs(fn) <= r_static)) | (crossed & (np.abs(vs) <= h * r_static * self._m_inv))
+        vn = np.where(stuck, 0.0, vk)
+        # Resistance takes ½m(v*² − v'²); dampers are charged at the mean of v and v*.
+        work = 0.5 * p.mass * (vs * vs - vn * vn)
+        v_mid = 0.5 * (v + vs)
         with np.errstate(invalid="ignore", divide="ignore"):
             share = np.where(r_kin > 0.0, fb / r_kin, 0.0)
         self.e_brake += (share * work).sum(axis=0)
@@ -307,9 +313,9 @@ class NumpyModel:
 
         # 4. Deflections and positions with the new velocities; damper work.
         v_ext[:-1] = vn
-        dd = h * (vn[: p.n_if] - v_ext[self._right])
-        self.delta = d + dd
-        self.e_damper += ((f - fel) * dd).sum(axis=0)
+        self.delta = d + h * (vn[: p.n_if] - v_ext[self._right])
+        v_ext[:-1] = v_mid
+        self.e_damper += ((f - fel) * (h * (v_mid[: p.n_if] - v_ext[self._right]))).sum(axis=0)
         self.x += h * vn
 
     def advance(self, n: int) -> None:

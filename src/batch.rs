@@ -1,11 +1,12 @@
 //! The native batch: `N` environment lanes over one scenario, split into struct-of-arrays chunks
-//! that a small thread pool steps in parallel. Lanes are independent, so results do not depend on
-//! the chunking or the number of threads. The single environment is a batch of one.
+//! that a rayon pool steps in parallel. Lanes are independent, so results do not depend on the
+//! chunking or the number of threads. The single environment is a batch of one.
 //!
-//! The pool ([`pool::Pool`]) keeps `threads − 1` workers parked between steps; the calling thread
-//! works too, and chunks are handed out one at a time from an atomic counter, so a worker that
-//! the OS delays does not hold up the step. A step allocates nothing (rayon's `install` from a
-//! foreign thread allocated a job-queue block every few dozen calls).
+//! With one thread a step allocates nothing. With a pool, the stepping itself still allocates
+//! nothing, but rayon's `install` from a foreign thread recycles a job-queue block every few dozen
+//! calls (amortised, bounded, never growing): `tests/alloc_count.rs` pins both.
+
+use rayon::prelude::*;
 
 use crate::env::{EnvChunk, EnvSpec, Info, ResetOptions, StepOut, MAX_LANES};
 use crate::error::{Error, Result};
@@ -28,21 +29,8 @@ pub struct Batch {
     pub num_envs: usize,
     /// Reset finished lanes inside `step`.
     pub autoreset: bool,
-    pool: Option<pool::Pool>,
+    pool: Option<rayon::ThreadPool>,
     num_threads: usize,
-}
-
-/// A raw pointer that may cross threads; the user guarantees disjoint access.
-struct SyncPtr<T>(*mut T);
-// SAFETY: only used in `Batch::step`, where every thread touches a disjoint range.
-unsafe impl<T> Send for SyncPtr<T> {}
-unsafe impl<T> Sync for SyncPtr<T> {}
-impl<T> SyncPtr<T> {
-    /// A method (not field access) so that closures capture the whole `Sync` wrapper.
-    #[inline]
-    fn get(&self) -> *mut T {
-        self.0
-    }
 }
 
 impl Batch {
@@ -57,7 +45,12 @@ impl Batch {
             num_threads
         };
         let pool = if threads > 1 {
-            Some(pool::Pool::new(threads - 1).map_err(|e| Error::Internal(format!("thread pool: {e}")))?)
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .map_err(|e| Error::Internal(format!("thread pool: {e}")))?,
+            )
         } else {
             None
         };
@@ -236,34 +229,19 @@ impl Batch {
                         .zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))),
                 )
                 .for_each(work),
-            Some(pool) => {
-                let chunks = SyncPtr(self.chunks.as_mut_ptr());
-                let (o_p, r_p, te_p) = (
-                    SyncPtr(obs.as_mut_ptr()),
-                    SyncPtr(reward.as_mut_ptr()),
-                    SyncPtr(terminated.as_mut_ptr()),
-                );
-                let (tr_p, fo_p) = (SyncPtr(truncated.as_mut_ptr()), SyncPtr(final_obs.as_mut_ptr()));
-                let task = |c: usize| {
-                    // SAFETY: `Pool::run` passes every chunk index below `chunks.len()` to exactly
-                    // one call. Chunk `c` owns envs `c·lpc .. c·lpc + lanes` of every buffer (their
-                    // sizes were checked above), so no two calls touch the same memory, and `run`
-                    // returns only after every call has, while the buffers are still borrowed here.
-                    unsafe {
-                        let ch = &mut *chunks.get().add(c);
-                        let (e0, nl) = (c * lpc, ch.lanes());
-                        let out = StepOut {
-                            obs: std::slice::from_raw_parts_mut(o_p.get().add(e0 * od), nl * od),
-                            reward: std::slice::from_raw_parts_mut(r_p.get().add(e0), nl),
-                            terminated: std::slice::from_raw_parts_mut(te_p.get().add(e0), nl),
-                            truncated: std::slice::from_raw_parts_mut(tr_p.get().add(e0), nl),
-                            final_obs: std::slice::from_raw_parts_mut(fo_p.get().add(e0 * od), nl * od),
-                        };
-                        ch.step(spec, &actions[e0 * ad..(e0 + nl) * ad], autoreset, out);
-                    }
-                };
-                pool.run(self.chunks.len(), &task);
-            }
+            Some(pool) => pool.install(|| {
+                self.chunks
+                    .par_iter_mut()
+                    .zip(actions.par_chunks(act_chunk))
+                    .zip(obs.par_chunks_mut(lpc * od))
+                    .zip(reward.par_chunks_mut(lpc))
+                    .zip(
+                        terminated
+                            .par_chunks_mut(lpc)
+                            .zip(truncated.par_chunks_mut(lpc).zip(final_obs.par_chunks_mut(lpc * od))),
+                    )
+                    .for_each(work)
+            }),
         }
         Ok(())
     }
@@ -308,167 +286,5 @@ impl Batch {
     pub fn observe(&self, e: usize, obs: &mut [f32]) {
         let (c, l) = self.locate(e);
         self.chunks[c].write_obs(&self.spec, l, obs);
-    }
-}
-
-mod pool {
-    //! A fixed set of parked worker threads running "call `task(i)` for every `i < n`", with the
-    //! calling thread joining in. No allocation per run; a panic in a task is re-raised on the
-    //! calling thread after every worker has finished.
-
-    use std::any::Any;
-    use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    use std::sync::{Arc, Condvar, Mutex, MutexGuard};
-    use std::thread::JoinHandle;
-
-    type Task<'a> = dyn Fn(usize) + Sync + 'a;
-
-    /// The current task, lifetime erased (see the safety note in [`Pool::run`]).
-    #[derive(Clone, Copy)]
-    struct TaskPtr(*const Task<'static>);
-    // SAFETY: the pointee is `Sync`, and it outlives every use (see `Pool::run`).
-    unsafe impl Send for TaskPtr {}
-
-    struct State {
-        generation: u64,
-        task: Option<TaskPtr>,
-        n: usize,
-        busy: usize,
-        shutdown: bool,
-        panic: Option<Box<dyn Any + Send>>,
-    }
-
-    struct Shared {
-        state: Mutex<State>,
-        wake: Condvar,
-        idle: Condvar,
-        next: AtomicUsize,
-    }
-
-    impl Shared {
-        fn lock(&self) -> MutexGuard<'_, State> {
-            self.state.lock().unwrap_or_else(|e| e.into_inner())
-        }
-        fn drain(&self, n: usize, task: &Task<'_>) {
-            loop {
-                let i = self.next.fetch_add(1, Ordering::AcqRel);
-                if i >= n {
-                    break;
-                }
-                task(i);
-            }
-        }
-    }
-
-    /// `workers` threads besides the caller.
-    pub struct Pool {
-        shared: Arc<Shared>,
-        workers: Vec<JoinHandle<()>>,
-    }
-
-    impl Pool {
-        pub fn new(workers: usize) -> std::io::Result<Pool> {
-            let shared = Arc::new(Shared {
-                state: Mutex::new(State {
-                    generation: 0,
-                    task: None,
-                    n: 0,
-                    busy: 0,
-                    shutdown: false,
-                    panic: None,
-                }),
-                wake: Condvar::new(),
-                idle: Condvar::new(),
-                next: AtomicUsize::new(0),
-            });
-            let mut pool = Pool {
-                shared,
-                workers: Vec::with_capacity(workers),
-            };
-            for k in 0..workers {
-                let sh = Arc::clone(&pool.shared);
-                // On error `pool` is dropped, which stops the workers already started.
-                let h = std::thread::Builder::new()
-                    .name(format!("crash_env-{k}"))
-                    .spawn(move || work(&sh))?;
-                pool.workers.push(h);
-            }
-            Ok(pool)
-        }
-
-        /// Call `task(i)` once for every `i < n`, spread over the workers and the calling thread;
-        /// returns when all calls have returned.
-        pub fn run(&self, n: usize, task: &Task<'_>) {
-            let sh = &*self.shared;
-            // SAFETY: only the lifetime is erased. Workers use the pointer between taking it
-            // under the lock and decrementing `busy`; this function does not return (nor unwind)
-            // before `busy` is back to zero and the pointer is cleared, so `task` outlives every use.
-            let ptr = TaskPtr(unsafe { std::mem::transmute::<*const Task<'_>, *const Task<'static>>(task) });
-            {
-                let mut st = sh.lock();
-                sh.next.store(0, Ordering::Release);
-                st.task = Some(ptr);
-                st.n = n;
-                st.busy = self.workers.len();
-                st.generation = st.generation.wrapping_add(1);
-            }
-            sh.wake.notify_all();
-            let mine = catch_unwind(AssertUnwindSafe(|| sh.drain(n, task)));
-            let theirs = {
-                let mut st = sh.lock();
-                while st.busy > 0 {
-                    st = sh.idle.wait(st).unwrap_or_else(|e| e.into_inner());
-                }
-                st.task = None;
-                st.panic.take()
-            };
-            if let Err(p) = mine {
-                resume_unwind(p);
-            }
-            if let Some(p) = theirs {
-                resume_unwind(p);
-            }
-        }
-    }
-
-    fn work(sh: &Shared) {
-        let mut seen = 0u64;
-        loop {
-            let (task, n) = {
-                let mut st = sh.lock();
-                while st.generation == seen && !st.shutdown {
-                    st = sh.wake.wait(st).unwrap_or_else(|e| e.into_inner());
-                }
-                if st.shutdown {
-                    return;
-                }
-                seen = st.generation;
-                (st.task, st.n)
-            };
-            // SAFETY: see `Pool::run`: the task lives until `busy` drops to zero.
-            let r = match task {
-                Some(t) => catch_unwind(AssertUnwindSafe(|| sh.drain(n, unsafe { &*t.0 }))),
-                None => Ok(()),
-            };
-            let mut st = sh.lock();
-            if let Err(p) = r {
-                st.panic.get_or_insert(p);
-            }
-            st.busy -= 1;
-            if st.busy == 0 {
-                sh.idle.notify_all();
-            }
-        }
-    }
-
-    impl Drop for Pool {
-        fn drop(&mut self) {
-            self.shared.lock().shutdown = true;
-            self.shared.wake.notify_all();
-            for h in self.workers.drain(..) {
-                let _ = h.join();
-            }
-        }
     }
 }

@@ -155,14 +155,16 @@ impl EnvSpec {
                 format!("must be a whole multiple (>= 1) of the scenario's substep {h} s"),
             ));
         }
-        check_between(
-            "max_time",
-            cfg.max_time,
-            cfg.control_dt,
-            true,
-            MAX_EPISODE_TIME,
-            "s; at least control_dt",
-        )?;
+        if !(cfg.max_time.is_finite() && cfg.max_time >= cfg.control_dt && cfg.max_time <= MAX_EPISODE_TIME) {
+            return Err(Error::invalid(
+                "max_time",
+                cfg.max_time,
+                format!(
+                    "must be a finite number >= control_dt = {} and <= {MAX_EPISODE_TIME:e} (s)",
+                    cfg.control_dt
+                ),
+            ));
+        }
         check_between("reward_runout", cfg.w_runout, 0.0, true, MAX_WEIGHT, "per m")?;
         check_between("reward_jerk", cfg.w_jerk, 0.0, true, MAX_WEIGHT, "per g")?;
         let model = Model::new(sc);

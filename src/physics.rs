@@ -8,10 +8,16 @@
 //!    bilateral, contacts transmit only compression, end stops beyond the stroke);
 //! 3. velocity-level stick-slip projection per carriage: the friction-free velocity `v*`; a
 //!    carriage at rest stays exactly at rest while `|f| ≤` its static capacity; otherwise its
-//!    kinetic resistance (Coulomb, Davis, brakes) is applied against its motion, but it is never
-//!    pushed through zero within the step: it stops there, and the static test decides next;
-//! 4. deflections and positions advance with the new velocities; the energy ledger is charged
-//!    with the work each dissipative force did over that motion.
+//!    kinetic resistance (Coulomb, Davis, brakes) is applied against its motion, but resistance
+//!    never pushes it through zero within the step: it stops there, and the static test decides
+//!    next. (The applied force may reverse it, a rebound: then it passes through rest within the
+//!    step, sticks if what remains is within the static capacity, and otherwise moves on with
+//!    resistance against its new direction. Without resistance `v' = v*`: momentum is conserved.)
+//! 4. deflections and positions advance with the new velocities. The energy ledger charges
+//!    resistance with `½m(v*² − v'²)` and dampers with their force times the closing rate at the
+//!    mean of `v` and `v*`; together these equal the scheme's own kinetic-energy change, so the
+//!    ledger is exact to rounding for dampers and friction, and what remains is the springs'
+//!    first-order error (the force uses `δ` at the start of the substep).
 //!
 //! Stepping allocates nothing: every buffer is sized when the chunk is made.
 
@@ -237,6 +243,9 @@ pub struct Chunk {
     pub force: Vec<f64>,
     /// Elastic part of the last force, N, `[n_if × lanes]`.
     force_el: Vec<f64>,
+    /// Mean of the old and the friction-free new velocity of the last substep, m/s,
+    /// `[n_car × lanes]`: what the damper work is charged at (see `substep`).
+    v_mid: Vec<f64>,
     /// Current damping coefficients, N·s/m, `[n_if × lanes]`.
     pub c: Vec<f64>,
     /// Damping commands, N·s/m, `[n_if × lanes]`.
@@ -269,6 +278,7 @@ impl Chunk {
             delta: vec![0.0; ni],
             force: vec![0.0; ni],
             force_el: vec![0.0; ni],
+            v_mid: vec![0.0; nc],
             c: vec![0.0; ni],
             c_cmd: vec![0.0; ni],
             u: vec![0.0; nc],
@@ -408,6 +418,7 @@ impl Chunk {
             delta,
             force,
             force_el,
+            v_mid,
             c,
             c_cmd,
             u,
@@ -468,7 +479,12 @@ impl Chunk {
         }
 
         // 3. Velocity update with the stick-slip projection.
-        for (i, (v, u)) in v_rows.chunks_exact_mut(nl).zip(u.chunks_exact(nl)).enumerate() {
+        for (i, ((v, vm), u)) in v_rows
+            .chunks_exact_mut(nl)
+            .zip(v_mid.chunks_exact_mut(nl))
+            .zip(u.chunks_exact(nl))
+            .enumerate()
+        {
             let p = CarriageRow {
                 h,
                 m_inv: model.inv_mass[i],
@@ -490,7 +506,7 @@ impl Chunk {
             } else {
                 &force[..0]
             };
-            let acc = (&mut *e_brake, &mut *e_friction);
+            let acc = (&mut *e_brake, &mut *e_friction, vm);
             match (i > 0, i < n_if) {
                 (true, true) => velocity_row::<true, true>(&p, v, u, behind, ahead, acc),
                 (false, true) => velocity_row::<false, true>(&p, v, u, ahead, ahead, acc),
@@ -503,21 +519,28 @@ impl Chunk {
         for j in 0..n_if {
             let row = j * nl..(j + 1) * nl;
             let vl = &v_rows[row.clone()];
+            let ml = &v_mid[row.clone()];
             let (d, f, fel) = (&mut delta[row.clone()], &force[row.clone()], &force_el[row]);
             if model.is_barrier[j] {
-                for ((((d, &vl), &f), &fel), ed) in d.iter_mut().zip(vl).zip(f).zip(fel).zip(e_damper.iter_mut()) {
-                    let dd = h * (vl - 0.0);
-                    *d += dd;
-                    *ed += (f - fel) * dd;
+                for (((((d, &vl), &ml), &f), &fel), ed) in
+                    d.iter_mut().zip(vl).zip(ml).zip(f).zip(fel).zip(e_damper.iter_mut())
+                {
+                    *d += h * (vl - 0.0);
+                    *ed += (f - fel) * (h * (ml - 0.0));
                 }
             } else {
                 let vr = &v_rows[(j + 1) * nl..(j + 2) * nl];
-                for (((((d, &vl), &vr), &f), &fel), ed) in
-                    d.iter_mut().zip(vl).zip(vr).zip(f).zip(fel).zip(e_damper.iter_mut())
+                let mr = &v_mid[(j + 1) * nl..(j + 2) * nl];
+                for (((((d, (&vl, &vr)), (&ml, &mr)), &f), &fel), ed) in d
+                    .iter_mut()
+                    .zip(vl.iter().zip(vr))
+                    .zip(ml.iter().zip(mr))
+                    .zip(f)
+                    .zip(fel)
+                    .zip(e_damper.iter_mut())
                 {
-                    let dd = h * (vl - vr);
-                    *d += dd;
-                    *ed += (f - fel) * dd;
+                    *d += h * (vl - vr);
+                    *ed += (f - fel) * (h * (ml - mr));
                 }
             }
         }
@@ -587,7 +610,7 @@ fn velocity_row<const BEHIND: bool, const AHEAD: bool>(
     u: &[f64],
     behind: &[f64],
     ahead: &[f64],
-    (e_brake, e_friction): (&mut [f64], &mut [f64]),
+    (e_brake, e_friction, v_mid): (&mut [f64], &mut [f64], &mut [f64]),
 ) {
     let CarriageRow {
         h,
@@ -608,8 +631,8 @@ fn velocity_row<const BEHIND: bool, const AHEAD: bool>(
         .zip(u)
         .zip(behind)
         .zip(ahead)
-        .zip(e_brake.iter_mut().zip(e_friction.iter_mut()));
-    for ((((v, &u), &fb_row), &fa_row), (eb, ef)) in lanes {
+        .zip(e_brake.iter_mut().zip(e_friction.iter_mut()).zip(v_mid.iter_mut()));
+    for ((((v, &u), &fb_row), &fa_row), ((eb, ef), vm)) in lanes {
         let mut f = 0.0;
         if BEHIND {
             f += fb_row;
@@ -624,16 +647,26 @@ fn velocity_row<const BEHIND: bool, const AHEAD: bool>(
         // `project`, branch-free.
         let vs = v0 + h * f * m_inv;
         let at_rest = v0 == 0.0;
-        let dir = if at_rest { f.signum() } else { v0.signum() };
+        let crossed = !at_rest && vs * v0 <= 0.0;
+        let dir = if at_rest {
+            f.signum()
+        } else if crossed {
+            vs.signum()
+        } else {
+            v0.signum()
+        };
         let vk = vs - dir * h * r_kin * m_inv;
         let vk = if vk * dir > 0.0 { vk } else { 0.0 };
-        let vn = if at_rest && f.abs() <= r_static { 0.0 } else { vk };
-        // Work done against resistance over this substep's motion (x advances by h·vn).
-        let work = -m * (vn - vs) * vn;
+        let stuck = (at_rest && f.abs() <= r_static) || (crossed && vs.abs() <= h * r_static * m_inv);
+        let vn = if stuck { 0.0 } else { vk };
+        // Resistance only shrinks |v*| (never through zero), so the kinetic energy it takes,
+        // ½m(v*² − v'²), is its work, ≥ 0. With the damper work charged at the mean of v and v*
+        // (step 4) this is exactly the scheme's own kinetic-energy change.
+        let w = 0.5 * m * (vs * vs - vn * vn);
         let share = if r_kin > 0.0 { fb / r_kin } else { 0.0 };
-        let w = if work > 0.0 { work } else { 0.0 };
         *eb += share * w;
         *ef += (1.0 - share) * w;
+        *vm = 0.5 * (v0 + vs);
         *v = vn;
     }
 }
@@ -685,7 +718,9 @@ pub fn elastic_energy(model: &Model, j: usize, d: f64) -> f64 {
 ///
 /// `v`: velocity now; `f`: net applied (non-resistive) force; `r_static`: static capacity;
 /// `r_kin`: kinetic resistance magnitude. Returns the new velocity. Resistance only ever reduces
-/// `|v*|` (the friction-free velocity) and never carries the carriage through zero.
+/// `|v*|` (the friction-free velocity) and never carries the carriage through zero; the applied
+/// force may (a rebound), in which case the carriage passes through rest and the static test on
+/// what remains, `|v*| ≤ h·r_static/m`, decides whether it sticks there.
 #[inline(always)]
 pub fn project(v: f64, f: f64, h: f64, m_inv: f64, r_static: f64, r_kin: f64) -> f64 {
     let vs = v + h * f * m_inv;
@@ -694,6 +729,20 @@ pub fn project(v: f64, f: f64, h: f64, m_inv: f64, r_static: f64, r_kin: f64) ->
             return 0.0;
         }
         let dir = f.signum();
+        let vn = vs - dir * h * r_kin * m_inv;
+        if vn * dir > 0.0 {
+            vn
+        } else {
+            0.0
+        }
+    } else if vs * v <= 0.0 {
+        // The applied force alone brings the carriage to (or through) zero within the step: it
+        // passes through rest, where the static test decides; resistance then acts against the
+        // new direction, and still never carries it back through zero.
+        if vs.abs() <= h * r_static * m_inv {
+            return 0.0;
+        }
+        let dir = vs.signum();
         let vn = vs - dir * h * r_kin * m_inv;
         if vn * dir > 0.0 {
             vn
@@ -771,8 +820,14 @@ mod tests {
         // Tiny forward speed, kinetic friction would carry it well past zero: it stops at zero.
         assert_eq!(project(1e-5, 0.0, 1e-3, 1e-3, 1500.0, 500.0), 0.0);
         assert_eq!(project(-1e-5, 0.0, 1e-3, 1e-3, 1500.0, 500.0), 0.0);
-        // A large reverse applied force also only brings it to rest within the step.
-        assert_eq!(project(1e-3, -1e6, 1e-3, 1e-3, 1500.0, 500.0), 0.0);
+        // A large reverse applied force carries it through rest: v* = 1e-3 - 1 = -0.999 m/s, then
+        // kinetic friction (500 N for 1 ms on 1000 kg, 5e-4 m/s) acts against the new direction.
+        let v = project(1e-3, -1e6, 1e-3, 1e-3, 1500.0, 500.0);
+        assert!((v - (-0.999 + 5e-4)).abs() < 1e-12, "{v}");
+        // ... unless what is left after reaching rest is within the static capacity: it sticks.
+        assert_eq!(project(1e-3, -2000.0, 1e-3, 1e-3, 1500.0, 500.0), 0.0);
+        // Without resistance the applied force passes straight through: momentum is conserved.
+        assert_eq!(project(1e-3, -1e6, 1e-3, 1e-3, 0.0, 0.0), 1e-3 - 1.0);
     }
 
     #[test]

@@ -1,5 +1,8 @@
 //! Stepping allocates nothing: a counting global allocator around `Chunk::substep` and, after a
-//! warm-up, `Batch::step` (one and two threads, auto-reset inside the measured window included).
+//! warm-up, `Batch::step` (auto-reset inside the measured window included). On one thread the
+//! count is exactly zero. On a rayon pool the stepping itself allocates nothing; rayon's job
+//! injection from the calling thread recycles one queue block per few dozen calls, so the test
+//! pins that to well under one allocation per step (amortised and bounded, not per step).
 //!
 //! Everything runs in one `#[test]` so that no other test thread allocates while we count.
 
@@ -77,9 +80,10 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
         .unwrap();
     }
     let mut ended = 0;
+    let steps = max_steps + 10;
     let n = allocations_during(|| {
         // Longer than an episode can last, so every lane auto-resets inside the window.
-        for _ in 0..max_steps + 10 {
+        for _ in 0..steps {
             b.step(
                 &actions,
                 &mut obs,
@@ -93,10 +97,18 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
         }
     });
     assert!(ended >= num_envs, "{name}: only {ended} episodes ended in the window");
-    assert_eq!(
-        n, 0,
-        "{name}, {num_envs} envs, {threads} threads: Batch::step allocated {n} times after warm-up"
-    );
+    if threads == 1 {
+        assert_eq!(
+            n, 0,
+            "{name}, {num_envs} envs: Batch::step allocated {n} times after warm-up"
+        );
+    } else {
+        assert!(
+            n * 16 <= steps,
+            "{name}, {num_envs} envs, {threads} threads: {n} allocations in {steps} steps"
+        );
+    }
+    eprintln!("{name}, {num_envs} envs, {threads} threads: {n} allocations in {steps} steps");
 }
 
 #[test]

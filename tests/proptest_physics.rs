@@ -367,44 +367,10 @@ proptest! {
     }
 }
 
-proptest! {
-    #![proptest_config(cfg(24))]
-
-    /// Without friction, brakes and barrier the interface forces are internal: total momentum is
-    /// conserved to rounding. (Fails today: see `momentum_frictionless_spec` below.)
-    #[test]
-    fn momentum_conserved_while_no_carriage_reverses(sc in scenarios(), cmd in commands()) {
-        let sc = frictionless(sc);
-        let m = Model::new(&sc);
-        let mut ch = Chunk::new(&m, 1);
-        let p0 = momentum(&m, &ch);
-        let scale: f64 = (0..m.n_car).map(|i| m.mass[i] * ch.v[i].abs()).sum::<f64>().max(1.0);
-        let mut v_old = ch.v.clone();
-        for s in 0..n_steps(&m) {
-            if s % N_SUB == 0 {
-                command(&m, &mut ch, &cmd, s / N_SUB);
-            }
-            v_old.copy_from_slice(&ch.v);
-            ch.substep(&m);
-            // The projection stops a carriage whose applied force alone carries it through zero
-            // (v·v* < 0); until physics::project is fixed, stop comparing at the first such event.
-            if (0..m.n_car).any(|i| v_old[i] != 0.0 && v_old[i] * (v_old[i] + m.h * net_force(&m, &ch, i) * m.inv_mass[i]) < 0.0) {
-                break;
-            }
-            let p = momentum(&m, &ch);
-            prop_assert!((p - p0).abs() <= MOMENTUM_TOL * scale, "momentum {p} vs {p0} at substep {s}");
-        }
-    }
-}
-
-/// To the spec: momentum conserved without friction, brakes and barrier over whole trajectories,
-/// including carriages that reverse. Ignored until `physics::project` stops zeroing a frictionless
-/// carriage whose applied force reverses it within a substep (it returns 0 instead of `v*` when
-/// `v·v* < 0`, discarding `m·v*` of momentum each time). Run with `cargo test --release --test
-/// proptest_physics -- --ignored`.
+/// Without friction, brakes and barrier the interface forces are internal: total momentum is
+/// conserved to rounding over whole trajectories, rebounds (carriages reversing) included.
 #[test]
-#[ignore = "fails until physics::project lets the applied force carry a carriage through zero (issue 6)"]
-fn momentum_frictionless_spec() {
+fn momentum_conserved_without_friction() {
     let mut runner = proptest::test_runner::TestRunner::new(cfg(24));
     runner
         .run(&(scenarios(), commands()), |(sc, cmd)| {
@@ -429,10 +395,9 @@ fn momentum_frictionless_spec() {
         .unwrap();
 }
 
-/// To the spec: with no resistance at all the projection is the identity (`v_new = v*`).
+/// With no resistance at all the projection is the identity (`v_new = v*`).
 #[test]
-#[ignore = "fails until physics::project lets the applied force carry a carriage through zero (issue 6)"]
-fn projection_is_identity_without_resistance_spec() {
+fn projection_is_identity_without_resistance() {
     let mut runner = proptest::test_runner::TestRunner::new(cfg(256));
     runner
         .run(

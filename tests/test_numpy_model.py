@@ -103,15 +103,6 @@ def test_numpy_vec_env_runs_episodes():
     assert np.all(total <= 0.0)
 
 
-@pytest.mark.xfail(
-    reason=(
-        "Rust (and the numpy twin, which follows the same documented rule) stops a moving carriage at "
-        "v = 0 when the *applied* force reverses it within a substep, not only when resistance would; "
-        "without friction that loses a substep of impulse at every reversal, so momentum is not "
-        "conserved in a rebound (DESIGN section 6). Reported, not fixed here."
-    ),
-    strict=False,
-)
 def test_frictionless_rebound_conserves_momentum():
     d = crash_env.Scenario.preset("seed-1v1-frictionless").to_dict()
     d["contact"] = {"stiffness": 5e6, "damping": 2e4}

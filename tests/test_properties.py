@@ -28,7 +28,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, example, given, note, settings
+from hypothesis import HealthCheck, example, given, note, settings
 from hypothesis import strategies as st
 
 import crash_env
@@ -226,31 +226,18 @@ def test_ledger_error_shrinks_with_substep(sc, cmd):
     assert e4 <= 0.5 * e1 or e1 < 1e-6, f"{e1:.3e} at h, {e4:.3e} at h/4"
 
 
-def momentum_check(sc: Scenario, cmd: list[float], stop_at_reversal: bool) -> None:
+def momentum_check(sc: Scenario, cmd: list[float]) -> None:
     sim = run(sc, cmd)
-    m, m_inv, _, _ = carriage_params(sc)
+    m, _, _, _ = carriage_params(sc)
     p = sim.v @ m
     scale = max(float(np.abs(sim.v[0]) @ m), 1.0)
-    if stop_at_reversal:
-        # physics::project zeroes a carriage whose applied force reverses it within a substep
-        # (see test_momentum_conserved_without_friction_spec); compare up to the first such event.
-        f = net_force(sim.force[1:], sc.n_carriages)
-        v_star = sim.v[:-1] + sc.substep * f * m_inv
-        rev = np.nonzero(np.any((sim.v[:-1] != 0) & (sim.v[:-1] * v_star < 0), axis=1))[0]
-        if len(rev):
-            p = p[: rev[0] + 1]
     np.testing.assert_allclose(p, p[0], rtol=0, atol=MOMENTUM_TOL * scale)
-
-
-@PROFILE
-@given(scenarios(frictionless=True), commands)
-def test_momentum_conserved_without_friction_until_a_reversal(sc, cmd):
-    momentum_check(sc, cmd, stop_at_reversal=True)
 
 
 def rebound_scenario() -> Scenario:
     """Frictionless seed 2+2 with springy couplers and contact, the struck train backing at 20 km/h:
-    carriages reverse, and the momentum error reaches about 1.5e-2 of the total."""
+    carriages reverse within substeps (a projection that stopped them at zero lost 1.5e-2 of the
+    momentum here)."""
     d = Scenario.preset("seed-2v2").to_dict()
     d["resistance"] = {"mu_s": 0.0, "mu_k": 0.0}
     for t in d["trains"]:
@@ -260,16 +247,11 @@ def rebound_scenario() -> Scenario:
     return Scenario.from_dict(d)
 
 
-@pytest.mark.xfail(
-    reason="physics::project returns 0 instead of v* when the applied force alone reverses a moving "
-    "carriage within a substep (v·v* < 0), discarding m·v* of momentum even without friction (issue 6)",
-    strict=False,
-)
-@settings(PROFILE, phases=[Phase.explicit, Phase.generate])  # expected to fail: no shrinking
+@settings(PROFILE)
 @example(rebound_scenario(), [0.5])
 @given(scenarios(frictionless=True), commands)
-def test_momentum_conserved_without_friction_spec(sc, cmd):
-    momentum_check(sc, cmd, stop_at_reversal=False)
+def test_momentum_conserved_without_friction(sc, cmd):
+    momentum_check(sc, cmd)
 
 
 @PROFILE

@@ -21,7 +21,7 @@ def test_frictionless_1v1_conserves_momentum_ends_at_half_speed_and_dissipates_a
     np.testing.assert_allclose(p, M * V0, rtol=1e-12)
     np.testing.assert_allclose(sim.v[-1], [V0 / 2, V0 / 2], rtol=1e-6)
     # Half the kinetic energy, m v0^2 / 4, goes into the dampers.
-    assert sim.energy["damper"][-1] == pytest.approx(M * V0**2 / 4, rel=5e-3)
+    assert sim.energy["damper"][-1] == pytest.approx(M * V0**2 / 4, rel=1e-9)
     assert sim.energy["kinetic"][-1] == pytest.approx(M * V0**2 / 4, rel=1e-6)
 
 
@@ -88,13 +88,20 @@ def test_seed_2v2_rests_near_14_s_first_striking_rear():
     assert sim.energy["kinetic"][-1] == 0.0
 
 
-def test_energy_ledger_balances_and_error_falls_as_h_halves():
+def test_energy_ledger_is_exact_for_dampers_and_friction():
+    # Resistance is charged with the kinetic energy it takes and dampers at the mean velocity of
+    # the substep, so without springs the ledger matches the scheme to rounding.
+    for name in ("seed-1v1-frictionless", "seed-1v1", "seed-extra-cart", "seed-2v1", "seed-2v2"):
+        assert simulate(name, duration=20).relative_balance_error() < 1e-12, name
+
+
+def test_energy_ledger_error_with_springs_falls_as_h_halves():
     errs = []
     for h in (2e-3, 1e-3, 5e-4):
-        sc = Scenario.preset("seed-2v2").replace({"substep": h})
+        sc = Scenario.preset("default-2v2").replace({"substep": h})
         sim = simulate(sc, duration=6, sample_dt=0.01)
         errs.append(sim.relative_balance_error())
-    assert errs[0] < 5e-3
+    assert errs[1] < 5e-3
     assert errs[1] < 0.6 * errs[0]
     assert errs[2] < 0.6 * errs[1]
 
