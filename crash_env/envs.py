@@ -77,7 +77,8 @@ class TrainCollisionEnv(gym.Env):
     ## Episode End
 
     * ``terminated``: every carriage is at rest, or the collision is over (contact made, every
-      contact either open and opening or settled, every interface's closing rate below 0.05 m/s,
+      contact either separating (opening and transmitting no force) or settled (closing rate below
+      0.05 m/s in magnitude), every coupler's closing rate below 0.05 m/s in magnitude,
       and no carriage decelerating at more than half the peak).
     * ``truncated``: ``max_time`` reached (default 3 s with damping only, 8 s with braking).
 

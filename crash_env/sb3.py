@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from ._common import check_actions, make_core, parse_reset_options, spaces_of
+from ._common import check_actions, check_seed, make_core, parse_reset_options, spaces_of
 
 
 class EnvView:
@@ -50,8 +50,7 @@ class TrainCollisionVecEnv(VecEnv):
     Same-step reset: when an env's episode ends, the observation returned for it is the new
     episode's first, and its ``info`` holds ``terminal_observation``, ``TimeLimit.truncated``
     and the ended episode's summary (``peak_decel_g``, ``impact_speed_kmh``, ``stroke_used``,
-    ``end_stop_hit``, ``energy`` ...). Infos of envs still running are empty (one dict shared
-    by them within a step: replace such an entry rather than writing into it). Works under
+    ``end_stop_hit``, ``energy`` ...). Infos of envs still running are empty dicts. Works under
     ``VecMonitor`` and ``VecNormalize``.
 
     ``seed(s)`` seeds env ``i`` with ``s + i`` at the next ``reset()``, matching a single
@@ -93,17 +92,25 @@ class TrainCollisionVecEnv(VecEnv):
     def num_threads(self) -> int:
         return self.core.num_threads
 
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed env ``i`` with ``seed + i`` at the next ``reset()`` (a random base when None)."""
+        if seed is not None:
+            base = check_seed(seed)
+            if base + self.num_envs > 2**64:
+                raise ValueError(f"seed = {seed}: seed + num_envs must stay below 2**64")
+        return super().seed(seed)
+
     def reset(self):
-        seeds, options = self._seeds, self._options
-        if all(s is None for s in seeds) and not any(options):
+        # Check every env's seed and options before any env is touched.
+        seeds = [None if s is None else check_seed(s, f"seed of env {i}") for i, s in enumerate(self._seeds)]
+        kws = [parse_reset_options(o) for o in self._options]
+        if all(s is None for s in seeds) and not any(kws):
             self.core.reset(self._obs)
-        elif not any(options) and all(s is not None for s in seeds):
-            self.core.reset(self._obs, seeds=[int(s) for s in seeds])
+        elif not any(kws) and all(s is not None for s in seeds):
+            self.core.reset(self._obs, seeds=seeds)
         else:
-            for i in range(self.num_envs):
-                kw = parse_reset_options(options[i])
-                s = seeds[i]
-                self.core.reset(self._obs, seeds=[] if s is None else [int(s)], only=[i], **kw)
+            for i, (s, kw) in enumerate(zip(seeds, kws, strict=True)):
+                self.core.reset(self._obs, seeds=[] if s is None else [s], only=[i], **kw)
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
@@ -115,17 +122,15 @@ class TrainCollisionVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
-        a = np.asarray(self._actions, dtype=np.float32)
-        if a.ndim == 1 and self.core.act_dim == 1 and a.shape[0] == self.num_envs:
-            a = a.reshape(-1, 1)
+        a = self._actions
+        if np.ndim(a) == 1 and self.core.act_dim == 1 and np.shape(a)[0] == self.num_envs:
+            a = np.reshape(a, (-1, 1))
         a = check_actions(a, (self.num_envs, self.core.act_dim))
         self._actions = None
         self.core.step(a, self._obs, self._rew, self._term, self._trunc, self._final)
         dones = self._term | self._trunc
-        # Envs still running share one empty dict (building thousands of fresh empty dicts per
-        # step cost as much as the native step itself at 4096 envs); envs whose episode ended get
-        # their own dict. SB3 and its wrappers only ever write into the infos of ended envs.
-        infos: list[dict[str, Any]] = [{}] * self.num_envs
+        # One fresh dict per env, as SB3 expects (about 0.2 ms at 4096 envs, ~10 % of a step).
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for i in np.flatnonzero(dones):
             info = self.core.info(int(i), final_episode=True)
             info["terminal_observation"] = self._final[i].copy()

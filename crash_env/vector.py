@@ -70,6 +70,8 @@ class TrainCollisionVectorEnv(VectorEnv):
         self._renderer = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options = {options!r}: must be a dict with keys ['speed_kmh', 'gap_m', 'reset_mask']")
         opts = dict(options or {})
         mask = opts.pop("reset_mask", None)
         kw = parse_reset_options(opts)

@@ -696,8 +696,10 @@ impl EnvChunk {
                     }
                     let md = &mut st.max_def[o];
                     *md = md.max(d);
-                    let open_and_opening = d <= 0.0 && rate <= 0.0;
-                    if !(open_and_opening || rate.abs() < SETTLED_RATE) {
+                    // Separating: opening and transmitting nothing (gap open, or an absorber
+                    // without a spring left compressed while the trains drift apart).
+                    let separating = rate <= 0.0 && (d <= 0.0 || self.phys.force[o] <= 0.0);
+                    if !(separating || rate.abs() < SETTLED_RATE) {
                         settled = false;
                     }
                 } else {

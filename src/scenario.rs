@@ -582,10 +582,14 @@ fn path_error<E: std::fmt::Display>(e: serde_path_to_error::Error<E>) -> Error {
     // TOML errors span several lines: "TOML parse error at line L, column C", the source excerpt,
     // then the message. Keep the message and the location.
     let lines: Vec<&str> = full.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    // Errors from a value tree put the message first and "in `path`" after it (the path is
+    // already known here).
     let inner = match lines.as_slice() {
         [] => String::new(),
-        [one] => one.to_string(),
-        [first, .., last] => format!("{last} ({})", first.trim_start_matches("TOML parse error ")),
+        [first, .., last] if first.starts_with("TOML parse error") => {
+            format!("{last} ({})", first.trim_start_matches("TOML parse error "))
+        }
+        [first, ..] => first.to_string(),
     };
     if path == "." || path.is_empty() {
         Error::Parse(format!("scenario: {inner}"))

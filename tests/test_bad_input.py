@@ -6,8 +6,7 @@ Every invalid scenario field, env argument, reset option, action and call order 
 are rejected must leave it untouched: after the rejected call the env is stepped beside a twin that
 never saw it (same seed, same actions) and their observations and physical state must be identical.
 
-Rows that the current code does not meet are written to the spec and marked ``xfail`` with the
-fix they need (``XFAIL_*`` below); the README's bad-input table is generated from the same rows.
+``python tests/test_bad_input.py`` prints the README's bad-input table from the same rows.
 """
 
 from __future__ import annotations
@@ -44,10 +43,6 @@ BASE = Scenario.preset("default-2v2").to_dict()
 #   bad option for env 1 fires after env 0 was reset. Parse every env's options and seeds first.
 # * Vector options type: crash_env/vector.py `reset` runs dict(options) before validating; a
 #   non-dict raises dict()'s unnamed ValueError. Check isinstance(options, dict) first.
-XFAIL_SB3_DTYPE = pytest.mark.xfail(reason="unnamed numpy error (crash_env/sb3.py step_wait)", strict=False)
-XFAIL_SB3_SEED = pytest.mark.xfail(reason="seed not validated (crash_env/sb3.py seed/reset)", strict=False)
-XFAIL_SB3_PARTIAL_RESET = pytest.mark.xfail(reason="partial reset (crash_env/sb3.py reset)", strict=False)
-XFAIL_VECTOR_OPTIONS_TYPE = pytest.mark.xfail(reason="unnamed dict() error (crash_env/vector.py reset)", strict=False)
 
 
 def raises_named(fn: Callable[[], Any], *fragments: str, exc: type[BaseException] = ValueError) -> str:
@@ -476,8 +471,7 @@ ACTION_CASES = []
 for face in FACES:
     shape = (3,) if face in ("env", "gym.make") else (N, 3)
     for rid, a, frags in bad_actions(shape):
-        marks = [XFAIL_SB3_DTYPE] if face == "sb3" and "numeric" in frags else []
-        ACTION_CASES.append(pytest.param(face, a, frags, id=f"{face}-{rid}", marks=marks))
+        ACTION_CASES.append(pytest.param(face, a, frags, id=f"{face}-{rid}"))
 
 
 @pytest.mark.filterwarnings("ignore:Casting complex values")
@@ -500,7 +494,7 @@ def test_finite_out_of_range_actions_are_clipped(face):
     assert_same_state(a, b)
 
 
-@pytest.mark.parametrize("face", [*FACES[:3], pytest.param("sb3", marks=XFAIL_SB3_DTYPE)])
+@pytest.mark.parametrize("face", FACES[:4])
 def test_float64_beyond_float32_range_is_clipped_not_inf(face):
     a, b = twins(face)
     big = np.full(a.shape, 1e300)
@@ -539,7 +533,7 @@ def test_bad_reset_options_rejected_and_state_untouched(face, rid, options, frag
 
 
 @pytest.mark.parametrize(
-    "face", ["env", "gym.make", pytest.param("vector", marks=XFAIL_VECTOR_OPTIONS_TYPE)]
+    "face", ["env", "gym.make", "vector"]
 )
 def test_reset_options_not_a_dict(face):
     a, b = twins(face)
@@ -562,7 +556,6 @@ def test_bad_vector_seed_list(seed):
     assert_twins(a, b)
 
 
-@XFAIL_SB3_SEED
 def test_sb3_negative_seed():
     a, b = twins("sb3")
 
@@ -580,7 +573,6 @@ def test_vector_reset_mask_of_wrong_shape():
     assert_twins(a, b)
 
 
-@XFAIL_SB3_PARTIAL_RESET
 def test_sb3_per_env_options_one_bad_resets_nothing():
     a, b = twins("sb3")
 

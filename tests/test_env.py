@@ -216,3 +216,18 @@ def test_env_pickles_and_deepcopies_fresh():
         o1, _ = e.reset(seed=5)
         o0, _ = env.reset(seed=5)
         np.testing.assert_array_equal(o0, o1)
+
+
+def test_termination_never_cuts_a_peak_short():
+    # The env ends an episode once the collision is over; the same crash simulated open-loop for
+    # much longer must not reach a higher deceleration afterwards.
+    env = TrainCollisionEnv()
+    for c in (2e4, 3e5, 3e6):
+        a = np.array([env.core.action_of_damping(j, c) for j in range(3)], np.float32)
+        for seed in range(3):
+            _, info, steps, term = run_episode(env, a, seed=seed)
+            assert term and steps < env.core.max_steps
+            d = crash_env.Scenario.preset("default-2v2").to_dict()
+            d["trains"][0]["speed_kmh"], d["gap"] = info["speed_kmh"], info["gap_m"]
+            sim = crash_env.simulate(d, 4.0, controls={"damping": [c, c, c]})
+            assert np.abs(sim.a).max() / 9.81 == pytest.approx(info["peak_decel_g"], rel=1e-6)
