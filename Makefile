@@ -6,7 +6,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 NATIVE  := $(wildcard src/*.rs src/python/*.rs) Cargo.toml pyproject.toml
 
-.PHONY: all install build train test test-rust test-python lint fmt bench bench-quick figures clean
+.PHONY: all install build train test test-rust test-python lint fmt bench bench-quick bench-rust bench-training soak figures clean
 
 all: test
 
@@ -46,9 +46,11 @@ fmt:
 	cargo fmt
 	$(BIN)/ruff check --fix crash_env tests training benchmarks
 
+# The README's seed-reproduction figures (preset:duration in s).
+FIGURES := seed-1v1-frictionless:3 seed-1v1:20 seed-extra-cart:3 seed-2v1:20 seed-2v2:20 default-2v2:3
 figures: $(VENV)/.built
-	for p in seed-1v1-frictionless seed-1v1 seed-extra-cart seed-2v1 seed-2v2 default-2v2 realistic; do \
-	  $(BIN)/python -m crash_env simulate $$p --duration 16 --plot docs/$$p.png > /dev/null || exit 1; done
+	for f in $(FIGURES); do p=$${f%%:*}; d=$${f##*:}; \
+	  $(BIN)/python -m crash_env simulate $$p --duration $$d --plot docs/$$p.png > /dev/null || exit 1; done
 
 train: $(VENV)/.built
 	$(BIN)/python training/train.py --algo ppo --action-mode damping
@@ -61,6 +63,15 @@ bench: $(VENV)/.built
 
 bench-quick: $(VENV)/.built
 	$(BIN)/python benchmarks/bench_envs.py --quick
+
+bench-rust:
+	cargo bench --bench step
+
+bench-training: $(VENV)/.built
+	$(BIN)/python benchmarks/bench_training.py
+
+soak: $(VENV)/.built
+	$(BIN)/python benchmarks/soak.py
 
 clean:
 	rm -rf target $(VENV) build dist *.egg-info crash_env/*.so

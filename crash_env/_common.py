@@ -105,6 +105,9 @@ def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
     NaN/inf are rejected; finite values outside [-1, 1] are clipped (the core clips again), so a
     float64 action too large for float32 is clipped rather than turned into inf.
     """
+    if type(actions) is np.ndarray and actions.dtype == np.float32 and actions.shape == shape:
+        # Fast path: the core checks every entry for NaN/inf before it touches any state.
+        return actions if actions.flags.c_contiguous else np.ascontiguousarray(actions)
     try:
         a = np.asarray(actions)
         if a.dtype.kind in "USVcmM":  # strings, bytes, records, complex, dates

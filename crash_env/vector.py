@@ -10,8 +10,6 @@ from gymnasium.vector.utils import batch_space
 
 from ._common import check_actions, make_core, parse_reset_options, seeds_list, spaces_of
 
-#: Per-env scalar entries of the episode summary, copied into the vector ``infos``.
-INFO_SCALARS = ("peak_decel_g", "impact_speed_kmh", "speed_kmh", "gap_m", "end_stop_hit", "impacted", "runout_m", "time")
 
 
 class TrainCollisionVectorEnv(VectorEnv):
@@ -102,21 +100,24 @@ class TrainCollisionVectorEnv(VectorEnv):
         return self._obs.copy(), self._rew.astype(np.float64), self._term.copy(), self._trunc.copy(), infos
 
     def _final_info(self, idx: np.ndarray, done: np.ndarray) -> dict[str, Any]:
+        """The ended episodes' summaries, batched the Gymnasium way: full-length arrays, set where
+        ``done``, with ``_key`` masks (one call into the core for all of them)."""
         n = self.num_envs
-        out: dict[str, Any] = {}
-        for i in idx:
-            info = self.core.info(int(i), final_episode=True)
-            for k in INFO_SCALARS:
-                if k not in out:
-                    out[k] = np.zeros(n, dtype=type(info[k]))
-                    out["_" + k] = done.copy()
-                out[k][i] = info[k]
-            for k in ("stroke_used", "max_deflection_m"):
-                if k not in out:
-                    out[k] = np.zeros((n, len(info[k])))
-                    out["_" + k] = done.copy()
-                out[k][i] = info[k]
-        return out
+        rows = self.core.infos([int(i) for i in idx], final_episode=True)
+
+        def scatter(d: dict[str, Any]) -> dict[str, Any]:
+            out: dict[str, Any] = {}
+            for k, v in d.items():
+                if isinstance(v, dict):
+                    out[k] = scatter(v)
+                else:
+                    full = np.zeros((n, *v.shape[1:]), dtype=v.dtype)
+                    full[idx] = v
+                    out[k] = full
+                out["_" + k] = done.copy()
+            return out
+
+        return scatter(rows)
 
     def info(self, i: int, final_episode: bool = False) -> dict[str, Any]:
         """Full episode summary of env ``i`` (its current episode, or the one that just ended)."""

@@ -149,7 +149,7 @@ impl Batch {
         }
         if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
             return Err(Error::BadInput(format!(
-                "action contains a non-finite value ({}) at env {}, entry {}; every entry must be finite (values outside [-1, 1] are clipped)",
+                "action contains NaN or inf ({}) at env {}, entry {}; every entry must be finite (values outside [-1, 1] are clipped)",
                 actions[k],
                 k / ad.max(1),
                 k % ad.max(1)

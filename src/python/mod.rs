@@ -662,6 +662,46 @@ impl PyBatch {
         Ok(d)
     }
 
+    /// Episode summaries of the envs `envs` as arrays, one row per listed env: the scalar entries
+    /// of `info(e)` as 1-D arrays, `stroke_used` / `max_deflection_m` as `[k, interfaces]`, and
+    /// `energy` as a dict of 1-D arrays. One call instead of one `info` per env.
+    #[pyo3(signature = (envs, final_episode=false))]
+    fn infos<'py>(&self, py: Python<'py>, envs: Vec<usize>, final_episode: bool) -> PyResult<Bound<'py, PyDict>> {
+        for &e in &envs {
+            self.check_env(e)?;
+        }
+        let all: Vec<Info> = envs.iter().map(|&e| self.inner.info(e, final_episode)).collect();
+        let k = all.len();
+        let n_if = self.inner.spec.model.n_if;
+        let col = |f: &dyn Fn(&Info) -> f64| PyArray1::from_vec(py, all.iter().map(f).collect());
+        let flag = |f: &dyn Fn(&Info) -> bool| PyArray1::from_vec(py, all.iter().map(f).collect());
+        let mat = |f: &dyn Fn(&Info) -> &Vec<f64>| -> PyResult<Bound<'py, PyArray2<f64>>> {
+            PyArray1::from_vec(py, all.iter().flat_map(|i| f(i).iter().copied()).collect()).reshape([k, n_if])
+        };
+        let d = PyDict::new(py);
+        d.set_item("peak_decel_g", col(&|i| i.peak_decel_g))?;
+        d.set_item("impact_speed_kmh", col(&|i| i.impact_speed_kmh))?;
+        d.set_item("speed_kmh", col(&|i| i.speed_kmh))?;
+        d.set_item("gap_m", col(&|i| i.gap_m))?;
+        d.set_item("stroke_used", mat(&|i| &i.stroke_used)?)?;
+        d.set_item("max_deflection_m", mat(&|i| &i.max_deflection_m)?)?;
+        d.set_item("end_stop_hit", flag(&|i| i.end_stop_hit))?;
+        d.set_item("impacted", flag(&|i| i.impacted))?;
+        d.set_item("runout_m", col(&|i| i.runout_m))?;
+        d.set_item("time", col(&|i| i.time))?;
+        let e = PyDict::new(py);
+        e.set_item("kinetic", col(&|i| i.ledger.kinetic))?;
+        e.set_item("spring", col(&|i| i.ledger.spring))?;
+        e.set_item("damper", col(&|i| i.ledger.damper))?;
+        e.set_item("friction", col(&|i| i.ledger.friction))?;
+        e.set_item("brake", col(&|i| i.ledger.brake))?;
+        e.set_item("initial", col(&|i| i.ledger.initial))?;
+        e.set_item("balance_error", col(&|i| i.ledger.balance_error()))?;
+        e.set_item("relative_error", col(&|i| i.ledger.relative_error()))?;
+        d.set_item("energy", e)?;
+        Ok(d)
+    }
+
     /// Peak deceleration (g) of every env's current episode, or of the episodes that just ended.
     #[pyo3(signature = (final_episode=false))]
     fn peak_decel_g<'py>(&self, py: Python<'py>, final_episode: bool) -> Bound<'py, PyArray1<f64>> {
