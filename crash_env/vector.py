@@ -11,7 +11,6 @@ from gymnasium.vector.utils import batch_space
 from ._common import check_actions, make_core, parse_reset_options, seeds_list, spaces_of
 
 
-
 class TrainCollisionVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~crash_env.TrainCollisionEnv` stepped natively.
 
