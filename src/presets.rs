@@ -10,13 +10,14 @@ use crate::error::{Error, Result};
 use crate::scenario::{Carriage, Interface, Resistance, Scenario, SemiActive, Train};
 
 /// Names of the built-in presets.
-pub const NAMES: [&str; 7] = [
+pub const NAMES: [&str; 8] = [
     "seed-1v1-frictionless",
     "seed-1v1",
     "seed-extra-cart",
     "seed-2v1",
     "seed-2v2",
     "default-2v2",
+    "single-1v1",
     "realistic",
 ];
 
@@ -212,6 +213,17 @@ pub fn preset(name: &str) -> Result<Scenario> {
         "seed-2v1" => seed(name, "report Fig. 16-20: a two-carriage train into one carriage", 2, 1),
         "seed-2v2" => seed(name, "report Fig. 21-25: the fully coupled 2+2 system", 2, 2),
         "default-2v2" => default_2v2(),
+        "single-1v1" => {
+            // One interface only, so the constant-force lower bound of the evaluation is exact.
+            let mut s = default_2v2();
+            for t in &mut s.trains {
+                t.carriages.truncate(1);
+            }
+            s.name = name.into();
+            s.description =
+                "one 80 t carriage into another, 1 m semi-active crash absorber (default-2v2 cut to 1+1)".into();
+            s
+        }
         "realistic" => realistic(),
         _ => {
             return Err(Error::UnknownPreset {

@@ -107,7 +107,7 @@ def test_bound_below_every_controller(report: dict):
 
 @pytest.mark.parametrize("scenario", ["single-1v1", "default-2v2"])
 def test_bound_below_baselines_over_speeds(scenario: str):
-    kw = {"scenario": common.resolve_scenario(scenario), "action_mode": "damping"}
+    kw = {"scenario": scenario, "action_mode": "damping"}
     layout = common.Layout(kw)
     speeds = list(np.linspace(20, 60, 9))
     ctrls = [layout.passive] + [common.constant_damping(layout, c) for c in np.geomspace(2e4, 3e6, 9)]
@@ -120,7 +120,7 @@ def test_bound_below_baselines_over_speeds(scenario: str):
 
 def test_lower_bound_formula():
     # Single interface, equal masses m, stroke s, Coulomb mu_k: F = (m/2)·dv²/(2·s_eff), peak F/m + mu_k·g.
-    sc = common.resolve_scenario("single-1v1")
+    sc = "single-1v1"
     dv = 50 / 3.6
     m, s, k = 80_000.0, 1.0, 1e8
     f = (m / 2) * dv**2 / 2 / s  # rigid end stop

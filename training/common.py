@@ -26,29 +26,6 @@ ENV_SHORT = ENV_ID.split("/")[-1]
 # --------------------------------------------------------------------------------------------
 # Scenarios
 # --------------------------------------------------------------------------------------------
-def single_1v1() -> dict[str, Any]:
-    """``default-2v2`` cut down to one carriage per train: a single interface (the 1 m
-    semi-active crash absorber at the contact) between two 80 t carriages, so the constant-force
-    lower bound applies exactly. Built as a dict (no such preset in crash_env)."""
-    d = crash_env.Scenario.preset("default-2v2").to_dict()
-    for t in d["trains"]:
-        t["carriages"] = t["carriages"][:1]
-    d["name"] = "single-1v1"
-    d["description"] = "one 80 t carriage into another, 1 m semi-active crash absorber (default-2v2 cut to 1+1)"
-    return d
-
-
-#: Scenarios known to the training scripts beyond crash_env's presets.
-EXTRA_SCENARIOS: dict[str, Callable[[], dict[str, Any]]] = {"single-1v1": single_1v1}
-
-
-def resolve_scenario(name: Any) -> Any:
-    """A preset name, one of :data:`EXTRA_SCENARIOS`, or a scenario file; returns what the env takes."""
-    if isinstance(name, str) and name in EXTRA_SCENARIOS:
-        return EXTRA_SCENARIOS[name]()
-    return name
-
-
 def scenario_name(name: Any) -> str:
     if isinstance(name, str):
         return Path(name).stem if os.path.splitext(name)[1] else name
@@ -58,7 +35,7 @@ def scenario_name(name: Any) -> str:
 def env_kwargs_of(cfg: dict[str, Any]) -> dict[str, Any]:
     """Env keyword arguments from a resolved run config (``scenario`` resolved to a dict if needed)."""
     kw: dict[str, Any] = {
-        "scenario": resolve_scenario(cfg["scenario"]),
+        "scenario": cfg["scenario"],
         "action_mode": cfg["action_mode"],
         "speed_range_kmh": tuple(cfg["speed_range_kmh"]),
     }

@@ -334,7 +334,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument("--scenario", default="default-2v2",
-                   help="crash_env preset, 'single-1v1' (default-2v2 cut to one carriage per train) or a scenario file")
+                   help="crash_env preset (e.g. default-2v2, single-1v1) or a scenario file")
     p.add_argument("--action-mode", choices=("damping", "braking", "both"), default="damping")
     p.add_argument("--speed-range", nargs=2, type=float, default=(20.0, 60.0), metavar=("LO", "HI"),
                    help="initial speed range of the striking train, km/h")
@@ -364,8 +364,8 @@ def train(args: argparse.Namespace) -> Path:
     env_kwargs = common.env_kwargs_of(cfg)
     with open(run_dir / "config.yml", "w") as f:
         yaml.safe_dump(cfg, f, sort_keys=False)
-    if not isinstance(cfg["scenario"], str) or cfg["scenario"] in common.EXTRA_SCENARIOS:
-        (run_dir / "scenario.json").write_text(json.dumps(common.crash_env.as_scenario(env_kwargs["scenario"]).to_dict(), indent=1))
+    # The scenario in full, whatever named it (preset, file or dict), for reproducibility.
+    (run_dir / "scenario.json").write_text(json.dumps(common.crash_env.as_scenario(env_kwargs["scenario"]).to_dict(), indent=1))
 
     train_env = make_train_env(cfg, env_kwargs)
     eval_env = make_eval_env(cfg, env_kwargs, train_env)
