@@ -188,8 +188,6 @@ class TrainCollisionEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        if self._renderer is None:
-            from .render import Renderer
+        from .render import render_env
 
-            self._renderer = Renderer(self.scenario)
-        return self._renderer.frame(self.core.state(0), self.core.info(0))
+        return render_env(self)

@@ -67,3 +67,11 @@ class Renderer:
         tw = int(min(t / 10.0, 1.0) * (WIDTH - 20))
         img[40:46, 10:10 + tw] = 120
         return img
+
+
+def render_env(owner, index: int = 0) -> np.ndarray:
+    """Frame of env ``index`` of ``owner.core`` (a single, vector or SB3 env), drawing with the
+    owner's lazily made :class:`Renderer` (kept in ``owner._renderer``)."""
+    if owner._renderer is None:
+        owner._renderer = Renderer(owner.scenario)
+    return owner._renderer.frame(owner.core.state(index), owner.core.info(index))

@@ -160,20 +160,16 @@ class TrainCollisionVecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         if self.render_mode != "rgb_array":
             return [None for _ in range(self.num_envs)]
-        from .render import Renderer
+        from .render import render_env
 
-        if self._renderer is None:
-            self._renderer = Renderer(self.scenario)
-        return [self._renderer.frame(self.core.state(i), self.core.info(i)) for i in range(self.num_envs)]
+        return [render_env(self, i) for i in range(self.num_envs)]
 
     def render(self, mode: str | None = None) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        from .render import Renderer
+        from .render import render_env
 
-        if self._renderer is None:
-            self._renderer = Renderer(self.scenario)
-        return self._renderer.frame(self.core.state(0), self.core.info(0))
+        return render_env(self)
 
     def __getstate__(self):
         return {"kwargs": self._kwargs, "num_envs": self.num_envs, "num_threads": self.core.num_threads,

@@ -84,3 +84,15 @@ def test_other_action_modes(mode):
     venv = TrainCollisionVecEnv(num_envs=2, action_mode=mode)
     venv.reset()
     _, _, _, _ = venv.step(np.ones((2, venv.action_space.shape[0]), np.float32))
+
+
+def test_rgb_array_frames_from_both_vector_faces():
+    from crash_env import TrainCollisionVectorEnv
+
+    v = TrainCollisionVectorEnv(num_envs=2, render_mode="rgb_array")
+    v.reset(seed=0)
+    assert v.render().shape == (200, 640, 3)
+    s = TrainCollisionVecEnv(num_envs=2, render_mode="rgb_array")
+    s.reset()
+    assert s.render().shape == (200, 640, 3)
+    assert [f.shape for f in s.get_images()] == [(200, 640, 3)] * 2
