@@ -644,21 +644,8 @@ fn velocity_row<const BEHIND: bool, const AHEAD: bool>(
         let fb = u * bmax;
         let r_kin = rk0 + db * v0.abs() + dc * v0 * v0 + fb;
         let r_static = rs0 + fb;
-        // `project`, branch-free.
         let vs = v0 + h * f * m_inv;
-        let at_rest = v0 == 0.0;
-        let crossed = !at_rest && vs * v0 <= 0.0;
-        let dir = if at_rest {
-            f.signum()
-        } else if crossed {
-            vs.signum()
-        } else {
-            v0.signum()
-        };
-        let vk = vs - dir * h * r_kin * m_inv;
-        let vk = if vk * dir > 0.0 { vk } else { 0.0 };
-        let stuck = (at_rest && f.abs() <= r_static) || (crossed && vs.abs() <= h * r_static * m_inv);
-        let vn = if stuck { 0.0 } else { vk };
+        let vn = project(v0, f, h, m_inv, r_static, r_kin);
         // Resistance only shrinks |v*| (never through zero), so the kinetic energy it takes,
         // ½m(v*² − v'²), is its work, ≥ 0. With the damper work charged at the mean of v and v*
         // (step 4) this is exactly the scheme's own kinetic-energy change.
@@ -723,40 +710,28 @@ pub fn elastic_energy(model: &Model, j: usize, d: f64) -> f64 {
 /// what remains, `|v*| ≤ h·r_static/m`, decides whether it sticks there.
 #[inline(always)]
 pub fn project(v: f64, f: f64, h: f64, m_inv: f64, r_static: f64, r_kin: f64) -> f64 {
+    // Written with selects rather than early returns so that the row loop in `velocity_row`,
+    // which calls it, stays branch-free and vectorises.
     let vs = v + h * f * m_inv;
-    if v == 0.0 {
-        if f.abs() <= r_static {
-            return 0.0;
-        }
-        let dir = f.signum();
-        let vn = vs - dir * h * r_kin * m_inv;
-        if vn * dir > 0.0 {
-            vn
-        } else {
-            0.0
-        }
-    } else if vs * v <= 0.0 {
-        // The applied force alone brings the carriage to (or through) zero within the step: it
-        // passes through rest, where the static test decides; resistance then acts against the
-        // new direction, and still never carries it back through zero.
-        if vs.abs() <= h * r_static * m_inv {
-            return 0.0;
-        }
-        let dir = vs.signum();
-        let vn = vs - dir * h * r_kin * m_inv;
-        if vn * dir > 0.0 {
-            vn
-        } else {
-            0.0
-        }
+    let at_rest = v == 0.0;
+    // The applied force alone brings a moving carriage to (or through) zero within the step: it
+    // passes through rest, where the static test decides; resistance then acts against the new
+    // direction, and still never carries it back through zero.
+    let crossed = !at_rest && vs * v <= 0.0;
+    let dir = if at_rest {
+        f.signum()
+    } else if crossed {
+        vs.signum()
     } else {
-        let dir = v.signum();
-        let vn = vs - dir * h * r_kin * m_inv;
-        if vn * dir > 0.0 {
-            vn
-        } else {
-            0.0
-        }
+        v.signum()
+    };
+    let vk = vs - dir * h * r_kin * m_inv;
+    let vk = if vk * dir > 0.0 { vk } else { 0.0 };
+    let stuck = (at_rest && f.abs() <= r_static) || (crossed && vs.abs() <= h * r_static * m_inv);
+    if stuck {
+        0.0
+    } else {
+        vk
     }
 }
 
