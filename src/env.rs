@@ -307,7 +307,8 @@ pub struct Stats {
     pub gap_m: Vec<f64>,
     /// Largest deflection magnitude per interface (compression only for contacts), m, `[n_if × lanes]`.
     pub max_def: Vec<f64>,
-    /// Energy ledger.
+    /// Energy ledger: at the reset, and at the episode's end once it has ended (the running
+    /// episode's is read off the physics state, see [`EnvChunk::info`]).
     pub ledger: Vec<Ledger>,
 }
 
@@ -390,7 +391,6 @@ pub struct EnvChunk {
     /// Signed mean acceleration over the last control step, m/s², `[n_car × lanes]`.
     pub accel: Vec<f64>,
     v_start: Vec<f64>,
-    stop_seen: Vec<bool>,
 }
 
 /// Options for one lane's reset.
@@ -443,17 +443,11 @@ pub struct StepOut<'a> {
     pub final_obs: &'a mut [f32],
 }
 
-/// Writes observation entries in order.
-struct ObsWriter<'a> {
-    obs: &'a mut [f32],
-    k: usize,
-}
-
-impl ObsWriter<'_> {
-    #[inline(always)]
-    fn put(&mut self, x: f64) {
-        self.obs[self.k] = x as f32;
-        self.k += 1;
+/// Entry `k` of every observation row of `obs` (`[rows × od]`) from `vals`, one per row.
+#[inline(always)]
+fn put_column(obs: &mut [f32], od: usize, k: usize, vals: impl Iterator<Item = f64>) {
+    for (o, x) in obs.chunks_exact_mut(od).zip(vals) {
+        o[k] = x as f32;
     }
 }
 
@@ -473,7 +467,6 @@ impl EnvChunk {
             started: vec![false; lanes],
             accel: vec![0.0; m.n_car * lanes],
             v_start: vec![0.0; m.n_car * lanes],
-            stop_seen: vec![false; lanes],
         }
     }
 
@@ -526,49 +519,77 @@ impl EnvChunk {
 
     /// Write lane `l`'s observation into `obs` (length `obs_dim`).
     pub fn write_obs(&self, spec: &EnvSpec, l: usize, obs: &mut [f32]) {
-        self.write_obs_impl::<true>(spec, l, obs);
+        self.write_obs_lanes(spec, l..l + 1, obs);
     }
 
-    /// [`Self::write_obs`]; without `DAMPING` the damping entries are left as they are (the step
-    /// writes them for all lanes at once, see [`Self::write_damping_obs`]).
-    #[inline]
-    fn write_obs_impl<const DAMPING: bool>(&self, spec: &EnvSpec, l: usize, obs: &mut [f32]) {
+    /// Write the observations of lanes `lanes` into `obs` (`[lanes.len() × obs_dim]`), entry by
+    /// entry across the lanes: each column reads one contiguous state row. The only observation
+    /// writer, so a lane's observation has the same bits whichever path wrote it.
+    fn write_obs_lanes(&self, spec: &EnvSpec, lanes: std::ops::Range<usize>, obs: &mut [f32]) {
         let m = &spec.model;
         let ph = &self.phys;
         let nl = self.lanes();
-        let mut w = ObsWriter { obs, k: 0 };
+        let od = spec.obs_dim;
+        let row = |field: &'_ [f64], r: usize| -> std::ops::Range<usize> {
+            debug_assert!(field.len() >= (r + 1) * nl);
+            r * nl + lanes.start..r * nl + lanes.end
+        };
+        let obs = &mut obs[..lanes.len() * od];
+        let mut k = 0;
         for i in 0..m.n_car {
-            w.put(ph.v[i * nl + l] / spec.v_scale);
+            put_column(obs, od, k, ph.v[row(&ph.v, i)].iter().map(|&v| v / spec.v_scale));
+            k += 1;
         }
         for j in 0..m.n_if {
-            w.put(ph.delta[j * nl + l] / spec.stroke_scale[j]);
+            let s = spec.stroke_scale[j];
+            put_column(obs, od, k, ph.delta[row(&ph.delta, j)].iter().map(|&d| d / s));
+            k += 1;
         }
         for j in 0..m.n_if {
-            let vr = if m.is_barrier[j] { 0.0 } else { ph.v[(j + 1) * nl + l] };
-            w.put((ph.v[j * nl + l] - vr) / spec.v_scale);
-        }
-        if DAMPING {
-            for &j in &m.semi {
-                w.put(spec.action_of_damping(j, ph.c[j * nl + l]));
+            let vl = &ph.v[row(&ph.v, j)];
+            if m.is_barrier[j] {
+                put_column(obs, od, k, vl.iter().map(|&v| (v - 0.0) / spec.v_scale));
+            } else {
+                let vr = &ph.v[row(&ph.v, j + 1)];
+                put_column(obs, od, k, vl.iter().zip(vr).map(|(&a, &b)| (a - b) / spec.v_scale));
             }
-        } else {
-            w.k += m.semi.len();
+            k += 1;
+        }
+        for &j in &m.semi {
+            let r = LogRange::new(m.c_min[j], m.c_max[j]);
+            put_column(obs, od, k, ph.c[row(&ph.c, j)].iter().map(|&c| r.action(c)));
+            k += 1;
         }
         for t in 0..m.n_trains {
-            let (mut s, mut n) = (0.0, 0.0);
-            for i in 0..m.n_car {
-                if m.train_of[i] == t {
-                    s += ph.u[i * nl + l];
-                    n += 1.0;
-                }
-            }
-            w.put(s / n);
+            // A train's carriages are consecutive: the mean of their brake applications, summed
+            // in carriage order.
+            let (lo, hi) = (
+                m.train_of.partition_point(|&x| x < t),
+                m.train_of.partition_point(|&x| x <= t),
+            );
+            let n = (lo..hi).fold(0.0, |n, _| n + 1.0);
+            let means = lanes
+                .clone()
+                .map(|l| (lo..hi).fold(0.0, |s, i| s + ph.u[i * nl + l]) / n);
+            put_column(obs, od, k, means);
+            k += 1;
         }
         for &j in &m.contacts {
-            w.put((-ph.delta[j * nl + l]).max(0.0) / spec.gap_scale);
+            let d = &ph.delta[row(&ph.delta, j)];
+            put_column(obs, od, k, d.iter().map(|&d| (-d).max(0.0) / spec.gap_scale));
+            k += 1;
         }
-        w.put(self.stats.peak[l] / (10.0 * m.g));
-        w.put(self.stats.steps[l] as f64 / spec.max_steps as f64);
+        let st = &self.stats;
+        let peak_scale = 10.0 * m.g;
+        put_column(obs, od, k, st.peak[lanes.clone()].iter().map(|&p| p / peak_scale));
+        let max_steps = spec.max_steps as f64;
+        put_column(
+            obs,
+            od,
+            k + 1,
+            st.steps[lanes.clone()].iter().map(|&s| s as f64 / max_steps),
+        );
+        debug_assert_eq!(k + 2, od);
     }
 
     /// Apply one lane's action row (already checked finite); out-of-range values are clipped.
@@ -620,119 +641,123 @@ impl EnvChunk {
         }
     }
 
-    /// The damping entries of every lane's observation (`obs` is `[lanes × obs_dim]`), interface
-    /// by interface; the rest of [`Self::write_obs`] is per lane.
-    fn write_damping_obs(&self, spec: &EnvSpec, obs: &mut [f32]) {
-        let m = &spec.model;
-        let nl = self.lanes();
-        let off = m.n_car + 2 * m.n_if;
-        for (q, &j) in m.semi.iter().enumerate() {
-            let r = LogRange::new(m.c_min[j], m.c_max[j]);
-            let c = &self.phys.c[j * nl..(j + 1) * nl];
-            for (row, &c) in obs.chunks_exact_mut(spec.obs_dim).zip(c) {
-                row[off + q] = r.action(c) as f32;
-            }
-        }
-    }
-
     /// Advance every lane of the chunk by one control step: actions `[lanes × act_dim]` (checked
     /// finite by the caller), outputs into `out`. Lanes whose episode ends are reset in place
     /// when `autoreset` is set (their final observation and statistics are kept), otherwise they
     /// are marked done.
+    ///
+    /// Like the physics, the episode logic runs row by row over the lanes (accelerations per
+    /// carriage, impact and settling per interface, the centre of mass, the observation column
+    /// by column), so that it vectorises; only the rare episode ends go lane by lane. Each lane sees the
+    /// same operations in the same order as if it were alone.
     pub fn step(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
         let m = &spec.model;
         let nl = self.lanes();
-        let (ad, od) = (spec.act_dim, spec.obs_dim);
-        self.apply_actions(spec, &actions[..nl * ad]);
+        let od = spec.obs_dim;
+        self.apply_actions(spec, &actions[..nl * spec.act_dim]);
         self.v_start.copy_from_slice(&self.phys.v);
-        self.stop_seen.iter_mut().for_each(|b| *b = false);
-        for _ in 0..spec.n_sub {
-            self.phys.substep(m);
-            for (seen, &now) in self.stop_seen.iter_mut().zip(&self.phys.end_stop_now) {
-                *seen |= now;
-            }
-        }
+        self.phys.advance(m, spec.n_sub);
         let dt = spec.cfg.control_dt;
         let g = m.g;
-        self.write_damping_obs(spec, &mut out.obs[..nl * od]);
-        for l in 0..nl {
-            let mut a_max: f64 = 0.0;
-            let mut jerk: f64 = 0.0;
-            let mut spread_ok = true;
-            for i in 0..m.n_car {
-                let o = i * nl + l;
-                let a = (self.phys.v[o] - self.v_start[o]) / dt;
-                jerk = jerk.max((a - self.accel[o]).abs());
-                self.accel[o] = a;
-                a_max = a_max.max(a.abs());
+        // Per-lane scratch on the stack: a chunk holds at most MAX_LANES lanes.
+        let mut a_max = [0.0f64; MAX_LANES];
+        let mut jerk = [0.0f64; MAX_LANES];
+        let mut settled = [true; MAX_LANES];
+        let mut at_rest = [true; MAX_LANES];
+        let mut com_x = [0.0f64; MAX_LANES];
+        let (a_max, jerk) = (&mut a_max[..nl], &mut jerk[..nl]);
+        let (settled, at_rest, com_x) = (&mut settled[..nl], &mut at_rest[..nl], &mut com_x[..nl]);
+        // Mean accelerations over the step, the largest and the largest change; rest; the
+        // centre of mass (the weights summed in carriage order, as `com` does).
+        let mut w = 0.0;
+        for i in 0..m.n_car {
+            let row = i * nl..(i + 1) * nl;
+            let (v, v0, x) = (
+                &self.phys.v[row.clone()],
+                &self.v_start[row.clone()],
+                &self.phys.x[row.clone()],
+            );
+            let acc = &mut self.accel[row];
+            let mi = m.mass[i];
+            for l in 0..nl {
+                let a = (v[l] - v0[l]) / dt;
+                jerk[l] = jerk[l].max((a - acc[l]).abs());
+                acc[l] = a;
+                a_max[l] = a_max[l].max(a.abs());
+                at_rest[l] &= v[l] == 0.0;
+                com_x[l] += mi * x[l];
             }
-            let st = &mut self.stats;
-            let p_prev = st.peak[l];
-            let p = p_prev.max(a_max);
-            st.peak[l] = p;
-            st.steps[l] += 1;
-            st.end_stop[l] |= self.stop_seen[l];
-            // Impact detection and closing rates.
-            let mut settled = true;
-            for j in 0..m.n_if {
-                let o = j * nl + l;
-                let d = self.phys.delta[o];
-                let vr = if m.is_barrier[j] {
-                    0.0
-                } else {
-                    self.phys.v[(j + 1) * nl + l]
-                };
-                let rate = self.phys.v[j * nl + l] - vr;
-                if m.is_contact[j] {
-                    if d > 0.0 && !st.impacted[l] {
+            w += mi;
+        }
+        for c in com_x.iter_mut() {
+            *c /= w;
+        }
+        let st = &mut self.stats;
+        let zeros = [0.0; MAX_LANES];
+        // Impact detection, largest deflections and settling, interface by interface.
+        for j in 0..m.n_if {
+            let row = j * nl..(j + 1) * nl;
+            let (d, f, md) = (
+                &self.phys.delta[row.clone()],
+                &self.phys.force[row.clone()],
+                &mut st.max_def[row.clone()],
+            );
+            let (vl, vl0) = (&self.phys.v[row.clone()], &self.v_start[row]);
+            let (vr, vr0) = if m.is_barrier[j] {
+                (&zeros[..nl], &zeros[..nl])
+            } else {
+                let r = (j + 1) * nl..(j + 2) * nl;
+                (&self.phys.v[r.clone()], &self.v_start[r])
+            };
+            if m.is_contact[j] {
+                for l in 0..nl {
+                    let rate = vl[l] - vr[l];
+                    if d[l] > 0.0 && !st.impacted[l] {
                         st.impacted[l] = true;
-                        let vr0 = if m.is_barrier[j] {
-                            0.0
-                        } else {
-                            self.v_start[(j + 1) * nl + l]
-                        };
-                        st.impact_speed[l] = self.v_start[j * nl + l] - vr0;
-                        st.com_impact[l] = com(m, &self.phys, l);
+                        st.impact_speed[l] = vl0[l] - vr0[l];
+                        st.com_impact[l] = com_x[l];
                     }
-                    let md = &mut st.max_def[o];
-                    *md = md.max(d);
+                    md[l] = md[l].max(d[l]);
                     // Separating: opening and transmitting nothing (gap open, or an absorber
                     // without a spring left compressed while the trains drift apart).
-                    let separating = rate <= 0.0 && (d <= 0.0 || self.phys.force[o] <= 0.0);
-                    if !(separating || rate.abs() < SETTLED_RATE) {
-                        settled = false;
-                    }
-                } else {
-                    let md = &mut st.max_def[o];
-                    *md = md.max(d.abs());
-                    if rate.abs() >= SETTLED_RATE {
-                        settled = false;
-                    }
+                    let separating = rate <= 0.0 && (d[l] <= 0.0 || f[l] <= 0.0);
+                    settled[l] &= separating || rate.abs() < SETTLED_RATE;
+                }
+            } else {
+                for l in 0..nl {
+                    let rate = vl[l] - vr[l];
+                    md[l] = md[l].max(d[l].abs());
+                    settled[l] &= rate.abs() < SETTLED_RATE;
                 }
             }
-            // Not mid-spike: every carriage's deceleration is at most half the peak.
-            if a_max > 0.5 * p {
-                spread_ok = false;
-            }
+        }
+        let (w_runout, w_jerk) = (spec.cfg.w_runout, spec.cfg.w_jerk);
+        for l in 0..nl {
+            let p_prev = st.peak[l];
+            let p = p_prev.max(a_max[l]);
+            st.peak[l] = p;
+            st.steps[l] += 1;
+            st.end_stop[l] |= self.phys.end_stop_now[l];
             let mut reward = -(p - p_prev) / g;
             if st.impacted[l] {
-                let r_new = com(m, &self.phys, l) - st.com_impact[l];
-                reward -= spec.cfg.w_runout * (r_new - st.runout[l]);
+                let r_new = com_x[l] - st.com_impact[l];
+                reward -= w_runout * (r_new - st.runout[l]);
                 st.runout[l] = r_new;
             }
-            reward -= spec.cfg.w_jerk * jerk / g;
-            let all_rest = (0..m.n_car).all(|i| self.phys.v[i * nl + l] == 0.0);
-            let terminated = all_rest || (st.impacted[l] && settled && spread_ok);
-            let truncated = !terminated && st.steps[l] >= spec.max_steps;
-            st.ledger[l] = self.phys.ledger(m, l);
+            reward -= w_jerk * jerk[l] / g;
+            // Over once everything is at rest, or after impact once the interfaces have settled
+            // and no carriage is mid-spike (each decelerating at most half the peak).
+            let terminated = at_rest[l] || (st.impacted[l] && settled[l] && a_max[l] <= 0.5 * p);
             out.reward[l] = reward as f32;
             out.terminated[l] = terminated;
-            out.truncated[l] = truncated;
-            let obs = &mut out.obs[l * od..(l + 1) * od];
-            // The damping entries were written for every lane above.
-            self.write_obs_impl::<false>(spec, l, obs);
-            if terminated || truncated {
+            out.truncated[l] = !terminated && st.steps[l] >= spec.max_steps;
+        }
+        self.write_obs_lanes(spec, 0..nl, out.obs);
+        for l in 0..nl {
+            if out.terminated[l] || out.truncated[l] {
+                let obs = &mut out.obs[l * od..(l + 1) * od];
                 out.final_obs[l * od..(l + 1) * od].copy_from_slice(obs);
+                self.stats.ledger[l] = self.phys.ledger(m, l);
                 self.final_stats.copy_lane(&self.stats, l, nl, m.n_if);
                 if autoreset {
                     self.reset_lane(spec, l, &ResetOptions::default(), obs);
@@ -764,17 +789,12 @@ impl EnvChunk {
             runout_m: st.runout[l],
             time: st.steps[l] as f64 * spec.cfg.control_dt,
             impacted: st.impacted[l],
-            ledger: st.ledger[l],
+            // The running episode's ledger is read off the state; an ended one's was kept.
+            ledger: if final_episode {
+                st.ledger[l]
+            } else {
+                self.phys.ledger(m, l)
+            },
         }
     }
-}
-
-fn com(m: &Model, ph: &Chunk, l: usize) -> f64 {
-    let nl = ph.lanes;
-    let (mut s, mut w) = (0.0, 0.0);
-    for i in 0..m.n_car {
-        s += m.mass[i] * ph.x[i * nl + l];
-        w += m.mass[i];
-    }
-    s / w
 }

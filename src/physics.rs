@@ -262,7 +262,7 @@ pub struct Chunk {
     pub e_brake: Vec<f64>,
     /// Initial energy, J, `[lanes]`.
     pub e_initial: Vec<f64>,
-    /// Any end stop engaged during the current substep, `[lanes]` (set in step 2 of a substep).
+    /// Any end stop engaged during the last [`Chunk::advance`] (at any of its substeps), `[lanes]`.
     pub end_stop_now: Vec<bool>,
 }
 
@@ -366,50 +366,65 @@ impl Chunk {
         }
     }
 
-    /// Advance every lane by `n` substeps.
-    pub fn advance(&mut self, model: &Model, n: usize) {
-        for _ in 0..n {
-            self.substep(model);
-        }
+    /// Advance every lane by one substep: [`Self::advance`] by 1.
+    pub fn substep(&mut self, model: &Model) {
+        self.advance(model, 1);
     }
 
-    /// Advance every lane by one substep. See the module docs.
+    /// Advance every lane by `n` substeps (see the module docs); `end_stop_now` then says whether
+    /// an end stop was engaged at any of them.
     ///
     /// The loops run row by row (one interface or carriage at a time) over all lanes, branch-free
-    /// inside a row so that they vectorise; on x86-64 CPUs with AVX2 a copy compiled for it is
-    /// picked at run time. Both copies do the same IEEE operations in the same order (no fused
-    /// multiply-add), so results are bit-identical whichever runs.
-    pub fn substep(&mut self, model: &Model) {
+    /// inside a row so that they vectorise; on x86-64 CPUs with AVX-512F or AVX2 a copy compiled
+    /// for them is picked at run time. Every copy does the same IEEE operations in the same order
+    /// (no fused multiply-add), so results are bit-identical whichever runs. While no lane of the
+    /// chunk has a brake applied or commanded, a copy without the brake lag and the brake's share
+    /// of the resistance work (a division per carriage) runs: the same bits, as those terms are
+    /// then exactly zero.
+    pub fn advance(&mut self, model: &Model, n: usize) {
+        let brakes = self.u.iter().chain(&self.u_cmd).any(|&u| u != 0.0);
+        self.end_stop_now.fill(false);
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU supports AVX-512F, checked just above.
-                unsafe { self.substep_avx512(model) };
+                unsafe { self.advance_avx512(model, n, brakes) };
                 return;
             }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                unsafe { self.substep_avx2(model) };
+                unsafe { self.advance_avx2(model, n, brakes) };
                 return;
             }
         }
-        self.substep_impl(model);
+        self.advance_impl(model, n, brakes);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn substep_avx2(&mut self, model: &Model) {
-        self.substep_impl(model);
+    unsafe fn advance_avx2(&mut self, model: &Model, n: usize, brakes: bool) {
+        self.advance_impl(model, n, brakes);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn substep_avx512(&mut self, model: &Model) {
-        self.substep_impl(model);
+    unsafe fn advance_avx512(&mut self, model: &Model, n: usize, brakes: bool) {
+        self.advance_impl(model, n, brakes);
     }
 
     #[inline(always)]
-    fn substep_impl(&mut self, model: &Model) {
+    fn advance_impl(&mut self, model: &Model, n: usize, brakes: bool) {
+        for _ in 0..n {
+            if brakes {
+                self.substep_impl::<true>(model);
+            } else {
+                self.substep_impl::<false>(model);
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn substep_impl<const BRAKES: bool>(&mut self, model: &Model) {
         let nl = self.lanes;
         let h = model.h;
         let Chunk {
@@ -437,27 +452,27 @@ impl Chunk {
         let end_stop_now = &mut end_stop_now[..nl];
 
         // 1. Lags.
-        for ((c, cmd), &a) in c
-            .chunks_exact_mut(nl)
-            .zip(c_cmd.chunks_exact(nl))
-            .zip(&model.c_alpha[..n_if])
-        {
-            for (c, &cmd) in c.iter_mut().zip(cmd) {
+        // A passive element's command is its damping, so its lag would add exactly 0: skipped.
+        for &j in &model.semi {
+            let a = model.c_alpha[j];
+            let row = j * nl..(j + 1) * nl;
+            for (c, &cmd) in c[row.clone()].iter_mut().zip(&c_cmd[row]) {
                 *c += a * (cmd - *c);
             }
         }
-        for ((u, &a), &t) in u
-            .chunks_exact_mut(nl)
-            .zip(&model.brake_alpha[..n_car])
-            .zip(&model.train_of[..n_car])
-        {
-            for (u, &cmd) in u.iter_mut().zip(&u_cmd[t * nl..(t + 1) * nl]) {
-                *u += a * (cmd - *u);
+        if BRAKES {
+            for ((u, &a), &t) in u
+                .chunks_exact_mut(nl)
+                .zip(&model.brake_alpha[..n_car])
+                .zip(&model.train_of[..n_car])
+            {
+                for (u, &cmd) in u.iter_mut().zip(&u_cmd[t * nl..(t + 1) * nl]) {
+                    *u += a * (cmd - *u);
+                }
             }
         }
 
-        // 2. Interface forces from the old velocities.
-        end_stop_now.fill(false);
+        // 2. Interface forces from the old velocities (end-stop flags accumulate over `advance`).
         for j in 0..n_if {
             let (k, s, ks, cs) = (model.k[j], model.stroke[j], model.k_stop[j], model.c_stop[j]);
             let row = j * nl..(j + 1) * nl;
@@ -507,11 +522,17 @@ impl Chunk {
                 &force[..0]
             };
             let acc = (&mut *e_brake, &mut *e_friction, vm);
-            match (i > 0, i < n_if) {
-                (true, true) => velocity_row::<true, true>(&p, v, u, behind, ahead, acc),
-                (false, true) => velocity_row::<false, true>(&p, v, u, ahead, ahead, acc),
-                (true, false) => velocity_row::<true, false>(&p, v, u, behind, behind, acc),
-                (false, false) => velocity_row::<false, false>(&p, v, u, u, u, acc),
+            // Without Davis terms they would add exactly 0 (to a sum that is never −0): skipped.
+            let davis = p.db != 0.0 || p.dc != 0.0;
+            match (i > 0, i < n_if, davis) {
+                (true, true, true) => velocity_row::<BRAKES, true, true, true>(&p, v, u, behind, ahead, acc),
+                (false, true, true) => velocity_row::<BRAKES, true, false, true>(&p, v, u, ahead, ahead, acc),
+                (true, false, true) => velocity_row::<BRAKES, true, true, false>(&p, v, u, behind, behind, acc),
+                (false, false, true) => velocity_row::<BRAKES, true, false, false>(&p, v, u, u, u, acc),
+                (true, true, false) => velocity_row::<BRAKES, false, true, true>(&p, v, u, behind, ahead, acc),
+                (false, true, false) => velocity_row::<BRAKES, false, false, true>(&p, v, u, ahead, ahead, acc),
+                (true, false, false) => velocity_row::<BRAKES, false, true, false>(&p, v, u, behind, behind, acc),
+                (false, false, false) => velocity_row::<BRAKES, false, false, false>(&p, v, u, u, u, acc),
             }
         }
 
@@ -604,7 +625,7 @@ fn forces_row<const CONTACT: bool, const BARRIER: bool>(
 /// branch-free. `behind` / `ahead` are the force rows of the interfaces behind and ahead of the
 /// carriage (ignored when the const flags say there is none).
 #[inline(always)]
-fn velocity_row<const BEHIND: bool, const AHEAD: bool>(
+fn velocity_row<const BRAKES: bool, const DAVIS: bool, const BEHIND: bool, const AHEAD: bool>(
     p: &CarriageRow,
     v: &mut [f64],
     u: &[f64],
@@ -641,18 +662,28 @@ fn velocity_row<const BEHIND: bool, const AHEAD: bool>(
             f -= fa_row;
         }
         let v0 = *v;
-        let fb = u * bmax;
-        let r_kin = rk0 + db * v0.abs() + dc * v0 * v0 + fb;
-        let r_static = rs0 + fb;
+        let r_davis = if DAVIS { rk0 + db * v0.abs() + dc * v0 * v0 } else { rk0 };
+        let (r_kin, r_static, fb) = if BRAKES {
+            let fb = u * bmax;
+            (r_davis + fb, rs0 + fb, fb)
+        } else {
+            // No brake anywhere in the chunk: fb = 0 adds nothing (the sums are never −0).
+            (r_davis, rs0, 0.0)
+        };
         let vs = v0 + h * f * m_inv;
         let vn = project(v0, f, h, m_inv, r_static, r_kin);
         // Resistance only shrinks |v*| (never through zero), so the kinetic energy it takes,
         // ½m(v*² − v'²), is its work, ≥ 0. With the damper work charged at the mean of v and v*
         // (step 4) this is exactly the scheme's own kinetic-energy change.
         let w = 0.5 * m * (vs * vs - vn * vn);
-        let share = if r_kin > 0.0 { fb / r_kin } else { 0.0 };
-        *eb += share * w;
-        *ef += (1.0 - share) * w;
+        if BRAKES {
+            let share = if r_kin > 0.0 { fb / r_kin } else { 0.0 };
+            *eb += share * w;
+            *ef += (1.0 - share) * w;
+        } else {
+            // share = 0: the brake's part is +0 and the friction's 1.0 · w = w, bit for bit.
+            *ef += w;
+        }
         *vm = 0.5 * (v0 + vs);
         *v = vn;
     }
@@ -718,13 +749,15 @@ pub fn project(v: f64, f: f64, h: f64, m_inv: f64, r_static: f64, r_kin: f64) ->
     // passes through rest, where the static test decides; resistance then acts against the new
     // direction, and still never carries it back through zero.
     let crossed = !at_rest && vs * v <= 0.0;
-    let dir = if at_rest {
-        f.signum()
+    // The direction resistance acts against: the sign of f at rest, of v* after a crossing, of v
+    // otherwise (`copysign` is `signum` for every non-NaN value, ±0 included, and cheaper).
+    let dir = 1.0f64.copysign(if at_rest {
+        f
     } else if crossed {
-        vs.signum()
+        vs
     } else {
-        v.signum()
-    };
+        v
+    });
     let vk = vs - dir * h * r_kin * m_inv;
     let vk = if vk * dir > 0.0 { vk } else { 0.0 };
     let stuck = (at_rest && f.abs() <= r_static) || (crossed && vs.abs() <= h * r_static * m_inv);
