@@ -5,8 +5,8 @@
 //!   vector envs call it. Throughput is counted in carriage-substeps
 //!   (`num_envs × n_carriages × n_sub` per iteration), so criterion's `thrpt` line is
 //!   carriage-substeps per second and `time / elements` is ns per carriage-substep.
-//! * `chunk_substep/<preset>`: the bare physics, [`Chunk::substep`] over one chunk of
-//!   [`MAX_LANES`] lanes, single-threaded.
+//! * `chunk_substep/<preset>`: the bare physics, [`Chunk::advance`] by one control step's
+//!   substeps ([`SUBSTEPS`]) over one chunk of [`MAX_LANES`] lanes, single-threaded.
 //!
 //! Run with `cargo bench --bench step` (add `-- --quick` for a short run). Besides criterion's
 //! own report, a one-line summary per benchmark with ns per carriage-substep is printed at the end.
@@ -21,6 +21,8 @@ use crash_env::{preset, ActionMode, Batch, Chunk, EnvConfig, EnvSpec, Model, Res
 
 const NUM_ENVS: usize = 4096;
 const PRESETS: [&str; 2] = ["default-2v2", "realistic"];
+/// Substeps per control step at the defaults (10 ms control step, 1 ms substep).
+const SUBSTEPS: usize = 10;
 
 struct Buffers {
     actions: Vec<f32>,
@@ -91,11 +93,10 @@ fn bench_chunk(c: &mut Criterion) {
     for name in PRESETS {
         let m = Model::new(&preset(name).unwrap());
         let mut ch = Chunk::new(&m, MAX_LANES);
-        g.throughput(Throughput::Elements((m.n_car * MAX_LANES) as u64));
+        g.throughput(Throughput::Elements((m.n_car * MAX_LANES * SUBSTEPS) as u64));
         g.bench_function(BenchmarkId::new(name, format!("lanes={MAX_LANES}")), |bch| {
             bch.iter(|| {
-                // Stay in the impact phase: restart the lanes every 2 s of simulated time.
-                ch.substep(black_box(&m));
+                ch.advance(black_box(&m), SUBSTEPS);
             })
         });
         black_box(&ch);
@@ -138,8 +139,8 @@ fn summary() {
         let mut t: Vec<f64> = (0..rounds)
             .map(|_| {
                 let t0 = Instant::now();
-                for _ in 0..n {
-                    ch.substep(black_box(&m));
+                for _ in 0..n / SUBSTEPS {
+                    ch.advance(black_box(&m), SUBSTEPS);
                 }
                 t0.elapsed().as_secs_f64() * 1e9 / (n as f64 * (m.n_car * MAX_LANES) as f64)
             })

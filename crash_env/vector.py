@@ -89,9 +89,11 @@ class TrainCollisionVectorEnv(VectorEnv):
         done = np.logical_or(self._term, self._trunc)
         if done.any():
             idx = np.nonzero(done)[0]
-            final_obs = np.full(self.num_envs, None, dtype=object)
-            for i in idx:
-                final_obs[i] = self._final[i].copy()
+            final_obs = np.empty(self.num_envs, dtype=object)  # object arrays start as None
+            # One gather, then a row view of it per ended env (the views share no memory with
+            # the env's buffers).
+            for i, row in zip(idx.tolist(), self._final[idx], strict=True):
+                final_obs[i] = row
             infos["final_obs"] = final_obs
             infos["_final_obs"] = done.copy()
             infos["final_info"] = self._final_info(idx, done)
@@ -101,22 +103,17 @@ class TrainCollisionVectorEnv(VectorEnv):
     def _final_info(self, idx: np.ndarray, done: np.ndarray) -> dict[str, Any]:
         """The ended episodes' summaries, batched the Gymnasium way: full-length arrays, set where
         ``done``, with ``_key`` masks (one call into the core for all of them)."""
-        n = self.num_envs
-        rows = self.core.infos([int(i) for i in idx], final_episode=True)
+        # The core scatters the rows into full-length arrays itself; only the masks are added here.
+        full = self.core.infos(idx.tolist(), final_episode=True, scatter=True)
 
-        def scatter(d: dict[str, Any]) -> dict[str, Any]:
+        def masked(d: dict[str, Any]) -> dict[str, Any]:
             out: dict[str, Any] = {}
             for k, v in d.items():
-                if isinstance(v, dict):
-                    out[k] = scatter(v)
-                else:
-                    full = np.zeros((n, *v.shape[1:]), dtype=v.dtype)
-                    full[idx] = v
-                    out[k] = full
+                out[k] = masked(v) if isinstance(v, dict) else v
                 out["_" + k] = done.copy()
             return out
 
-        return scatter(rows)
+        return masked(full)
 
     def info(self, i: int, final_episode: bool = False) -> dict[str, Any]:
         """Full episode summary of env ``i`` (its current episode, or the one that just ended)."""

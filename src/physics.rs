@@ -382,7 +382,8 @@ impl Chunk {
     /// of the resistance work (a division per carriage) runs: the same bits, as those terms are
     /// then exactly zero.
     pub fn advance(&mut self, model: &Model, n: usize) {
-        let brakes = self.u.iter().chain(&self.u_cmd).any(|&u| u != 0.0);
+        // A fold rather than `any`: no early exit, so it vectorises (this runs every call).
+        let brakes = self.u.iter().chain(&self.u_cmd).fold(false, |b, &u| b | (u != 0.0));
         self.end_stop_now.fill(false);
         #[cfg(target_arch = "x86_64")]
         {

@@ -179,6 +179,39 @@ def test_vector_final_obs_and_info_on_autoreset():
     assert info["final_obs"][0][-1] == pytest.approx(1.0)
 
 
+def test_vector_final_info_is_scattered_per_env():
+    """Envs end at different steps: ``final_info`` holds each ended env's own summary in its row,
+    zeros elsewhere, with ``_key`` masks; the energy ledger too."""
+    n = 6
+    venv = TrainCollisionVectorEnv(num_envs=n, speed_range_kmh=(20.0, 60.0))
+    venv.reset(seed=3)
+    seen = np.zeros(n, bool)
+    for _ in range(400):
+        _, _, te, tr, info = venv.step(np.zeros((n, 3), np.float32))
+        done = te | tr
+        if not done.any():
+            continue
+        fi = info["final_info"]
+        np.testing.assert_array_equal(fi["_peak_decel_g"], done)
+        np.testing.assert_array_equal(fi["energy"]["_damper"], done)
+        assert fi["max_deflection_m"].shape == (n, 3)
+        for i in range(n):
+            if done[i]:
+                one = venv.info(i, final_episode=True)
+                assert fi["peak_decel_g"][i] == one["peak_decel_g"]
+                assert fi["time"][i] == one["time"]
+                np.testing.assert_array_equal(fi["max_deflection_m"][i], one["max_deflection_m"])
+                assert fi["energy"]["damper"][i] == one["energy"]["damper"]
+                np.testing.assert_array_equal(info["final_obs"][i], venv._final[i])
+            else:
+                assert fi["peak_decel_g"][i] == 0.0 and not fi["impacted"][i]
+                assert info["final_obs"][i] is None
+        seen |= done
+        if seen.all() and not done.all():
+            break
+    assert seen.all()
+
+
 def test_vector_reset_mask_and_options():
     venv = TrainCollisionVectorEnv(num_envs=3)
     obs, _ = venv.reset(seed=0, options={"speed_kmh": 30.0})

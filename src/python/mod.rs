@@ -664,19 +664,44 @@ impl PyBatch {
 
     /// Episode summaries of the envs `envs` as arrays, one row per listed env: the scalar entries
     /// of `info(e)` as 1-D arrays, `stroke_used` / `max_deflection_m` as `[k, interfaces]`, and
-    /// `energy` as a dict of 1-D arrays. One call instead of one `info` per env.
-    #[pyo3(signature = (envs, final_episode=false))]
-    fn infos<'py>(&self, py: Python<'py>, envs: Vec<usize>, final_episode: bool) -> PyResult<Bound<'py, PyDict>> {
+    /// `energy` as a dict of 1-D arrays. One call instead of one `info` per env. With
+    /// `scatter=True` the arrays have a row for every env instead, the listed envs' rows filled
+    /// and the rest zero (Gymnasium's batched-info layout).
+    #[pyo3(signature = (envs, final_episode=false, scatter=false))]
+    fn infos<'py>(
+        &self,
+        py: Python<'py>,
+        envs: Vec<usize>,
+        final_episode: bool,
+        scatter: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
         for &e in &envs {
             self.check_env(e)?;
         }
         let all: Vec<Info> = envs.iter().map(|&e| self.inner.info(e, final_episode)).collect();
-        let k = all.len();
+        let (rows, at): (usize, Vec<usize>) = if scatter {
+            (self.inner.num_envs, envs.clone())
+        } else {
+            (all.len(), (0..all.len()).collect())
+        };
         let n_if = self.inner.spec.model.n_if;
-        let col = |f: &dyn Fn(&Info) -> f64| PyArray1::from_vec(py, all.iter().map(f).collect());
-        let flag = |f: &dyn Fn(&Info) -> bool| PyArray1::from_vec(py, all.iter().map(f).collect());
+        let fill = |width: usize, f: &dyn Fn(&Info, &mut [f64])| -> Vec<f64> {
+            let mut v = vec![0.0; rows * width];
+            for (i, &r) in all.iter().zip(&at) {
+                f(i, &mut v[r * width..(r + 1) * width]);
+            }
+            v
+        };
+        let col = |f: &dyn Fn(&Info) -> f64| PyArray1::from_vec(py, fill(1, &|i, o| o[0] = f(i)));
+        let flag = |f: &dyn Fn(&Info) -> bool| {
+            let mut v = vec![false; rows];
+            for (i, &r) in all.iter().zip(&at) {
+                v[r] = f(i);
+            }
+            PyArray1::from_vec(py, v)
+        };
         let mat = |f: &dyn Fn(&Info) -> &Vec<f64>| -> PyResult<Bound<'py, PyArray2<f64>>> {
-            PyArray1::from_vec(py, all.iter().flat_map(|i| f(i).iter().copied()).collect()).reshape([k, n_if])
+            PyArray1::from_vec(py, fill(n_if, &|i, o| o.copy_from_slice(f(i)))).reshape([rows, n_if])
         };
         let d = PyDict::new(py);
         d.set_item("peak_decel_g", col(&|i| i.peak_decel_g))?;
