@@ -91,8 +91,10 @@ impl EnvConfig {
     }
 }
 
-/// Largest number of lanes in one chunk.
-pub const MAX_LANES: usize = 64;
+/// Largest number of lanes in one chunk. A chunk's rows stay in L1/L2 over a whole control
+/// step; 128 lanes amortise each row loop's set-up better than 64 (about 5 % faster here) while
+/// the state of a chunk (about 50 kB for `default-2v2`) stays in L1 and L2.
+pub const MAX_LANES: usize = 128;
 
 /// Closing rate below which an interface counts as settled, m/s.
 pub const SETTLED_RATE: f64 = 0.05;

@@ -67,11 +67,11 @@ def test_same_seed_same_trajectories_across_processes_and_threads(mode):
 @pytest.mark.parametrize("threads", [1, 2, 0])
 def test_thread_count_does_not_change_trajectories_in_process(threads):
     def trajectory(t):
-        env = TrainCollisionVectorEnv(num_envs=70, num_threads=t, action_mode="both")  # > one 64-lane chunk
+        env = TrainCollisionVectorEnv(num_envs=140, num_threads=t, action_mode="both")  # > one 128-lane chunk
         out = [env.reset(seed=9)[0]]
         rng = np.random.default_rng(1)
         for _ in range(150):
-            a = rng.uniform(-1, 1, size=(70, env.single_action_space.shape[0])).astype(np.float32)
+            a = rng.uniform(-1, 1, size=(140, env.single_action_space.shape[0])).astype(np.float32)
             obs, rew, term, trunc, _ = env.step(a)
             out += [obs, rew, term, trunc]
         return out
