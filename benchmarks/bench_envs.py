@@ -87,26 +87,14 @@ def _actions(space_shape: tuple[int, ...], n: int, seed: int = 0) -> list[np.nda
     return [rng.uniform(-1, 1, size=space_shape).astype(np.float32) for _ in range(n)]
 
 
-def _single(make: Callable[[], Any]):
+def _single(make: Callable[[], Any], discrete: bool = False):
+    """A step closure over one env, cycling through 64 pre-drawn actions (0/1 when ``discrete``)."""
     env = make()
     env.reset(seed=0)
-    acts = _actions(env.action_space.shape, 64)
-    k = 0
-
-    def step():
-        nonlocal k
-        k += 1
-        _, _, term, trunc, _ = env.step(acts[k & 63])
-        if term or trunc:
-            env.reset()
-
-    return step, env.close
-
-
-def _cartpole_single(make: Callable[[], Any]):
-    env = make()
-    env.reset(seed=0)
-    acts = [int(a) for a in np.random.default_rng(0).integers(0, 2, 64)]
+    if discrete:
+        acts = [int(a) for a in np.random.default_rng(0).integers(0, 2, 64)]
+    else:
+        acts = _actions(env.action_space.shape, 64)
     k = 0
 
     def step():
@@ -176,7 +164,7 @@ def build(kind: str, n: int, threads: int | None):
     if kind == "unwrapped":
         return _single(lambda: gym.make(ENV_ID).unwrapped)
     if kind == "cartpole_make":
-        return _cartpole_single(lambda: gym.make("CartPole-v1"))
+        return _single(lambda: gym.make("CartPole-v1"), discrete=True)
     if kind == "gym_sync":
         return _gym_vector(gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID)] * n))
     if kind == "gym_async":

@@ -309,7 +309,7 @@ pub struct Stats {
     pub gap_m: Vec<f64>,
     /// Largest deflection magnitude per interface (compression only for contacts), m, `[n_if × lanes]`.
     pub max_def: Vec<f64>,
-    /// Energy ledger: at the reset, and at the episode's end once it has ended (the running
+    /// Energy ledger at the episode's end, kept in [`EnvChunk::final_stats`] only (the running
     /// episode's is read off the physics state, see [`EnvChunk::info`]).
     pub ledger: Vec<Ledger>,
 }
@@ -331,6 +331,7 @@ impl Stats {
         }
     }
 
+    /// Copy lane `l` from `from`, all but the ledger (which the caller takes off the state).
     fn copy_lane(&mut self, from: &Stats, l: usize, lanes: usize, n_if: usize) {
         self.steps[l] = from.steps[l];
         self.peak[l] = from.peak[l];
@@ -344,7 +345,6 @@ impl Stats {
         for j in 0..n_if {
             self.max_def[j * lanes + l] = from.max_def[j * lanes + l];
         }
-        self.ledger[l] = from.ledger[l];
     }
 }
 
@@ -510,7 +510,6 @@ impl EnvChunk {
         for j in 0..m.n_if {
             st.max_def[j * nl + l] = 0.0;
         }
-        st.ledger[l] = self.phys.ledger(m, l);
         for i in 0..m.n_car {
             self.accel[i * nl + l] = 0.0;
         }
@@ -532,34 +531,32 @@ impl EnvChunk {
         let ph = &self.phys;
         let nl = self.lanes();
         let od = spec.obs_dim;
-        let row = |field: &'_ [f64], r: usize| -> std::ops::Range<usize> {
-            debug_assert!(field.len() >= (r + 1) * nl);
-            r * nl + lanes.start..r * nl + lanes.end
-        };
+        // Lanes `lanes` of state row `r`.
+        let row = |r: usize| r * nl + lanes.start..r * nl + lanes.end;
         let obs = &mut obs[..lanes.len() * od];
         let mut k = 0;
         for i in 0..m.n_car {
-            put_column(obs, od, k, ph.v[row(&ph.v, i)].iter().map(|&v| v / spec.v_scale));
+            put_column(obs, od, k, ph.v[row(i)].iter().map(|&v| v / spec.v_scale));
             k += 1;
         }
         for j in 0..m.n_if {
             let s = spec.stroke_scale[j];
-            put_column(obs, od, k, ph.delta[row(&ph.delta, j)].iter().map(|&d| d / s));
+            put_column(obs, od, k, ph.delta[row(j)].iter().map(|&d| d / s));
             k += 1;
         }
         for j in 0..m.n_if {
-            let vl = &ph.v[row(&ph.v, j)];
+            let vl = &ph.v[row(j)];
             if m.is_barrier[j] {
                 put_column(obs, od, k, vl.iter().map(|&v| (v - 0.0) / spec.v_scale));
             } else {
-                let vr = &ph.v[row(&ph.v, j + 1)];
+                let vr = &ph.v[row(j + 1)];
                 put_column(obs, od, k, vl.iter().zip(vr).map(|(&a, &b)| (a - b) / spec.v_scale));
             }
             k += 1;
         }
         for &j in &m.semi {
             let r = LogRange::new(m.c_min[j], m.c_max[j]);
-            put_column(obs, od, k, ph.c[row(&ph.c, j)].iter().map(|&c| r.action(c)));
+            put_column(obs, od, k, ph.c[row(j)].iter().map(|&c| r.action(c)));
             k += 1;
         }
         for t in 0..m.n_trains {
@@ -577,7 +574,7 @@ impl EnvChunk {
             k += 1;
         }
         for &j in &m.contacts {
-            let d = &ph.delta[row(&ph.delta, j)];
+            let d = &ph.delta[row(j)];
             put_column(obs, od, k, d.iter().map(|&d| (-d).max(0.0) / spec.gap_scale));
             k += 1;
         }
@@ -650,8 +647,8 @@ impl EnvChunk {
     ///
     /// Like the physics, the episode logic runs row by row over the lanes (accelerations per
     /// carriage, impact and settling per interface, the centre of mass, the observation column
-    /// by column), so that it vectorises; only the rare episode ends go lane by lane. Each lane sees the
-    /// same operations in the same order as if it were alone.
+    /// by column), so that it vectorises; only the rare episode ends go lane by lane. Each lane
+    /// sees the same operations in the same order as if it were alone.
     pub fn step(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
         let m = &spec.model;
         let nl = self.lanes();
@@ -670,7 +667,7 @@ impl EnvChunk {
         let (a_max, jerk) = (&mut a_max[..nl], &mut jerk[..nl]);
         let (settled, at_rest, com_x) = (&mut settled[..nl], &mut at_rest[..nl], &mut com_x[..nl]);
         // Mean accelerations over the step, the largest and the largest change; rest; the
-        // centre of mass (the weights summed in carriage order, as `com` does).
+        // centre of mass (positions weighted by mass, summed in carriage order).
         let mut w = 0.0;
         for i in 0..m.n_car {
             let row = i * nl..(i + 1) * nl;
@@ -759,8 +756,8 @@ impl EnvChunk {
             if out.terminated[l] || out.truncated[l] {
                 let obs = &mut out.obs[l * od..(l + 1) * od];
                 out.final_obs[l * od..(l + 1) * od].copy_from_slice(obs);
-                self.stats.ledger[l] = self.phys.ledger(m, l);
                 self.final_stats.copy_lane(&self.stats, l, nl, m.n_if);
+                self.final_stats.ledger[l] = self.phys.ledger(m, l);
                 if autoreset {
                     self.reset_lane(spec, l, &ResetOptions::default(), obs);
                 } else {

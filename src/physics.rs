@@ -523,17 +523,11 @@ impl Chunk {
                 &force[..0]
             };
             let acc = (&mut *e_brake, &mut *e_friction, vm);
-            // Without Davis terms they would add exactly 0 (to a sum that is never −0): skipped.
-            let davis = p.db != 0.0 || p.dc != 0.0;
-            match (i > 0, i < n_if, davis) {
-                (true, true, true) => velocity_row::<BRAKES, true, true, true>(&p, v, u, behind, ahead, acc),
-                (false, true, true) => velocity_row::<BRAKES, true, false, true>(&p, v, u, ahead, ahead, acc),
-                (true, false, true) => velocity_row::<BRAKES, true, true, false>(&p, v, u, behind, behind, acc),
-                (false, false, true) => velocity_row::<BRAKES, true, false, false>(&p, v, u, u, u, acc),
-                (true, true, false) => velocity_row::<BRAKES, false, true, true>(&p, v, u, behind, ahead, acc),
-                (false, true, false) => velocity_row::<BRAKES, false, false, true>(&p, v, u, ahead, ahead, acc),
-                (true, false, false) => velocity_row::<BRAKES, false, true, false>(&p, v, u, behind, behind, acc),
-                (false, false, false) => velocity_row::<BRAKES, false, false, false>(&p, v, u, u, u, acc),
+            match (i > 0, i < n_if) {
+                (true, true) => velocity_row_for::<BRAKES, true, true>(&p, v, u, behind, ahead, acc),
+                (false, true) => velocity_row_for::<BRAKES, false, true>(&p, v, u, ahead, ahead, acc),
+                (true, false) => velocity_row_for::<BRAKES, true, false>(&p, v, u, behind, behind, acc),
+                (false, false) => velocity_row_for::<BRAKES, false, false>(&p, v, u, u, u, acc),
             }
         }
 
@@ -619,6 +613,24 @@ fn forces_row<const CONTACT: bool, const BARRIER: bool>(
         *f_out = f;
         *fel_out = fel;
         *stop_out |= stop;
+    }
+}
+
+/// [`velocity_row`] with the Davis terms compiled in only where the carriage has them: without
+/// them they would add exactly 0 (to a sum that is never −0).
+#[inline(always)]
+fn velocity_row_for<const BRAKES: bool, const BEHIND: bool, const AHEAD: bool>(
+    p: &CarriageRow,
+    v: &mut [f64],
+    u: &[f64],
+    behind: &[f64],
+    ahead: &[f64],
+    acc: (&mut [f64], &mut [f64], &mut [f64]),
+) {
+    if p.db != 0.0 || p.dc != 0.0 {
+        velocity_row::<BRAKES, true, BEHIND, AHEAD>(p, v, u, behind, ahead, acc);
+    } else {
+        velocity_row::<BRAKES, false, BEHIND, AHEAD>(p, v, u, behind, ahead, acc);
     }
 }
 

@@ -68,7 +68,8 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
     let mut terminated = vec![false; num_envs];
     let mut truncated = vec![false; num_envs];
     b.reset(&[7], &ResetOptions::default(), None, &mut obs).unwrap();
-    for _ in 0..10 {
+    // One step; returns how many episodes ended in it.
+    let mut step = || {
         b.step(
             &actions,
             &mut obs,
@@ -78,22 +79,17 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
             &mut final_obs,
         )
         .unwrap();
+        terminated.iter().zip(&truncated).filter(|(a, b)| **a || **b).count()
+    };
+    for _ in 0..10 {
+        step();
     }
     let mut ended = 0;
     let steps = max_steps + 10;
     let n = allocations_during(|| {
         // Longer than an episode can last, so every lane auto-resets inside the window.
         for _ in 0..steps {
-            b.step(
-                &actions,
-                &mut obs,
-                &mut reward,
-                &mut terminated,
-                &mut truncated,
-                &mut final_obs,
-            )
-            .unwrap();
-            ended += terminated.iter().zip(&truncated).filter(|(a, b)| **a || **b).count();
+            ended += step();
         }
     });
     assert!(ended >= num_envs, "{name}: only {ended} episodes ended in the window");

@@ -18,19 +18,9 @@ use std::collections::BTreeMap;
 use crash_env::env::{ActionMode, EnvConfig, EnvSpec, ResetOptions};
 use crash_env::{preset, Batch, Chunk, Model, Scenario};
 use proptest::prelude::*;
-use proptest::test_runner::Config;
 
-fn cfg(default_cases: u32) -> Config {
-    let cases = std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(default_cases);
-    Config {
-        cases,
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
+mod common;
+use common::cfg;
 
 /// Values that stress validation: signs, zero, subnormals, huge, non-finite, wrong types.
 const EXTREME: &[&str] = &[

@@ -23,7 +23,9 @@ use crash_env::physics::{interface_force, project};
 use crash_env::scenario::{Carriage, Interface, Resistance, SemiActive, Train};
 use crash_env::{Chunk, Model, Scenario};
 use proptest::prelude::*;
-use proptest::test_runner::Config;
+
+mod common;
+use common::cfg;
 
 /// Relative energy-balance tolerance at substep ≤ 1 ms, random scenarios.
 const LEDGER_TOL: f64 = 0.15;
@@ -39,18 +41,6 @@ const MOMENTUM_TOL: f64 = 1e-9;
 const DURATION: f64 = 1.0;
 /// Substeps per control step (commands change every `N_SUB` substeps).
 const N_SUB: usize = 10;
-
-fn cfg(default_cases: u32) -> Config {
-    let cases = std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(default_cases);
-    Config {
-        cases,
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
 
 /// Reads numbers in [0, 1) from the strategy's vector, cyclically.
 struct Draw<'a> {

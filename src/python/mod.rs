@@ -685,23 +685,23 @@ impl PyBatch {
             (all.len(), (0..all.len()).collect())
         };
         let n_if = self.inner.spec.model.n_if;
-        let fill = |width: usize, f: &dyn Fn(&Info, &mut [f64])| -> Vec<f64> {
-            let mut v = vec![0.0; rows * width];
-            for (i, &r) in all.iter().zip(&at) {
-                f(i, &mut v[r * width..(r + 1) * width]);
+        /// `rows × width` values, zero (or false) except row `at[k]`, which `put` fills from `all[k]`.
+        fn fill<T: Copy + Default>(
+            (all, at, rows): (&[Info], &[usize], usize),
+            width: usize,
+            put: &dyn Fn(&Info, &mut [T]),
+        ) -> Vec<T> {
+            let mut v = vec![T::default(); rows * width];
+            for (i, &r) in all.iter().zip(at) {
+                put(i, &mut v[r * width..(r + 1) * width]);
             }
             v
-        };
-        let col = |f: &dyn Fn(&Info) -> f64| PyArray1::from_vec(py, fill(1, &|i, o| o[0] = f(i)));
-        let flag = |f: &dyn Fn(&Info) -> bool| {
-            let mut v = vec![false; rows];
-            for (i, &r) in all.iter().zip(&at) {
-                v[r] = f(i);
-            }
-            PyArray1::from_vec(py, v)
-        };
+        }
+        let layout = (&all[..], &at[..], rows);
+        let col = |f: &dyn Fn(&Info) -> f64| PyArray1::from_vec(py, fill(layout, 1, &|i, o| o[0] = f(i)));
+        let flag = |f: &dyn Fn(&Info) -> bool| PyArray1::from_vec(py, fill(layout, 1, &|i, o| o[0] = f(i)));
         let mat = |f: &dyn Fn(&Info) -> &Vec<f64>| -> PyResult<Bound<'py, PyArray2<f64>>> {
-            PyArray1::from_vec(py, fill(n_if, &|i, o| o.copy_from_slice(f(i)))).reshape([rows, n_if])
+            PyArray1::from_vec(py, fill(layout, n_if, &|i, o| o.copy_from_slice(f(i)))).reshape([rows, n_if])
         };
         let d = PyDict::new(py);
         d.set_item("peak_decel_g", col(&|i| i.peak_decel_g))?;
