@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
@@ -142,3 +143,51 @@ def seeds_list(seed: Any, num_envs: int) -> list[int]:
     if isinstance(seed, (str, bytes, bool, np.bool_)) or not hasattr(seed, "__len__") or len(seed) != num_envs:
         raise ValueError(f"seed = {seed!r}: {allowed}")
     return [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
+
+
+def _refcount(arrays: list[np.ndarray], i: int) -> int:
+    return sys.getrefcount(arrays[i])
+
+
+class Recycler:
+    """Output arrays for each step that look fresh to the caller but reuse memory when they can.
+
+    A vector env hands back new arrays every step (observations, rewards, the batched infos),
+    about 1.1 MB at 4096 envs. Allocating them anew costs more than filling them. glibc gives
+    freed blocks back to the kernel, so the next step faults the pages in again: about 8 µs
+    per 32 kB here, and 0.5 ms of a 2 ms step. So each slot keeps the arrays it has handed out.
+    An array whose only remaining reference is the recycler's own is taken back and overwritten.
+    That covers every other holder: a variable, a dict, a list, a view (which holds its base), a
+    memoryview. An array anyone still holds is never touched; it is dropped from the slot and a
+    new one is made.
+    """
+
+    def __init__(self, depth: int = 3):
+        self._depth = depth
+        self._slots: dict[str, list[np.ndarray]] = {}
+        # What an unreferenced pooled array counts, measured rather than assumed (the count of
+        # a borrowed reference differs between Python versions).
+        self._free = _refcount([np.empty(0)], 0)
+
+    def take(self, slot: str, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+        """An array of ``shape`` and ``dtype`` that nobody else references, contents undefined."""
+        pool = self._slots.setdefault(slot, [])
+        for i in range(len(pool)):
+            if _refcount(pool, i) == self._free and pool[i].shape == shape and pool[i].dtype == dtype:
+                return pool[i]
+        a = np.empty(shape, dtype=dtype)
+        if len(pool) >= self._depth:
+            pool.pop(0)  # held by the caller, which now owns it alone
+        pool.append(a)
+        return a
+
+    def copy(self, slot: str, src: np.ndarray, dtype: Any = None) -> np.ndarray:
+        """A copy of ``src`` (cast to ``dtype`` if given) in a recycled array."""
+        out = self.take(slot, src.shape, src.dtype if dtype is None else np.dtype(dtype))
+        np.copyto(out, src, casting="unsafe")
+        return out
+
+    def zeros(self, slot: str, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+        out = self.take(slot, shape, np.dtype(dtype))
+        out.fill(0)
+        return out

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from ._common import check_actions, check_seed, make_core, parse_reset_options, spaces_of
+from ._common import Recycler, check_actions, check_seed, make_core, parse_reset_options, spaces_of
 
 
 class EnvView:
@@ -79,6 +79,7 @@ class TrainCollisionVecEnv(VecEnv):
         self._term = np.zeros(n, dtype=bool)
         self._trunc = np.zeros(n, dtype=bool)
         self._actions: np.ndarray | None = None
+        self._recycler = Recycler()
         self._renderer = None
         self.observation_space = obs
         self.action_space = act
@@ -136,7 +137,8 @@ class TrainCollisionVecEnv(VecEnv):
             info["terminal_observation"] = self._final[i].copy()
             info["TimeLimit.truncated"] = bool(self._trunc[i] and not self._term[i])
             infos[i] = info
-        return self._obs.copy(), self._rew.copy(), dones, infos
+        # Fresh-looking arrays in recycled memory (see Recycler): no page faults each step.
+        return self._recycler.copy("obs", self._obs), self._recycler.copy("reward", self._rew), dones, infos
 
     def close(self) -> None:
         pass

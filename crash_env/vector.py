@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._common import check_actions, make_core, parse_reset_options, seeds_list, spaces_of
+from ._common import Recycler, check_actions, make_core, parse_reset_options, seeds_list, spaces_of
 
 
 class TrainCollisionVectorEnv(VectorEnv):
@@ -64,6 +64,7 @@ class TrainCollisionVectorEnv(VectorEnv):
         self._rew = np.zeros(n, dtype=np.float32)
         self._term = np.zeros(n, dtype=bool)
         self._trunc = np.zeros(n, dtype=bool)
+        self._recycler = Recycler()
         self._renderer = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
@@ -85,35 +86,35 @@ class TrainCollisionVectorEnv(VectorEnv):
     def step(self, actions):
         a = check_actions(actions, (self.num_envs, self.core.act_dim))
         self.core.step(a, self._obs, self._rew, self._term, self._trunc, self._final)
-        infos: dict[str, Any] = {"peak_decel_g": self.core.peak_decel_g()}
+        rec, n = self._recycler, self.num_envs
+        infos: dict[str, Any] = {"peak_decel_g": self.core.peak_decel_g(out=rec.take("peak", (n,), np.float64))}
         done = np.logical_or(self._term, self._trunc)
         if done.any():
-            idx = np.nonzero(done)[0]
-            final_obs = np.empty(self.num_envs, dtype=object)  # object arrays start as None
+            idx = np.flatnonzero(done)
+            final_obs = rec.take("final_obs", (n,), object)
+            final_obs.fill(None)
             # One gather, then a row view of it per ended env (the views share no memory with
             # the env's buffers).
             for i, row in zip(idx.tolist(), self._final[idx], strict=True):
                 final_obs[i] = row
             infos["final_obs"] = final_obs
-            infos["_final_obs"] = done.copy()
+            infos["_final_obs"] = rec.copy("_final_obs", done)
             infos["final_info"] = self._final_info(idx, done)
-            infos["_final_info"] = done.copy()
-        return self._obs.copy(), self._rew.astype(np.float64), self._term.copy(), self._trunc.copy(), infos
+            infos["_final_info"] = rec.copy("_final_info", done)
+        return (
+            rec.copy("obs", self._obs),
+            rec.copy("reward", self._rew, np.float64),
+            rec.copy("terminated", self._term),
+            rec.copy("truncated", self._trunc),
+            infos,
+        )
 
     def _final_info(self, idx: np.ndarray, done: np.ndarray) -> dict[str, Any]:
         """The ended episodes' summaries, batched the Gymnasium way: full-length arrays, set where
-        ``done``, with ``_key`` masks (one call into the core for all of them)."""
-        # The core scatters the rows into full-length arrays itself; only the masks are added here.
-        full = self.core.infos(idx.tolist(), final_episode=True, scatter=True)
-
-        def masked(d: dict[str, Any]) -> dict[str, Any]:
-            out: dict[str, Any] = {}
-            for k, v in d.items():
-                out[k] = masked(v) if isinstance(v, dict) else v
-                out["_" + k] = done.copy()
-            return out
-
-        return masked(full)
+        ``done`` and zero elsewhere, each with a ``_key`` mask. One call into the core returns the
+        ended envs' rows; they are scattered into recycled arrays."""
+        compact = self.core.infos(idx.tolist(), final_episode=True)
+        return _scatter(compact, "final_info.", idx, done, self._recycler)
 
     def info(self, i: int, final_episode: bool = False) -> dict[str, Any]:
         """Full episode summary of env ``i`` (its current episode, or the one that just ended)."""
@@ -132,3 +133,21 @@ class TrainCollisionVectorEnv(VectorEnv):
     def __setstate__(self, state):
         self.__init__(**state["kwargs"], render_mode=state["render_mode"])
         self.core.restore(state["core_state"])
+
+
+def _scatter(d: dict[str, Any], path: str, idx: np.ndarray, done: np.ndarray, rec: Recycler) -> dict[str, Any]:
+    """``d``'s rows (one per env in ``idx``) as full-length arrays with ``_key`` masks, nested
+    like ``d``. (A function of its own, not a recursive closure, which would be a reference
+    cycle.)"""
+    n = done.shape[0]
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = path + k
+        if isinstance(v, dict):
+            out[k] = _scatter(v, key + ".", idx, done, rec)
+        else:
+            full = rec.zeros(key, (n, *v.shape[1:]), v.dtype)
+            full[idx] = v
+            out[k] = full
+        out["_" + k] = rec.copy("_" + key, done)
+    return out

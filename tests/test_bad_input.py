@@ -696,3 +696,20 @@ def readme_table() -> str:
 
 if __name__ == "__main__":
     print(readme_table())
+
+
+def test_peak_decel_out_buffer_checked():
+    from crash_env import _core
+    from crash_env._common import make_core
+
+    core = make_core(num_envs=4)
+    assert isinstance(core, _core.BatchEnv)
+    with pytest.raises(ValueError, match="out holds 3 values, expected num_envs = 4"):
+        core.peak_decel_g(out=np.zeros(3))
+    with pytest.raises(ValueError, match="C-contiguous"):
+        core.peak_decel_g(out=np.zeros(8)[::2])
+    with pytest.raises(TypeError):
+        core.peak_decel_g(out=np.zeros(4, np.float32))
+    out = np.full(4, np.nan)
+    assert core.peak_decel_g(out=out) is out
+    np.testing.assert_array_equal(out, core.peak_decel_g())

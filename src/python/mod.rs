@@ -664,44 +664,18 @@ impl PyBatch {
 
     /// Episode summaries of the envs `envs` as arrays, one row per listed env: the scalar entries
     /// of `info(e)` as 1-D arrays, `stroke_used` / `max_deflection_m` as `[k, interfaces]`, and
-    /// `energy` as a dict of 1-D arrays. One call instead of one `info` per env. With
-    /// `scatter=True` the arrays have a row for every env instead, the listed envs' rows filled
-    /// and the rest zero (Gymnasium's batched-info layout).
-    #[pyo3(signature = (envs, final_episode=false, scatter=false))]
-    fn infos<'py>(
-        &self,
-        py: Python<'py>,
-        envs: Vec<usize>,
-        final_episode: bool,
-        scatter: bool,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    /// `energy` as a dict of 1-D arrays. One call instead of one `info` per env.
+    #[pyo3(signature = (envs, final_episode=false))]
+    fn infos<'py>(&self, py: Python<'py>, envs: Vec<usize>, final_episode: bool) -> PyResult<Bound<'py, PyDict>> {
         for &e in &envs {
             self.check_env(e)?;
         }
         let all: Vec<Info> = envs.iter().map(|&e| self.inner.info(e, final_episode)).collect();
-        let (rows, at): (usize, Vec<usize>) = if scatter {
-            (self.inner.num_envs, envs.clone())
-        } else {
-            (all.len(), (0..all.len()).collect())
-        };
-        let n_if = self.inner.spec.model.n_if;
-        /// `rows × width` values, zero (or false) except row `at[k]`, which `put` fills from `all[k]`.
-        fn fill<T: Copy + Default>(
-            (all, at, rows): (&[Info], &[usize], usize),
-            width: usize,
-            put: &dyn Fn(&Info, &mut [T]),
-        ) -> Vec<T> {
-            let mut v = vec![T::default(); rows * width];
-            for (i, &r) in all.iter().zip(at) {
-                put(i, &mut v[r * width..(r + 1) * width]);
-            }
-            v
-        }
-        let layout = (&all[..], &at[..], rows);
-        let col = |f: &dyn Fn(&Info) -> f64| PyArray1::from_vec(py, fill(layout, 1, &|i, o| o[0] = f(i)));
-        let flag = |f: &dyn Fn(&Info) -> bool| PyArray1::from_vec(py, fill(layout, 1, &|i, o| o[0] = f(i)));
+        let (rows, n_if) = (all.len(), self.inner.spec.model.n_if);
+        let col = |f: &dyn Fn(&Info) -> f64| PyArray1::from_iter(py, all.iter().map(f));
+        let flag = |f: &dyn Fn(&Info) -> bool| PyArray1::from_iter(py, all.iter().map(f));
         let mat = |f: &dyn Fn(&Info) -> &Vec<f64>| -> PyResult<Bound<'py, PyArray2<f64>>> {
-            PyArray1::from_vec(py, fill(layout, n_if, &|i, o| o.copy_from_slice(f(i)))).reshape([rows, n_if])
+            PyArray1::from_iter(py, all.iter().flat_map(|i| f(i).iter().copied())).reshape([rows, n_if])
         };
         let d = PyDict::new(py);
         d.set_item("peak_decel_g", col(&|i| i.peak_decel_g))?;
@@ -728,19 +702,41 @@ impl PyBatch {
     }
 
     /// Peak deceleration (g) of every env's current episode, or of the episodes that just ended.
-    #[pyo3(signature = (final_episode=false))]
-    fn peak_decel_g<'py>(&self, py: Python<'py>, final_episode: bool) -> Bound<'py, PyArray1<f64>> {
+    /// Written into `out` (a float64 array of `num_envs`) and returned when given, so that a
+    /// caller can reuse its memory; a new array otherwise.
+    #[pyo3(signature = (final_episode=false, out=None))]
+    fn peak_decel_g<'py>(
+        &self,
+        py: Python<'py>,
+        final_episode: bool,
+        out: Option<Bound<'py, PyArray1<f64>>>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let g = self.inner.spec.model.g;
-        let v: Vec<f64> = self
-            .inner
-            .chunks
-            .iter()
-            .flat_map(|c| {
-                let st = if final_episode { &c.final_stats } else { &c.stats };
-                st.peak.iter().map(move |p| p / g)
-            })
-            .collect();
-        PyArray1::from_vec(py, v)
+        let peaks = self.inner.chunks.iter().flat_map(|c| {
+            let st = if final_episode { &c.final_stats } else { &c.stats };
+            st.peak.iter().map(move |p| p / g)
+        });
+        let Some(out) = out else {
+            return Ok(PyArray1::from_iter(py, peaks));
+        };
+        {
+            let mut w = out.try_readwrite().map_err(|e| Error::BadInput(format!("out: {e}")))?;
+            let o = w
+                .as_slice_mut()
+                .map_err(|_| Error::BadInput("out must be a C-contiguous float64 array".into()))?;
+            if o.len() != self.inner.num_envs {
+                return Err(Error::BadInput(format!(
+                    "out holds {} values, expected num_envs = {}",
+                    o.len(),
+                    self.inner.num_envs
+                ))
+                .into());
+            }
+            for (o, p) in o.iter_mut().zip(peaks) {
+                *o = p;
+            }
+        }
+        Ok(out)
     }
 
     /// Physical state of env `e`: positions, velocities, last-step accelerations (per carriage),

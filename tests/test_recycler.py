@@ -1,0 +1,105 @@
+"""The vector envs return fresh-looking arrays in recycled memory (``Recycler``): an array is
+reused only once nobody but the recycler references it. These tests hold outputs the ways a
+caller does (a variable, a view, an infos dict) and check that nothing held ever changes, that
+dropped outputs really are reused, and that a reused ``final_info`` array carries no stale row."""
+
+import copy
+
+import numpy as np
+
+from crash_env import TrainCollisionVectorEnv
+from crash_env._common import Recycler
+from crash_env.sb3 import TrainCollisionVecEnv
+
+N = 8
+
+
+def _leaves(d, path=""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _leaves(v, path + k + ".")
+        else:
+            yield path + k, v
+
+
+def test_recycler_reuses_only_unreferenced_arrays():
+    rec = Recycler(depth=2)
+    a = rec.take("x", (4,), np.float64)
+    b = rec.take("x", (4,), np.float64)
+    assert b is not a  # a is held here
+    view = a[1:]
+    del a
+    c = rec.take("x", (4,), np.float64)
+    assert c is not view.base and c is not b  # a survives through its view; b is held
+    b_memory = b.ctypes.data
+    del view, b
+    d = rec.take("x", (4,), np.float64)
+    assert d.ctypes.data == b_memory  # b was let go: its memory comes back
+    e = rec.take("x", (4,), np.float64)
+    assert e is not d and e is not c
+    assert rec.take("y", (3,), np.float32).dtype == np.float32
+    z = rec.zeros("z", (5,), np.float64)
+    z[:] = 7.0
+    del z
+    np.testing.assert_array_equal(rec.zeros("z", (5,), np.float64), 0.0)
+
+
+def test_held_outputs_are_never_overwritten():
+    venv = TrainCollisionVectorEnv(num_envs=N, speed_range_kmh=(20.0, 60.0))
+    venv.reset(seed=11)
+    rng = np.random.default_rng(0)
+    held, view, view_copy = None, None, None
+    for t in range(300):
+        out = venv.step(rng.uniform(-1, 1, (N, 3)).astype(np.float32))
+        if held is None and "final_info" in out[4]:
+            held, snapshot = out, copy.deepcopy(out)
+        if t == 5:
+            view, view_copy = out[0][2:], out[0][2:].copy()
+    assert held is not None
+    for a, b in zip(held[:4], snapshot[:4], strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(view, view_copy)
+    for (k, a), (_, b) in zip(_leaves(held[4]), _leaves(snapshot[4]), strict=True):
+        if k == "final_obs":
+            for x, y in zip(a, b, strict=True):
+                assert (x is None and y is None) or np.array_equal(x, y)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=k)
+
+
+def test_dropped_outputs_are_reused():
+    """Not a no-op: a loop that drops each step's outputs sees the same few buffers again."""
+    venv = TrainCollisionVectorEnv(num_envs=N)
+    venv.reset(seed=0)
+    vec = TrainCollisionVecEnv(num_envs=N)
+    vec.reset()
+    a = np.zeros((N, 3), np.float32)
+    seen, seen_sb3 = set(), set()
+    for _ in range(20):
+        obs, rew, *_ = venv.step(a)
+        seen.add((obs.ctypes.data, rew.ctypes.data))
+        obs, rew, *_ = vec.step(a)
+        seen_sb3.add((obs.ctypes.data, rew.ctypes.data))
+    del obs, rew
+    assert len(seen) <= 3 and len(seen_sb3) <= 3
+
+
+def test_recycled_final_info_has_no_stale_rows():
+    """Every entry of every step's final_info is zero (and its mask false) where no episode ended,
+    however often the arrays have been reused."""
+    venv = TrainCollisionVectorEnv(num_envs=N, speed_range_kmh=(20.0, 60.0))
+    venv.reset(seed=5)
+    steps_with_ends = 0
+    for _ in range(400):
+        _, _, te, tr, info = venv.step(np.zeros((N, 3), np.float32))
+        done = te | tr
+        if not done.any():
+            assert "final_info" not in info
+            continue
+        steps_with_ends += 1
+        for k, v in _leaves(info["final_info"]):
+            assert not v[~done].any(), k
+            if k.rsplit(".", 1)[-1].startswith("_"):
+                np.testing.assert_array_equal(v, done, err_msg=k)
+        assert all(info["final_obs"][i] is None for i in np.flatnonzero(~done))
+    assert steps_with_ends >= 5
