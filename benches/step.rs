@@ -104,11 +104,73 @@ fn bench_chunk(c: &mut Criterion) {
     g.finish();
 }
 
+/// Nanoseconds this thread has run on a CPU, from `/proc/thread-self/schedstat` (Linux; `None`
+/// elsewhere). On a virtual machine it leaves out the time the host took the CPU away (steal).
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// (stolen, total) jiffies of the whole machine, from `/proc/stat` (Linux; `None` elsewhere).
+fn steal_counters() -> Option<(u64, u64)> {
+    let s = std::fs::read_to_string("/proc/stat").ok()?;
+    let t: Vec<u64> = s
+        .lines()
+        .next()?
+        .split_whitespace()
+        .skip(1)
+        .take(8)
+        .filter_map(|x| x.parse().ok())
+        .collect();
+    (t.len() == 8).then(|| (t[7], t.iter().sum()))
+}
+
+/// Time `rounds` rounds of `f`, each worth `work` carriage-substeps: medians of wall-clock ns and
+/// of this thread's CPU ns per carriage-substep, the wall-clock min and max, and the median share
+/// of the machine's CPU time stolen by the host.
+fn timed(rounds: usize, work: f64, mut f: impl FnMut()) -> [f64; 5] {
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let (mut wall, mut cpu, mut steal) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        let (s0, c0, t0) = (steal_counters(), thread_cpu_ns(), Instant::now());
+        f();
+        let w = t0.elapsed().as_secs_f64() * 1e9;
+        let (c1, s1) = (thread_cpu_ns(), steal_counters());
+        wall.push(w / work);
+        if let (Some(a), Some(b)) = (c0, c1) {
+            cpu.push((b - a) as f64 / work);
+        }
+        if let (Some((sa, ta)), Some((sb, tb))) = (s0, s1) {
+            if tb > ta {
+                steal.push((sb - sa) as f64 / (tb - ta) as f64);
+            }
+        }
+    }
+    let w = median(&mut wall);
+    [w, wall[0], wall[rounds - 1], median(&mut cpu), median(&mut steal)]
+}
+
 /// A plain timing loop (median of rounds) so the summary does not depend on criterion's output
-/// format: ns per carriage-substep for each benchmark above.
+/// format: ns per carriage-substep for each benchmark above. Besides wall-clock time, rows that
+/// run on this thread alone give its CPU time per carriage-substep, which the host's steal does
+/// not inflate; every row gives the steal during its rounds.
 fn summary() {
     let rounds = 7;
-    println!("\nsummary: ns per carriage-substep (median of {rounds} rounds)");
+    println!("\nsummary: ns per carriage-substep (median of {rounds} rounds; cpu: this thread's CPU time)");
+    let line = |what: &str, name: &str, cfg: String, threads: usize, [w, lo, hi, cpu, steal]: [f64; 5]| {
+        let cpu = if threads == 1 {
+            format!(", cpu {cpu:.2}")
+        } else {
+            String::new()
+        };
+        println!(
+            "  {what:<13} {name:<12} threads={threads} {cfg:<15} {w:6.2} ns (min {lo:.2}, max {hi:.2}{cpu}; steal {:.0}%)",
+            100.0 * steal
+        );
+    };
     for name in PRESETS {
         for threads in [1, 2] {
             let (mut b, mut buf) = make_batch(name, NUM_ENVS, threads);
@@ -116,42 +178,22 @@ fn summary() {
                 step(&mut b, &mut buf);
             }
             let steps = 20;
-            let mut t: Vec<f64> = (0..rounds)
-                .map(|_| {
-                    let t0 = Instant::now();
-                    for _ in 0..steps {
-                        step(&mut b, &mut buf);
-                    }
-                    t0.elapsed().as_secs_f64() * 1e9 / (steps as f64 * work(&b) as f64)
-                })
-                .collect();
-            t.sort_by(f64::total_cmp);
-            println!(
-                "  batch_step    {name:<12} threads={threads} num_envs={NUM_ENVS}: {:6.2} ns (min {:.2}, max {:.2})",
-                t[rounds / 2],
-                t[0],
-                t[rounds - 1]
-            );
+            let t = timed(rounds, (steps as u64 * work(&b)) as f64, || {
+                for _ in 0..steps {
+                    step(&mut b, &mut buf);
+                }
+            });
+            line("batch_step", name, format!("num_envs={NUM_ENVS}:"), threads, t);
         }
         let m = Model::new(&preset(name).unwrap());
         let mut ch = Chunk::new(&m, MAX_LANES);
-        let n = 2000;
-        let mut t: Vec<f64> = (0..rounds)
-            .map(|_| {
-                let t0 = Instant::now();
-                for _ in 0..n / SUBSTEPS {
-                    ch.advance(black_box(&m), SUBSTEPS);
-                }
-                t0.elapsed().as_secs_f64() * 1e9 / (n as f64 * (m.n_car * MAX_LANES) as f64)
-            })
-            .collect();
-        t.sort_by(f64::total_cmp);
-        println!(
-            "  chunk_substep {name:<12} threads=1 lanes={MAX_LANES}:     {:6.2} ns (min {:.2}, max {:.2})",
-            t[rounds / 2],
-            t[0],
-            t[rounds - 1]
-        );
+        let n = 20_000;
+        let t = timed(rounds, (n * m.n_car * MAX_LANES) as f64, || {
+            for _ in 0..n / SUBSTEPS {
+                ch.advance(black_box(&m), SUBSTEPS);
+            }
+        });
+        line("chunk_substep", name, format!("lanes={MAX_LANES}:"), 1, t);
     }
 }
 

@@ -76,6 +76,13 @@ class Row:
     rounds: list[float] = field(default_factory=list)
     steps_per_round: int = 0
     skipped: str | None = None
+    #: Env-steps per second of the calling thread's CPU time (median over rounds), for paths whose
+    #: work all runs on that thread (single-threaded, in-process). A virtual machine's CPU time
+    #: leaves out the time the host took the CPU away ("steal"), so this is the per-thread rate
+    #: the path would reach on a CPU of its own.
+    cpu_steps_per_s: float | None = None
+    #: Share of the machine's CPU time stolen by the host during each round (Linux; else empty).
+    steal: list[float] = field(default_factory=list)
 
 
 # --- how to build and step each path ---------------------------------------------------------
@@ -190,42 +197,87 @@ def build(kind: str, n: int, threads: int | None):
     raise ValueError(kind)
 
 
-def measure(kind: str, n: int, threads: int | None, rounds: int, round_time: float, warmup_time: float) -> Row:
-    row = Row(kind=kind, label=LABEL[kind], num_envs=n, threads=threads)
-    step, close = build(kind, n, threads)
+def _steal_counters() -> tuple[int, int] | None:
+    """(stolen, total) jiffies of the whole machine so far, from /proc/stat; None off Linux."""
     try:
+        with open("/proc/stat") as f:
+            ticks = [int(x) for x in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return ticks[7], sum(ticks)
+
+
+def _single_thread(kind: str, threads: int | None) -> bool:
+    """Does all of this path's stepping run on the calling thread?"""
+    return kind not in ("gym_async", "sb3_subproc") and threads in (None, 1)
+
+
+class _Timed:
+    """One path under measurement: built, warmed up, and its rounds sized."""
+
+    def __init__(self, kind: str, n: int, threads: int | None, round_time: float, warmup_time: float):
+        self.row = Row(kind=kind, label=LABEL[kind], num_envs=n, threads=threads)
+        self.step, self.close = build(kind, n, threads)
+        self.cpu: list[float] = []
         # Warm-up: at least 3 steps and about `warmup_time`; it also sizes the rounds.
         t0 = time.perf_counter()
         k = 0
         while k < 3 or time.perf_counter() - t0 < warmup_time:
-            step()
+            self.step()
             k += 1
-        per_step = (time.perf_counter() - t0) / k
-        steps = max(1, int(round_time / per_step))
-        row.steps_per_round = steps
+        self.row.steps_per_round = max(1, int(round_time / ((time.perf_counter() - t0) / k)))
+
+    def round(self) -> None:
+        r, step = self.row, self.step
+        s0 = _steal_counters()
+        c0, t0 = time.thread_time(), time.perf_counter()
+        for _ in range(r.steps_per_round):
+            step()
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        s1 = _steal_counters()
+        r.rounds.append(r.num_envs * r.steps_per_round / wall)
+        if cpu > 0:
+            self.cpu.append(r.num_envs * r.steps_per_round / cpu)
+        if s0 and s1 and s1[1] > s0[1]:
+            r.steal.append((s1[0] - s0[0]) / (s1[1] - s0[1]))
+
+    def finish(self) -> Row:
+        r = self.row
+        r.steps_per_s = statistics.median(r.rounds)
+        r.min, r.max = min(r.rounds), max(r.rounds)
+        if _single_thread(r.kind, r.threads) and self.cpu:
+            r.cpu_steps_per_s = statistics.median(self.cpu)
+        return r
+
+
+def measure(kind: str, n: int, threads: list[int | None], rounds: int, round_time: float,
+            warmup_time: float) -> list[Row]:
+    """One row per thread count. The thread counts of a path are measured in alternating rounds,
+    so that their ratio is not skewed by the machine getting busier or quieter in between."""
+    timed: list[_Timed] = []
+    try:
+        for t in threads:
+            timed.append(_Timed(kind, n, t, round_time, warmup_time))
         for _ in range(rounds):
-            t0 = time.perf_counter()
-            for _ in range(steps):
-                step()
-            row.rounds.append(n * steps / (time.perf_counter() - t0))
+            for tm in timed:
+                tm.round()
     finally:
-        close()
-    row.steps_per_s = statistics.median(row.rounds)
-    row.min, row.max = min(row.rounds), max(row.rounds)
-    return row
+        for tm in timed:
+            tm.close()
+    return [tm.finish() for tm in timed]
 
 
 # --- the plan ------------------------------------------------------------------------------
 
 
-def plan(args) -> list[Row | tuple[str, int, int | None]]:
-    """Every (kind, num_envs, threads) to measure, or a skipped Row saying why."""
-    out: list[Row | tuple[str, int, int | None]] = []
+def plan(args) -> list[Row | tuple[str, int, list[int | None]]]:
+    """Every (kind, num_envs, thread counts) to measure, or a skipped Row saying why."""
+    out: list[Row | tuple[str, int, list[int | None]]] = []
     for kind, label, sweeps, threaded in KINDS:
         if args.only and kind not in args.only:
             continue
         if not sweeps:
-            out.append((kind, 1, None))
+            out.append((kind, 1, [None]))
             continue
         for n in args.num_envs:
             if kind in ("gym_async", "sb3_subproc") and n > args.max_procs:
@@ -234,8 +286,7 @@ def plan(args) -> list[Row | tuple[str, int, int | None]]:
             if kind in ("gym_sync", "sb3_dummy") and n > args.max_python_envs:
                 out.append(Row(kind, label, n, skipped=f"Python loop over envs; skipped above {args.max_python_envs}"))
                 continue
-            for t in args.threads if threaded else [None]:
-                out.append((kind, n, t))
+            out.append((kind, n, list(args.threads) if threaded else [None]))
     return out
 
 
@@ -279,6 +330,10 @@ def table(rows: list[Row], num_envs: list[int]) -> str:
     notes = sorted({f"{LABEL[r.kind]}: {r.skipped}" for r in rows if r.skipped})
     text = "\n".join(lines)
     text += "\n\nEnv-steps per second, median over rounds (± half the min-max spread, % of the median)."
+    steal = [x for r in rows for x in r.steal]
+    if steal:
+        text += (f"\nCPU time stolen by the host during the rounds: median {100 * statistics.median(steal):.0f}%,"
+                 f" max {100 * max(steal):.0f}% (of the whole machine; /proc/stat).")
     if notes:
         text += "\nSkipped: " + "; ".join(notes) + "."
     return text
@@ -287,11 +342,15 @@ def table(rows: list[Row], num_envs: list[int]) -> str:
 def ratios(rows: list[Row]) -> dict[str, float | None]:
     """The headline ratios of the targets, where both sides were measured."""
 
-    def get(kind, n=None, threads=None):
+    def find(kind, n=None, threads=None) -> Row | None:
         for r in rows:
             if r.kind == kind and not r.skipped and (n is None or r.num_envs == n) and (threads is None or r.threads == threads):
-                return r.steps_per_s
+                return r
         return None
+
+    def get(kind, n=None, threads=None, what="steps_per_s"):
+        r = find(kind, n, threads)
+        return None if r is None else getattr(r, what)
 
     def ratio(a, b):
         return None if a is None or b is None else a / b
@@ -305,7 +364,12 @@ def ratios(rows: list[Row]) -> dict[str, float | None]:
         "native_vector_over_gym_sync": ratio(nat1, get("gym_sync", nsync)),
         "gym_sync_num_envs": nsync,
         "native_vector_over_numpy": ratio(nat1, get("numpy", nmax)),
+        "native_vector_over_numpy_per_cpu_second": ratio(
+            get("native_vector", nmax, 1, "cpu_steps_per_s"), get("numpy", nmax, what="cpu_steps_per_s")),
         "native_vector_2_threads_over_1": ratio(nat2, nat1),
+        # The best round of each: the rounds the host disturbed least.
+        "native_vector_2_threads_over_1_best_rounds": ratio(
+            get("native_vector", nmax, 2, "max"), get("native_vector", nmax, 1, "max")),
         "native_sb3_2_threads_over_1": ratio(get("native_sb3", nmax, 2), get("native_sb3", nmax, 1)),
         "make_over_cartpole_make": ratio(get("make"), get("cartpole_make")),
         "native_vector_over_cartpole_vector": ratio(nat1, get("cartpole_vector", nmax)),
@@ -372,11 +436,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{item.label:38s} N={item.num_envs:<5d} skipped: {item.skipped}", flush=True)
             continue
         kind, n, threads = item
-        r = measure(kind, n, threads, args.rounds, args.round_time, warmup_time)
-        rows.append(r)
-        th = f" threads={threads}" if threads else ""
-        print(f"{r.label:38s} N={n:<5d}{th:10s} {fmt_rate(r.steps_per_s):>8s} steps/s "
-              f"(min {fmt_rate(r.min)}, max {fmt_rate(r.max)}, {r.steps_per_round} steps x {args.rounds})", flush=True)
+        for r in measure(kind, n, threads, args.rounds, args.round_time, warmup_time):
+            rows.append(r)
+            th = f" threads={r.threads}" if r.threads else ""
+            cpu = f", per CPU-second {fmt_rate(r.cpu_steps_per_s)}" if r.cpu_steps_per_s else ""
+            steal = f", steal {100 * statistics.median(r.steal):.0f}%" if r.steal else ""
+            print(f"{r.label:38s} N={n:<5d}{th:10s} {fmt_rate(r.steps_per_s):>8s} steps/s "
+                  f"(min {fmt_rate(r.min)}, max {fmt_rate(r.max)}, {r.steps_per_round} steps x {args.rounds}"
+                  f"{cpu}{steal})", flush=True)
 
     import crash_env
 

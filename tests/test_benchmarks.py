@@ -60,7 +60,19 @@ def test_bench_envs_quick_produces_every_row(env_results):
         else:
             assert r["steps_per_s"] > 0 and len(r["rounds"]) == data["meta"]["rounds"]
             assert r["min"] <= r["steps_per_s"] <= r["max"]
-    assert set(data["ratios"]) >= {"native_vector_over_gym_sync", "native_vector_over_numpy", "make_over_cartpole_make"}
+            # Per-CPU-second rates exactly for the paths whose work all runs on the calling thread.
+            on_caller = r["kind"] not in ("gym_async", "sb3_subproc") and r["threads"] in (None, 1)
+            assert (r["cpu_steps_per_s"] is not None) == on_caller, r
+            # Steal per round where /proc/stat ticked over during it (a short round may not).
+            assert len(r["steal"]) <= len(r["rounds"]) and all(0.0 <= x <= 1.0 for x in r["steal"])
+    assert set(data["ratios"]) >= {
+        "native_vector_over_gym_sync",
+        "native_vector_over_numpy",
+        "native_vector_over_numpy_per_cpu_second",
+        "native_vector_2_threads_over_1",
+        "native_vector_2_threads_over_1_best_rounds",
+        "make_over_cartpole_make",
+    }
     md = (env_results / "bench_envs.md").read_text()
     for _, label, _, _ in bench_envs.KINDS:
         assert label in md
