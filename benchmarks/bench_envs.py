@@ -14,10 +14,17 @@ Paths measured (``kind`` in the results):
 
 Every measurement: build, reset, warm-up, then ``--rounds`` timed rounds of a fixed number of
 steps (sized from the warm-up to take about ``--round-time`` seconds); the median and the spread
-(min, max) of steps/s over the rounds are reported. Actions are drawn once beforehand. Finished
-episodes reset the usual way for each path (inside ``step`` for vector envs, ``reset()`` for
-single envs). Process-based paths are skipped where they make no sense on a small machine (one
-process per env): the table says so.
+(min, max) of steps/s over the rounds are reported. All paths at one ``num_envs`` are built
+together and measured in alternating rounds (path A's round 1, path B's round 1, ..., then
+round 2), so ratios within a column compare rounds taken under the same conditions even as the
+host's load drifts. Actions are drawn once beforehand. Finished episodes reset the usual way for
+each path (inside ``step`` for vector envs, ``reset()`` for single envs). Process-based paths are
+skipped where they make no sense on a small machine (one process per env): the table says so.
+
+Each row also records the share of the machine's CPU time the host stole during each round
+(``/proc/stat``; a shared VM loses 0-40 % here), and, for paths whose work all runs on the
+calling thread, env-steps per second of that thread's CPU time, which steal does not inflate:
+the fair per-thread figure.
 
 Outputs in ``--out`` (default ``benchmarks/results/``): ``bench_envs.json``, ``bench_envs.md``,
 ``bench_envs.png``. ``--quick`` is the CI mode: small batches, short rounds, every row kind.
@@ -250,13 +257,38 @@ class _Timed:
         return r
 
 
-def measure(kind: str, n: int, threads: list[int | None], rounds: int, round_time: float,
+def _burn(seconds: float) -> float:
+    """Spin for ``seconds`` of wall time; the CPU time this process got meanwhile."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    while time.perf_counter() - t0 < seconds:
+        pass
+    return time.process_time() - c0
+
+
+def cpu_capacity(rounds: int, seconds: float) -> dict[str, Any]:
+    """How much CPU the machine gives two busy processes, against one: each round spins one
+    process, then two, for ``seconds`` and sums the CPU time they got per second of wall time.
+    A dedicated 2-core machine gives 2.0; a shared VM whose host takes CPU back once both vCPUs
+    are busy gives less, and that is the ceiling for any 2-thread speed-up measured here."""
+    import multiprocessing as mp
+
+    one, two = [], []
+    with mp.get_context("fork").Pool(2) as pool:
+        for _ in range(rounds):
+            one.append(sum(pool.map(_burn, [seconds])) / seconds)
+            two.append(sum(pool.map(_burn, [seconds] * 2)) / seconds)
+    return {"one_process": statistics.median(one), "two_processes": statistics.median(two),
+            "two_over_one": statistics.median(b / a for a, b in zip(one, two, strict=True))}
+
+
+def measure(items: list[tuple[str, int, int | None]], rounds: int, round_time: float,
             warmup_time: float) -> list[Row]:
-    """One row per thread count. The thread counts of a path are measured in alternating rounds,
-    so that their ratio is not skewed by the machine getting busier or quieter in between."""
+    """One row per (kind, num_envs, threads). All of them are built first and then measured in
+    alternating rounds, so that ratios between them compare rounds taken under the same
+    conditions: on a shared machine the host's load drifts over a run."""
     timed: list[_Timed] = []
     try:
-        for t in threads:
+        for kind, n, t in items:
             timed.append(_Timed(kind, n, t, round_time, warmup_time))
         for _ in range(rounds):
             for tm in timed:
@@ -270,24 +302,23 @@ def measure(kind: str, n: int, threads: list[int | None], rounds: int, round_tim
 # --- the plan ------------------------------------------------------------------------------
 
 
-def plan(args) -> list[Row | tuple[str, int, list[int | None]]]:
-    """Every (kind, num_envs, thread counts) to measure, or a skipped Row saying why."""
-    out: list[Row | tuple[str, int, list[int | None]]] = []
+def plan(args) -> list[list[Row | tuple[str, int, int | None]]]:
+    """Groups of what to measure together, one per num_envs: (kind, num_envs, threads), or a
+    skipped Row saying why. Paths that fork worker processes come before any native thread pool
+    is started in their group (table order puts them there)."""
+    groups: dict[int, list[Row | tuple[str, int, int | None]]] = {}
     for kind, label, sweeps, threaded in KINDS:
         if args.only and kind not in args.only:
             continue
-        if not sweeps:
-            out.append((kind, 1, [None]))
-            continue
-        for n in args.num_envs:
+        for n in args.num_envs if sweeps else [1]:
+            group = groups.setdefault(n, [])
             if kind in ("gym_async", "sb3_subproc") and n > args.max_procs:
-                out.append(Row(kind, label, n, skipped=f"one process per env; skipped above {args.max_procs}"))
-                continue
-            if kind in ("gym_sync", "sb3_dummy") and n > args.max_python_envs:
-                out.append(Row(kind, label, n, skipped=f"Python loop over envs; skipped above {args.max_python_envs}"))
-                continue
-            out.append((kind, n, list(args.threads) if threaded else [None]))
-    return out
+                group.append(Row(kind, label, n, skipped=f"one process per env; skipped above {args.max_procs}"))
+            elif kind in ("gym_sync", "sb3_dummy") and n > args.max_python_envs:
+                group.append(Row(kind, label, n, skipped=f"Python loop over envs; skipped above {args.max_python_envs}"))
+            else:
+                group.extend((kind, n, t) for t in (args.threads if threaded else [None]))
+    return [groups[n] for n in sorted(groups)]
 
 
 def fmt_rate(x: float | None) -> str:
@@ -429,19 +460,24 @@ def main(argv: list[str] | None = None) -> int:
 
     args.out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
+    # Before any native thread pool exists (the pool forks its workers).
+    capacity = cpu_capacity(args.rounds, 0.05 if q else 1.0)
+    print(f"CPU the machine gives: one busy process {capacity['one_process']:.2f}, two "
+          f"{capacity['two_processes']:.2f} ({capacity['two_over_one']:.2f}x one)", flush=True)
     rows: list[Row] = []
-    for item in plan(args):
-        if isinstance(item, Row):
-            rows.append(item)
-            print(f"{item.label:38s} N={item.num_envs:<5d} skipped: {item.skipped}", flush=True)
-            continue
-        kind, n, threads = item
-        for r in measure(kind, n, threads, args.rounds, args.round_time, warmup_time):
+    for group in plan(args):
+        measured = iter(measure([x for x in group if not isinstance(x, Row)], args.rounds, args.round_time,
+                                warmup_time))
+        for item in group:
+            r = item if isinstance(item, Row) else next(measured)
             rows.append(r)
+            if r.skipped:
+                print(f"{r.label:38s} N={r.num_envs:<5d} skipped: {r.skipped}", flush=True)
+                continue
             th = f" threads={r.threads}" if r.threads else ""
             cpu = f", per CPU-second {fmt_rate(r.cpu_steps_per_s)}" if r.cpu_steps_per_s else ""
             steal = f", steal {100 * statistics.median(r.steal):.0f}%" if r.steal else ""
-            print(f"{r.label:38s} N={n:<5d}{th:10s} {fmt_rate(r.steps_per_s):>8s} steps/s "
+            print(f"{r.label:38s} N={r.num_envs:<5d}{th:10s} {fmt_rate(r.steps_per_s):>8s} steps/s "
                   f"(min {fmt_rate(r.min)}, max {fmt_rate(r.max)}, {r.steps_per_round} steps x {args.rounds}"
                   f"{cpu}{steal})", flush=True)
 
@@ -458,12 +494,15 @@ def main(argv: list[str] | None = None) -> int:
         "rounds": args.rounds,
         "round_time_s": args.round_time,
         "wall_time_s": time.perf_counter() - t_start,
+        "cpu_capacity": capacity,
     }
     summary = ratios(rows)
     (args.out / "bench_envs.json").write_text(json.dumps(
         {"meta": meta, "ratios": summary, "rows": [asdict(r) for r in rows]}, indent=1))
     md = "# crash_env environment benchmark\n\n" + table(rows, args.num_envs) + "\n\n## Ratios\n\n"
     md += "\n".join(f"- {k}: {v:.3g}" if isinstance(v, float) else f"- {k}: {v}" for k, v in summary.items())
+    md += (f"\n\nCPU the machine gives two busy processes: {capacity['two_processes']:.2f} CPUs, "
+           f"{capacity['two_over_one']:.2f}x one busy process (the ceiling for a 2-thread speed-up here).")
     md += f"\n\n{meta['platform']}, {meta['cpu_count']} CPUs, load average {meta['load_average']}, {meta['date_utc']}.\n"
     (args.out / "bench_envs.md").write_text(md)
     plot(rows, args.out / "bench_envs.png")
