@@ -445,11 +445,18 @@ pub struct StepOut<'a> {
     pub final_obs: &'a mut [f32],
 }
 
-/// Entry `k` of every observation row of `obs` (`[rows × od]`) from `vals`, one per row.
+/// Entry `k` of every observation row of `obs` (`[rows × od]`, at most [`MAX_LANES`] rows) from
+/// `vals`, one per row. The values go through a contiguous scratch column first: computing them
+/// straight into the strided entries would keep the arithmetic from vectorising.
 #[inline(always)]
 fn put_column(obs: &mut [f32], od: usize, k: usize, vals: impl Iterator<Item = f64>) {
-    for (o, x) in obs.chunks_exact_mut(od).zip(vals) {
-        o[k] = x as f32;
+    let mut col = [0.0f32; MAX_LANES];
+    let rows = obs.len() / od;
+    for (c, x) in col[..rows].iter_mut().zip(vals) {
+        *c = x as f32;
+    }
+    for (o, &c) in obs.chunks_exact_mut(od).zip(&col[..rows]) {
+        o[k] = c;
     }
 }
 
@@ -526,6 +533,7 @@ impl EnvChunk {
     /// Write the observations of lanes `lanes` into `obs` (`[lanes.len() × obs_dim]`), entry by
     /// entry across the lanes: each column reads one contiguous state row. The only observation
     /// writer, so a lane's observation has the same bits whichever path wrote it.
+    #[inline(always)]
     fn write_obs_lanes(&self, spec: &EnvSpec, lanes: std::ops::Range<usize>, obs: &mut [f32]) {
         let m = &spec.model;
         let ph = &self.phys;
@@ -613,6 +621,7 @@ impl EnvChunk {
 
     /// [`Self::apply_action`] for every lane, interface by interface (so each damping range's
     /// logarithms are taken once per step, not once per lane). Same results.
+    #[inline(always)]
     fn apply_actions(&mut self, spec: &EnvSpec, actions: &[f32]) {
         let m = &spec.model;
         let (nl, ad) = (self.lanes(), spec.act_dim);
@@ -650,6 +659,38 @@ impl EnvChunk {
     /// by column), so that it vectorises; only the rare episode ends go lane by lane. Each lane
     /// sees the same operations in the same order as if it were alone.
     pub fn step(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
+        // Compiled three times, like the physics, so that the row loops vectorise as wide as the
+        // CPU allows; the operations, and so the results, are the same in every copy.
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                unsafe { self.step_avx512(spec, actions, autoreset, out) };
+                return;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { self.step_avx2(spec, actions, autoreset, out) };
+                return;
+            }
+        }
+        self.step_impl(spec, actions, autoreset, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn step_avx2(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
+        self.step_impl(spec, actions, autoreset, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn step_avx512(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
+        self.step_impl(spec, actions, autoreset, out);
+    }
+
+    #[inline(always)]
+    fn step_impl(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
         let m = &spec.model;
         let nl = self.lanes();
         let od = spec.obs_dim;
@@ -794,6 +835,82 @@ impl EnvChunk {
             } else {
                 self.phys.ledger(m, l)
             },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::presets::preset;
+
+    /// The dispatched step (AVX-512 or AVX2 copy where the CPU has it) and every copy this CPU
+    /// can run give the same bits as the baseline copy: observations, rewards, flags and state,
+    /// with brakes and damping commanded and auto-resets in the mix.
+    #[test]
+    fn every_compiled_copy_of_the_step_gives_the_same_bits() {
+        for (name, mode) in [
+            ("default-2v2", ActionMode::Damping),
+            ("realistic", ActionMode::Both),
+            ("default-2v2", ActionMode::Braking),
+        ] {
+            let spec = EnvSpec::new(&preset(name).unwrap(), EnvConfig::defaults(mode)).unwrap();
+            let lanes = 37;
+            let mut base = EnvChunk::new(&spec, lanes, 0);
+            let mut obs = vec![0.0f32; lanes * spec.obs_dim];
+            for l in 0..lanes {
+                let o = ResetOptions {
+                    seed: Some(l as u64),
+                    ..Default::default()
+                };
+                base.reset_lane(&spec, l, &o, &mut obs[l * spec.obs_dim..(l + 1) * spec.obs_dim]);
+            }
+            type Step = fn(&mut EnvChunk, &EnvSpec, &[f32], bool, StepOut<'_>);
+            let mut copies: Vec<(&str, Step)> = vec![("dispatched", |c, s, a, r, o| c.step(s, a, r, o))];
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: only run where the CPU has AVX2.
+                    copies.push(("avx2", |c, s, a, r, o| unsafe { c.step_avx2(s, a, r, o) }));
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: only run where the CPU has AVX-512F.
+                    copies.push(("avx512", |c, s, a, r, o| unsafe { c.step_avx512(s, a, r, o) }));
+                }
+            }
+            let mut others: Vec<EnvChunk> = copies.iter().map(|_| base.clone()).collect();
+            let run = |c: &mut EnvChunk, step: Step, a: &[f32]| {
+                let (od, n) = (spec.obs_dim, lanes);
+                let (mut obs, mut fin) = (vec![0.0f32; n * od], vec![0.0f32; n * od]);
+                let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+                let out = StepOut {
+                    obs: &mut obs,
+                    reward: &mut rew,
+                    terminated: &mut te,
+                    truncated: &mut tr,
+                    final_obs: &mut fin,
+                };
+                step(c, &spec, a, true, out);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                (bits(&obs), bits(&fin), bits(&rew), te, tr)
+            };
+            let mut seed = 12345u64;
+            let mut ends = 0;
+            for _ in 0..400 {
+                let a: Vec<f32> = (0..lanes * spec.act_dim)
+                    .map(|_| {
+                        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                        (seed >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+                    })
+                    .collect();
+                let want = run(&mut base, |c, s, a, r, o| c.step_impl(s, a, r, o), &a);
+                ends += want.3.iter().chain(&want.4).filter(|&&d| d).count();
+                for ((label, step), c) in copies.iter().zip(&mut others) {
+                    assert_eq!(run(c, *step, &a), want, "{name}: {label} copy");
+                    assert_eq!(*c, base, "{name}: {label} copy, state");
+                }
+            }
+            assert!(ends > 0, "{name}: episodes should end (and auto-reset) within the run");
         }
     }
 }

@@ -939,4 +939,52 @@ mod tests {
             }
         }
     }
+
+    /// Every compiled copy of the substep this CPU can run gives the baseline copy's bits, with
+    /// and without brakes, on a chunk whose lanes start at different speeds and take different
+    /// damping commands.
+    #[test]
+    fn every_compiled_copy_of_advance_gives_the_same_bits() {
+        let m = Model::new(&preset("realistic").unwrap());
+        let lanes = 21;
+        let mut base = Chunk::new(&m, lanes);
+        for l in 0..lanes {
+            base.reset_lane(&m, l, &[20.0 + 3.0 * l as f64, 0.0], 0.1 * l as f64);
+            for (k, &j) in m.semi.iter().enumerate() {
+                let t = ((l + k) % 5) as f64 / 4.0;
+                base.set_damping(&m, l, j, m.c_min[j] + t * (m.c_max[j] - m.c_min[j]));
+            }
+        }
+        type Advance = fn(&mut Chunk, &Model, usize, bool);
+        let mut copies: Vec<(&str, Advance)> = vec![];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: only run where the CPU has AVX2.
+                copies.push(("avx2", |c, m, n, b| unsafe { c.advance_avx2(m, n, b) }));
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: only run where the CPU has AVX-512F.
+                copies.push(("avx512", |c, m, n, b| unsafe { c.advance_avx512(m, n, b) }));
+            }
+        }
+        let mut others: Vec<Chunk> = copies.iter().map(|_| base.clone()).collect();
+        for round in 0..40 {
+            // Brakes on every lane of train 0 halfway through: the braked copy takes over.
+            let brakes = round >= 20;
+            if round == 20 {
+                for c in std::iter::once(&mut base).chain(&mut others) {
+                    for l in 0..lanes {
+                        c.set_brake(l, 0, 1.0);
+                    }
+                }
+            }
+            base.advance_impl(&m, 50, brakes);
+            for ((label, advance), c) in copies.iter().zip(&mut others) {
+                advance(c, &m, 50, brakes);
+                assert_eq!(*c, base, "{label} copy, round {round}");
+            }
+        }
+        assert!(base.x.iter().all(|x| x.is_finite()));
+    }
 }
