@@ -145,8 +145,8 @@ def seeds_list(seed: Any, num_envs: int) -> list[int]:
     return [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
 
 
-def _refcount(arrays: list[np.ndarray], i: int) -> int:
-    return sys.getrefcount(arrays[i])
+def _refcount(entry: list[Any]) -> int:
+    return sys.getrefcount(entry[0])
 
 
 class Recycler:
@@ -155,7 +155,7 @@ class Recycler:
     A vector env hands back new arrays every step (observations, rewards, the batched infos),
     about 1.1 MB at 4096 envs. Allocating them anew costs more than filling them. glibc gives
     freed blocks back to the kernel, so the next step faults the pages in again: about 8 µs
-    per 32 kB here, and 0.5 ms of a 2 ms step. So each slot keeps the arrays it has handed out.
+    per 32 kB here, and 0.4 ms of a 2 ms step. So each slot keeps the arrays it has handed out.
     An array whose only remaining reference is the recycler's own is taken back and overwritten.
     That covers every other holder: a variable, a dict, a list, a view (which holds its base), a
     memoryview. An array anyone still holds is never touched; it is dropped from the slot and a
@@ -164,30 +164,44 @@ class Recycler:
 
     def __init__(self, depth: int = 3):
         self._depth = depth
-        self._slots: dict[str, list[np.ndarray]] = {}
+        # Per slot: [array, rows set by the last `scatter` into it (None: all may be set)].
+        self._slots: dict[str, list[list[Any]]] = {}
         # What an unreferenced pooled array counts, measured rather than assumed (the count of
         # a borrowed reference differs between Python versions).
-        self._free = _refcount([np.empty(0)], 0)
+        self._free = _refcount([np.empty(0), None])
+
+    def _entry(self, slot: str, shape: tuple[int, ...], dtype: Any) -> list[Any]:
+        pool = self._slots.setdefault(slot, [])
+        for entry in pool:
+            if _refcount(entry) == self._free and entry[0].shape == shape and entry[0].dtype == dtype:
+                return entry
+        entry = [np.empty(shape, dtype=dtype), None]
+        if len(pool) >= self._depth:
+            pool.pop(0)  # held by the caller, which now owns it alone
+        pool.append(entry)
+        return entry
 
     def take(self, slot: str, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
         """An array of ``shape`` and ``dtype`` that nobody else references, contents undefined."""
-        pool = self._slots.setdefault(slot, [])
-        for i in range(len(pool)):
-            if _refcount(pool, i) == self._free and pool[i].shape == shape and pool[i].dtype == dtype:
-                return pool[i]
-        a = np.empty(shape, dtype=dtype)
-        if len(pool) >= self._depth:
-            pool.pop(0)  # held by the caller, which now owns it alone
-        pool.append(a)
-        return a
+        entry = self._entry(slot, shape, np.dtype(dtype))
+        entry[1] = None
+        return entry[0]
 
     def copy(self, slot: str, src: np.ndarray, dtype: Any = None) -> np.ndarray:
         """A copy of ``src`` (cast to ``dtype`` if given) in a recycled array."""
-        out = self.take(slot, src.shape, src.dtype if dtype is None else np.dtype(dtype))
+        out = self.take(slot, src.shape, src.dtype if dtype is None else dtype)
         np.copyto(out, src, casting="unsafe")
         return out
 
-    def zeros(self, slot: str, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
-        out = self.take(slot, shape, np.dtype(dtype))
-        out.fill(0)
+    def scatter(self, slot: str, rows: int, idx: np.ndarray, values: np.ndarray, blank: Any = 0) -> np.ndarray:
+        """``rows`` rows of ``blank`` but rows ``idx``, which hold ``values`` (one row each). A
+        reused array only has the rows its last scatter set blanked again, not all of them."""
+        entry = self._entry(slot, (rows, *values.shape[1:]), values.dtype)
+        out, dirty = entry
+        if dirty is None:
+            out.fill(blank)
+        else:
+            out[dirty] = blank
+        out[idx] = values
+        entry[1] = idx
         return out

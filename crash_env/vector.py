@@ -91,12 +91,12 @@ class TrainCollisionVectorEnv(VectorEnv):
         done = np.logical_or(self._term, self._trunc)
         if done.any():
             idx = np.flatnonzero(done)
-            final_obs = rec.take("final_obs", (n,), object)
-            final_obs.fill(None)
             # One gather, then a row view of it per ended env (the views share no memory with
             # the env's buffers).
-            for i, row in zip(idx.tolist(), self._final[idx], strict=True):
-                final_obs[i] = row
+            rows = np.empty(len(idx), dtype=object)
+            for j, row in enumerate(self._final[idx]):
+                rows[j] = row
+            final_obs = rec.scatter("final_obs", n, idx, rows, blank=None)
             infos["final_obs"] = final_obs
             infos["_final_obs"] = rec.copy("_final_obs", done)
             infos["final_info"] = self._final_info(idx, done)
@@ -146,8 +146,6 @@ def _scatter(d: dict[str, Any], path: str, idx: np.ndarray, done: np.ndarray, re
         if isinstance(v, dict):
             out[k] = _scatter(v, key + ".", idx, done, rec)
         else:
-            full = rec.zeros(key, (n, *v.shape[1:]), v.dtype)
-            full[idx] = v
-            out[k] = full
+            out[k] = rec.scatter(key, n, idx, v)
         out["_" + k] = rec.copy("_" + key, done)
     return out

@@ -38,10 +38,24 @@ def test_recycler_reuses_only_unreferenced_arrays():
     e = rec.take("x", (4,), np.float64)
     assert e is not d and e is not c
     assert rec.take("y", (3,), np.float32).dtype == np.float32
-    z = rec.zeros("z", (5,), np.float64)
-    z[:] = 7.0
+    # scatter: blank but the given rows, also when it reuses an array another scatter filled.
+    z = rec.scatter("z", 6, np.array([1, 4]), np.array([7.0, 8.0]))
+    np.testing.assert_array_equal(z, [0, 7, 0, 0, 8, 0])
+    z_memory = z.ctypes.data
     del z
-    np.testing.assert_array_equal(rec.zeros("z", (5,), np.float64), 0.0)
+    z = rec.scatter("z", 6, np.array([2]), np.array([9.0]))
+    assert z.ctypes.data == z_memory
+    np.testing.assert_array_equal(z, [0, 0, 9, 0, 0, 0])
+    # An array handed out by take() comes back with undefined contents: a scatter into it
+    # blanks every row.
+    t = rec.take("z", (6,), np.float64)  # a new array: z is still held
+    t[:] = 5.0
+    t_memory = t.ctypes.data
+    del t
+    w = rec.scatter("z", 6, np.array([0]), np.array([1.0]))
+    assert w.ctypes.data == t_memory
+    np.testing.assert_array_equal(w, [1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(z, [0, 0, 9, 0, 0, 0])
 
 
 def test_held_outputs_are_never_overwritten():
