@@ -276,13 +276,15 @@ impl LogRange {
         (self.ln_lo + t * (self.ln_hi - self.ln_lo)).exp()
     }
 
-    /// Normalised command for a damping value.
+    /// Normalised command for a damping value; 0 for a range with no logarithmic width (`c_max`
+    /// equal to `c_min`, or so close above it that the two logarithms are equal).
     #[inline]
     fn action(&self, c: f64) -> f64 {
-        if self.hi <= self.lo {
+        let span = self.ln_hi - self.ln_lo;
+        if span <= 0.0 {
             return 0.0;
         }
-        (2.0 * (c.clamp(self.lo, self.hi).ln() - self.ln_lo) / (self.ln_hi - self.ln_lo) - 1.0).clamp(-1.0, 1.0)
+        (2.0 * (c.clamp(self.lo, self.hi).ln() - self.ln_lo) / span - 1.0).clamp(-1.0, 1.0)
     }
 }
 

@@ -264,3 +264,19 @@ def test_termination_never_cuts_a_peak_short():
             d["trains"][0]["speed_kmh"], d["gap"] = info["speed_kmh"], info["gap_m"]
             sim = crash_env.simulate(d, 4.0, controls={"damping": [c, c, c]})
             assert np.abs(sim.a).max() / 9.81 == pytest.approx(info["peak_decel_g"], rel=1e-6)
+
+
+def test_damping_range_narrower_than_its_logarithm_resolves():
+    """c_max one ulp above c_min: the two logarithms are equal, and the normalised damping in the
+    observation is 0 (as for c_max == c_min), not 0/0. Found by the property test."""
+    d = crash_env.Scenario.preset("default-2v2").to_dict()
+    for s in [d["contact"], *(t["coupler"] for t in d["trains"])]:
+        if s.get("semi_active"):
+            s["semi_active"]["c_min"] = s["damping"] = 1e5
+            s["semi_active"]["c_max"] = float(np.nextafter(1e5, np.inf))
+    env = crash_env.TrainCollisionEnv(scenario=d)
+    obs, _ = env.reset(seed=0)
+    for _ in range(50):
+        assert np.all(np.isfinite(obs)), obs
+        obs, *_ = env.step(env.action_space.sample())
+    assert np.all(np.isfinite(obs))
