@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -96,11 +97,15 @@ class TrainCollisionVectorEnv(VectorEnv):
             rows = np.empty(len(idx), dtype=object)
             for j, row in enumerate(self._final[idx]):
                 rows[j] = row
-            final_obs = rec.scatter("final_obs", n, idx, rows, blank=None)
-            infos["final_obs"] = final_obs
-            infos["_final_obs"] = rec.copy("_final_obs", done)
-            infos["final_info"] = self._final_info(idx, done)
-            infos["_final_info"] = rec.copy("_final_info", done)
+            compact = self.core.infos(idx.tolist(), final_episode=True)
+            # Every `_key` mask equals `done`: rows of one block, filled in one go.
+            masks = rec.take("masks", (2 + _count_keys(compact), n), np.dtype(bool))
+            masks[...] = done
+            rows_of_masks = iter(masks)
+            infos["final_obs"] = rec.scatter("final_obs", n, idx, rows, blank=None)
+            infos["_final_obs"] = next(rows_of_masks)
+            infos["final_info"] = _scatter(compact, "final_info.", n, idx, rows_of_masks, rec)
+            infos["_final_info"] = next(rows_of_masks)
         return (
             rec.copy("obs", self._obs),
             rec.copy("reward", self._rew, np.float64),
@@ -108,13 +113,6 @@ class TrainCollisionVectorEnv(VectorEnv):
             rec.copy("truncated", self._trunc),
             infos,
         )
-
-    def _final_info(self, idx: np.ndarray, done: np.ndarray) -> dict[str, Any]:
-        """The ended episodes' summaries, batched the Gymnasium way: full-length arrays, set where
-        ``done`` and zero elsewhere, each with a ``_key`` mask. One call into the core returns the
-        ended envs' rows; they are scattered into recycled arrays."""
-        compact = self.core.infos(idx.tolist(), final_episode=True)
-        return _scatter(compact, "final_info.", idx, done, self._recycler)
 
     def info(self, i: int, final_episode: bool = False) -> dict[str, Any]:
         """Full episode summary of env ``i`` (its current episode, or the one that just ended)."""
@@ -135,17 +133,23 @@ class TrainCollisionVectorEnv(VectorEnv):
         self.core.restore(state["core_state"])
 
 
-def _scatter(d: dict[str, Any], path: str, idx: np.ndarray, done: np.ndarray, rec: Recycler) -> dict[str, Any]:
-    """``d``'s rows (one per env in ``idx``) as full-length arrays with ``_key`` masks, nested
-    like ``d``. (A function of its own, not a recursive closure, which would be a reference
-    cycle.)"""
-    n = done.shape[0]
+def _count_keys(d: dict[str, Any]) -> int:
+    """Keys of ``d`` and of the dicts nested in it."""
+    return sum(1 + (_count_keys(v) if isinstance(v, dict) else 0) for v in d.values())
+
+
+def _scatter(
+    d: dict[str, Any], path: str, n: int, idx: np.ndarray, masks: Iterator[np.ndarray], rec: Recycler
+) -> dict[str, Any]:
+    """The ended episodes' summaries, batched the Gymnasium way: ``d``'s rows (one per env in
+    ``idx``) as full-length arrays, set there and zero elsewhere, each followed by its ``_key``
+    mask (the next of ``masks``), nested like ``d``. (A function of its own, not a recursive
+    closure, which would be a reference cycle.)"""
     out: dict[str, Any] = {}
     for k, v in d.items():
-        key = path + k
         if isinstance(v, dict):
-            out[k] = _scatter(v, key + ".", idx, done, rec)
+            out[k] = _scatter(v, path + k + ".", n, idx, masks, rec)
         else:
-            out[k] = rec.scatter(key, n, idx, v)
-        out["_" + k] = rec.copy("_" + key, done)
+            out[k] = rec.scatter(path + k, n, idx, v)
+        out["_" + k] = next(masks)
     return out
