@@ -193,15 +193,22 @@ class Recycler:
         np.copyto(out, src, casting="unsafe")
         return out
 
-    def scatter(self, slot: str, rows: int, idx: np.ndarray, values: np.ndarray, blank: Any = 0) -> np.ndarray:
-        """``rows`` rows of ``blank`` but rows ``idx``, which hold ``values`` (one row each). A
-        reused array only has the rows its last scatter set blanked again, not all of them."""
-        entry = self._entry(slot, (rows, *values.shape[1:]), values.dtype)
+    def blanked(self, slot: str, shape: tuple[int, ...], dtype: Any, idx: np.ndarray, axis: int = 0,
+                blank: Any = 0) -> np.ndarray:
+        """An array that nobody else references, ``blank`` everywhere but, along ``axis``, at
+        indices ``idx``, which the caller is about to fill. They are remembered, so a reused array
+        only has those blanked again, not all of it."""
+        entry = self._entry(slot, shape, np.dtype(dtype))
         out, dirty = entry
         if dirty is None:
             out.fill(blank)
         else:
-            out[dirty] = blank
-        out[idx] = values
+            out[(slice(None),) * axis + (dirty,)] = blank
         entry[1] = idx
+        return out
+
+    def scatter(self, slot: str, rows: int, idx: np.ndarray, values: np.ndarray, blank: Any = 0) -> np.ndarray:
+        """``rows`` rows of ``blank`` but rows ``idx``, which hold ``values`` (one row each)."""
+        out = self.blanked(slot, (rows, *values.shape[1:]), values.dtype, idx, 0, blank)
+        out[idx] = values
         return out

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -66,6 +65,7 @@ class TrainCollisionVectorEnv(VectorEnv):
         self._term = np.zeros(n, dtype=bool)
         self._trunc = np.zeros(n, dtype=bool)
         self._recycler = Recycler()
+        self._info_slots, self._info_kinds = _info_slots(self.core.info_layout())
         self._renderer = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
@@ -97,15 +97,13 @@ class TrainCollisionVectorEnv(VectorEnv):
             rows = np.empty(len(idx), dtype=object)
             for j, row in enumerate(self._final[idx]):
                 rows[j] = row
-            compact = self.core.infos(idx.tolist(), final_episode=True)
             # Every `_key` mask equals `done`: rows of one block, filled in one go.
-            masks = rec.take("masks", (2 + _count_keys(compact), n), np.dtype(bool))
+            masks = rec.take("masks", (2 + len(self._info_slots), n), np.dtype(bool))
             masks[...] = done
-            rows_of_masks = iter(masks)
             infos["final_obs"] = rec.scatter("final_obs", n, idx, rows, blank=None)
-            infos["_final_obs"] = next(rows_of_masks)
-            infos["final_info"] = _scatter(compact, "final_info.", n, idx, rows_of_masks, rec)
-            infos["_final_info"] = next(rows_of_masks)
+            infos["_final_obs"] = masks[0]
+            infos["final_info"] = self._final_info(idx, masks[2:])
+            infos["_final_info"] = masks[1]
         return (
             rec.copy("obs", self._obs),
             rec.copy("reward", self._rew, np.float64),
@@ -113,6 +111,31 @@ class TrainCollisionVectorEnv(VectorEnv):
             rec.copy("truncated", self._trunc),
             infos,
         )
+
+    def _final_info(self, idx: np.ndarray, masks: np.ndarray) -> dict[str, Any]:
+        """The ended episodes' summaries, batched the Gymnasium way: a full-length array per entry,
+        set where an episode ended and zero elsewhere, each followed by its ``_key`` mask (rows of
+        ``masks``). The core writes the ended envs' rows straight into three recycled blocks (one
+        per kind of entry); the arrays handed out are rows of those blocks."""
+        rec, n, n_if = self._recycler, self.num_envs, self.scenario.n_interfaces
+        kinds = self._info_kinds
+        blocks = {
+            "float": rec.blanked("final_info float", (len(kinds["float"]), n), np.float64, idx, axis=1),
+            "flag": rec.blanked("final_info flag", (len(kinds["flag"]), n), np.bool_, idx, axis=1),
+            "per_interface": rec.blanked(
+                "final_info per_interface", (len(kinds["per_interface"]), n, n_if), np.float64, idx, axis=1
+            ),
+        }
+        self.core.infos_into(idx.tolist(), blocks["float"], blocks["flag"], blocks["per_interface"], final_episode=True)
+        out: dict[str, Any] = {}
+        for (parent, key, kind, row), mask in zip(self._info_slots, masks, strict=True):
+            d = out if parent is None else out.setdefault(parent, {})
+            if kind is None:  # the mask of a nested dict, after its entries
+                out["_" + key] = mask
+                continue
+            d[key] = blocks[kind][row]
+            d["_" + key] = mask
+        return out
 
     def info(self, i: int, final_episode: bool = False) -> dict[str, Any]:
         """Full episode summary of env ``i`` (its current episode, or the one that just ended)."""
@@ -133,23 +156,17 @@ class TrainCollisionVectorEnv(VectorEnv):
         self.core.restore(state["core_state"])
 
 
-def _count_keys(d: dict[str, Any]) -> int:
-    """Keys of ``d`` and of the dicts nested in it."""
-    return sum(1 + (_count_keys(v) if isinstance(v, dict) else 0) for v in d.values())
-
-
-def _scatter(
-    d: dict[str, Any], path: str, n: int, idx: np.ndarray, masks: Iterator[np.ndarray], rec: Recycler
-) -> dict[str, Any]:
-    """The ended episodes' summaries, batched the Gymnasium way: ``d``'s rows (one per env in
-    ``idx``) as full-length arrays, set there and zero elsewhere, each followed by its ``_key``
-    mask (the next of ``masks``), nested like ``d``. (A function of its own, not a recursive
-    closure, which would be a reference cycle.)"""
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out[k] = _scatter(v, path + k + ".", n, idx, masks, rec)
-        else:
-            out[k] = rec.scatter(path + k, n, idx, v)
-        out["_" + k] = next(masks)
-    return out
+def _info_slots(layout: list[tuple[str, str]]) -> tuple[list[tuple[str | None, str, str | None, int]], dict[str, list[str]]]:
+    """Where each entry of the batched ``final_info`` comes from, in dict order, one slot per
+    ``_key`` mask: (parent dict or None, key, kind of block or None for a nested dict, row in its
+    block). A nested dict's own mask follows its last entry."""
+    kinds: dict[str, list[str]] = {"float": [], "flag": [], "per_interface": []}
+    slots: list[tuple[str | None, str, str | None, int]] = []
+    for i, (name, kind) in enumerate(layout):
+        parent, _, key = name.rpartition(".")
+        slots.append((parent or None, key, kind, len(kinds[kind])))
+        kinds[kind].append(name)
+        nxt = layout[i + 1][0].rpartition(".")[0] if i + 1 < len(layout) else ""
+        if parent and nxt != parent:
+            slots.append((None, parent, None, -1))
+    return slots, kinds

@@ -280,3 +280,26 @@ def test_damping_range_narrower_than_its_logarithm_resolves():
         assert np.all(np.isfinite(obs)), obs
         obs, *_ = env.step(env.action_space.sample())
     assert np.all(np.isfinite(obs))
+
+
+def test_info_layout_matches_info_and_infos_into_checks_blocks():
+    venv = TrainCollisionVectorEnv(num_envs=5)
+    venv.reset(seed=1)
+    core = venv.core
+    one = core.info(2)
+    flat = [k for k, v in one.items() if not isinstance(v, dict)]
+    flat += [f"energy.{k}" for k in one["energy"]]
+    layout = core.info_layout()
+    assert sorted(name for name, _ in layout) == sorted(flat)
+    kinds = {kind: [name for name, k in layout if k == kind] for kind in ("float", "flag", "per_interface")}
+    fl = np.zeros((len(kinds["float"]), 5))
+    fg = np.zeros((len(kinds["flag"]), 5), bool)
+    pi = np.zeros((len(kinds["per_interface"]), 5, 3))
+    core.infos_into([2], fl, fg, pi)
+    assert fl[kinds["float"].index("time"), 2] == one["time"]
+    np.testing.assert_array_equal(pi[kinds["per_interface"].index("max_deflection_m"), 2], one["max_deflection_m"])
+    assert not fl[:, [0, 1, 3, 4]].any()  # only the listed env's rows are written
+    with pytest.raises(ValueError, match=r"floats has shape \[.*\], expected"):
+        core.infos_into([2], np.zeros((2, 5)), fg, pi)
+    with pytest.raises(ValueError, match="env index"):
+        core.infos_into([7], fl, fg, pi)

@@ -5,7 +5,8 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use numpy::{
-    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2, PyUntypedArrayMethods,
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3,
+    PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -14,7 +15,6 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use crate::batch::Batch;
 use crate::env::{ActionMode, EnvConfig, EnvSpec, Info, ResetOptions};
 use crate::error::Error;
-use crate::physics::Ledger;
 use crate::presets as preset_lib;
 use crate::scenario::Scenario;
 use crate::sim::{simulate as run_simulation, Controls};
@@ -353,17 +353,65 @@ fn presets() -> Vec<&'static str> {
     preset_lib::NAMES.to_vec()
 }
 
-fn ledger_dict<'py>(py: Python<'py>, l: &Ledger) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("kinetic", l.kinetic)?;
-    d.set_item("spring", l.spring)?;
-    d.set_item("damper", l.damper)?;
-    d.set_item("friction", l.friction)?;
-    d.set_item("brake", l.brake)?;
-    d.set_item("initial", l.initial)?;
-    d.set_item("balance_error", l.balance_error())?;
-    d.set_item("relative_error", l.relative_error())?;
-    Ok(d)
+/// How one entry of an episode summary is read off an [`Info`].
+#[derive(Clone, Copy)]
+enum Entry {
+    Float(fn(&Info) -> f64),
+    Flag(fn(&Info) -> bool),
+    /// One value per interface.
+    PerInterface(fn(&Info) -> &[f64]),
+}
+
+impl Entry {
+    fn kind(&self) -> &'static str {
+        match self {
+            Entry::Float(_) => "float",
+            Entry::Flag(_) => "flag",
+            Entry::PerInterface(_) => "per_interface",
+        }
+    }
+}
+
+/// The entries of an episode summary, in the order the dicts list them; `energy.<x>` entries nest
+/// under `"energy"`. `info`, `infos`, `infos_into` and `info_layout` all follow this one list.
+const INFO_ENTRIES: [(&str, Entry); 18] = [
+    ("peak_decel_g", Entry::Float(|i| i.peak_decel_g)),
+    ("impact_speed_kmh", Entry::Float(|i| i.impact_speed_kmh)),
+    ("speed_kmh", Entry::Float(|i| i.speed_kmh)),
+    ("gap_m", Entry::Float(|i| i.gap_m)),
+    ("stroke_used", Entry::PerInterface(|i| i.stroke_used.as_slice())),
+    (
+        "max_deflection_m",
+        Entry::PerInterface(|i| i.max_deflection_m.as_slice()),
+    ),
+    ("end_stop_hit", Entry::Flag(|i| i.end_stop_hit)),
+    ("impacted", Entry::Flag(|i| i.impacted)),
+    ("runout_m", Entry::Float(|i| i.runout_m)),
+    ("time", Entry::Float(|i| i.time)),
+    ("energy.kinetic", Entry::Float(|i| i.ledger.kinetic)),
+    ("energy.spring", Entry::Float(|i| i.ledger.spring)),
+    ("energy.damper", Entry::Float(|i| i.ledger.damper)),
+    ("energy.friction", Entry::Float(|i| i.ledger.friction)),
+    ("energy.brake", Entry::Float(|i| i.ledger.brake)),
+    ("energy.initial", Entry::Float(|i| i.ledger.initial)),
+    ("energy.balance_error", Entry::Float(|i| i.ledger.balance_error())),
+    ("energy.relative_error", Entry::Float(|i| i.ledger.relative_error())),
+];
+
+/// `d[name] = value`, with `outer.inner` names going into the dict `d[outer]` (made on first use).
+fn put_nested<'py>(d: &Bound<'py, PyDict>, name: &str, value: Bound<'py, PyAny>) -> PyResult<()> {
+    let Some((outer, inner)) = name.split_once('.') else {
+        return d.set_item(name, value);
+    };
+    let sub = match d.get_item(outer)? {
+        Some(sub) => sub.cast_into::<PyDict>()?,
+        None => {
+            let sub = PyDict::new(d.py());
+            d.set_item(outer, &sub)?;
+            sub
+        }
+    };
+    sub.set_item(inner, value)
 }
 
 fn controls_rows(a: Option<PyReadonlyArray2<'_, f64>>) -> Option<(usize, Vec<f64>)> {
@@ -648,17 +696,14 @@ impl PyBatch {
         self.check_env(e)?;
         let i: Info = self.inner.info(e, final_episode);
         let d = PyDict::new(py);
-        d.set_item("peak_decel_g", i.peak_decel_g)?;
-        d.set_item("impact_speed_kmh", i.impact_speed_kmh)?;
-        d.set_item("speed_kmh", i.speed_kmh)?;
-        d.set_item("gap_m", i.gap_m)?;
-        d.set_item("stroke_used", PyArray1::from_vec(py, i.stroke_used))?;
-        d.set_item("max_deflection_m", PyArray1::from_vec(py, i.max_deflection_m))?;
-        d.set_item("end_stop_hit", i.end_stop_hit)?;
-        d.set_item("impacted", i.impacted)?;
-        d.set_item("runout_m", i.runout_m)?;
-        d.set_item("time", i.time)?;
-        d.set_item("energy", ledger_dict(py, &i.ledger)?)?;
+        for (name, entry) in INFO_ENTRIES {
+            let value = match entry {
+                Entry::Float(f) => PyFloat::new(py, f(&i)).into_any(),
+                Entry::Flag(f) => PyBool::new(py, f(&i)).to_owned().into_any(),
+                Entry::PerInterface(f) => PyArray1::from_slice(py, f(&i)).into_any(),
+            };
+            put_nested(&d, name, value)?;
+        }
         Ok(d)
     }
 
@@ -672,33 +717,85 @@ impl PyBatch {
         }
         let all: Vec<Info> = envs.iter().map(|&e| self.inner.info(e, final_episode)).collect();
         let (rows, n_if) = (all.len(), self.inner.spec.model.n_if);
-        let col = |f: &dyn Fn(&Info) -> f64| PyArray1::from_iter(py, all.iter().map(f));
-        let flag = |f: &dyn Fn(&Info) -> bool| PyArray1::from_iter(py, all.iter().map(f));
-        let mat = |f: &dyn Fn(&Info) -> &Vec<f64>| -> PyResult<Bound<'py, PyArray2<f64>>> {
-            PyArray1::from_iter(py, all.iter().flat_map(|i| f(i).iter().copied())).reshape([rows, n_if])
-        };
         let d = PyDict::new(py);
-        d.set_item("peak_decel_g", col(&|i| i.peak_decel_g))?;
-        d.set_item("impact_speed_kmh", col(&|i| i.impact_speed_kmh))?;
-        d.set_item("speed_kmh", col(&|i| i.speed_kmh))?;
-        d.set_item("gap_m", col(&|i| i.gap_m))?;
-        d.set_item("stroke_used", mat(&|i| &i.stroke_used)?)?;
-        d.set_item("max_deflection_m", mat(&|i| &i.max_deflection_m)?)?;
-        d.set_item("end_stop_hit", flag(&|i| i.end_stop_hit))?;
-        d.set_item("impacted", flag(&|i| i.impacted))?;
-        d.set_item("runout_m", col(&|i| i.runout_m))?;
-        d.set_item("time", col(&|i| i.time))?;
-        let e = PyDict::new(py);
-        e.set_item("kinetic", col(&|i| i.ledger.kinetic))?;
-        e.set_item("spring", col(&|i| i.ledger.spring))?;
-        e.set_item("damper", col(&|i| i.ledger.damper))?;
-        e.set_item("friction", col(&|i| i.ledger.friction))?;
-        e.set_item("brake", col(&|i| i.ledger.brake))?;
-        e.set_item("initial", col(&|i| i.ledger.initial))?;
-        e.set_item("balance_error", col(&|i| i.ledger.balance_error()))?;
-        e.set_item("relative_error", col(&|i| i.ledger.relative_error()))?;
-        d.set_item("energy", e)?;
+        for (name, entry) in INFO_ENTRIES {
+            let value = match entry {
+                Entry::Float(f) => PyArray1::from_iter(py, all.iter().map(f)).into_any(),
+                Entry::Flag(f) => PyArray1::from_iter(py, all.iter().map(f)).into_any(),
+                Entry::PerInterface(f) => PyArray1::from_iter(py, all.iter().flat_map(|i| f(i).iter().copied()))
+                    .reshape([rows, n_if])?
+                    .into_any(),
+            };
+            put_nested(&d, name, value)?;
+        }
         Ok(d)
+    }
+
+    /// The entries of an episode summary in order, as `(name, kind)` pairs: kind `"float"`,
+    /// `"flag"` or `"per_interface"`; `energy.<x>` names are nested under `"energy"` in the dicts.
+    /// The row order of the blocks `infos_into` fills.
+    #[staticmethod]
+    fn info_layout() -> Vec<(&'static str, &'static str)> {
+        INFO_ENTRIES.iter().map(|(name, e)| (*name, e.kind())).collect()
+    }
+
+    /// Write the episode summaries of the envs `envs` into rows `envs` of three blocks, one row per
+    /// entry of its kind in [`info_layout`] order: `floats [n_float × num_envs]`, `flags
+    /// [n_flag × num_envs]`, `per_interface [n_per_interface × num_envs × interfaces]`. Other rows
+    /// are left as they are. The batched `final_info` of the vector env, without a Python loop.
+    #[pyo3(signature = (envs, floats, flags, per_interface, final_episode=false))]
+    fn infos_into(
+        &self,
+        envs: Vec<usize>,
+        mut floats: PyReadwriteArray2<'_, f64>,
+        mut flags: PyReadwriteArray2<'_, bool>,
+        mut per_interface: PyReadwriteArray3<'_, f64>,
+        final_episode: bool,
+    ) -> PyResult<()> {
+        for &e in &envs {
+            self.check_env(e)?;
+        }
+        let (n, n_if) = (self.inner.num_envs, self.inner.spec.model.n_if);
+        let count = |kind: &str| INFO_ENTRIES.iter().filter(|(_, e)| e.kind() == kind).count();
+        let check = |name: &str, got: &[usize], want: &[usize]| -> PyResult<()> {
+            if got != want {
+                return Err(Error::BadInput(format!("{name} has shape {got:?}, expected {want:?}")).into());
+            }
+            Ok(())
+        };
+        check("floats", floats.shape(), &[count("float"), n])?;
+        check("flags", flags.shape(), &[count("flag"), n])?;
+        check(
+            "per_interface",
+            per_interface.shape(),
+            &[count("per_interface"), n, n_if],
+        )?;
+        let contiguous = || Error::BadInput("infos_into: blocks must be C-contiguous arrays".into());
+        let fb = floats.as_slice_mut().map_err(|_| contiguous())?;
+        let bb = flags.as_slice_mut().map_err(|_| contiguous())?;
+        let rb = per_interface.as_slice_mut().map_err(|_| contiguous())?;
+        for &e in &envs {
+            let i = self.inner.info(e, final_episode);
+            let (mut kf, mut kb, mut kr) = (0, 0, 0);
+            for (_, entry) in INFO_ENTRIES {
+                match entry {
+                    Entry::Float(f) => {
+                        fb[kf * n + e] = f(&i);
+                        kf += 1;
+                    }
+                    Entry::Flag(f) => {
+                        bb[kb * n + e] = f(&i);
+                        kb += 1;
+                    }
+                    Entry::PerInterface(f) => {
+                        let at = (kr * n + e) * n_if;
+                        rb[at..at + n_if].copy_from_slice(f(&i));
+                        kr += 1;
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Peak deceleration (g) of every env's current episode, or of the episodes that just ended.
