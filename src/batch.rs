@@ -1,12 +1,13 @@
 //! The native batch: `N` environment lanes over one scenario, split into struct-of-arrays chunks
-//! that a rayon pool steps in parallel. Lanes are independent, so results do not depend on the
-//! chunking or the number of threads. The single environment is a batch of one.
+//! that the calling thread and a rayon pool step in parallel. Lanes are independent, so results
+//! do not depend on the chunking or the number of threads. The single environment is a batch of
+//! one.
 //!
-//! With one thread a step allocates nothing. With a pool, the stepping itself still allocates
-//! nothing, but rayon's `install` from a foreign thread recycles a job-queue block every few dozen
-//! calls (amortised, bounded, never growing): `tests/alloc_count.rs` pins both.
+//! With one thread a step allocates nothing. With `T` threads the stepping itself allocates
+//! nothing; handing the pool its `T - 1` shares costs one small job box each, freed before the
+//! step returns, so live memory never grows: `tests/alloc_count.rs` pins both.
 
-use rayon::prelude::*;
+use std::sync::Mutex;
 
 use crate::env::{EnvChunk, EnvSpec, Info, ResetOptions, StepOut, MAX_LANES};
 use crate::error::{Error, Result};
@@ -44,10 +45,11 @@ impl Batch {
         } else {
             num_threads
         };
+        // The calling thread is one of the `threads`: the pool holds the others.
         let pool = if threads > 1 {
             Some(
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
+                    .num_threads(threads - 1)
                     .build()
                     .map_err(|e| Error::Internal(format!("thread pool: {e}")))?,
             )
@@ -229,19 +231,36 @@ impl Batch {
                         .zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))),
                 )
                 .for_each(work),
-            Some(pool) => pool.install(|| {
-                self.chunks
-                    .par_iter_mut()
-                    .zip(actions.par_chunks(act_chunk))
-                    .zip(obs.par_chunks_mut(lpc * od))
-                    .zip(reward.par_chunks_mut(lpc))
-                    .zip(
-                        terminated
-                            .par_chunks_mut(lpc)
-                            .zip(truncated.par_chunks_mut(lpc).zip(final_obs.par_chunks_mut(lpc * od))),
-                    )
-                    .for_each(work)
-            }),
+            // The calling thread takes chunks too, from the same queue as the pool's
+            // `num_threads - 1` workers: it starts at once instead of waiting for a parked worker
+            // to wake, and whoever is quicker takes more chunks.
+            Some(pool) => {
+                let items = Mutex::new(
+                    self.chunks
+                        .iter_mut()
+                        .zip(actions.chunks(act_chunk))
+                        .zip(obs.chunks_mut(lpc * od))
+                        .zip(reward.chunks_mut(lpc))
+                        .zip(
+                            terminated
+                                .chunks_mut(lpc)
+                                .zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))),
+                        ),
+                );
+                let drain = || loop {
+                    let next = items.lock().unwrap_or_else(|e| e.into_inner()).next();
+                    match next {
+                        Some(w) => work(w),
+                        None => break,
+                    }
+                };
+                pool.in_place_scope(|s| {
+                    for _ in 1..self.num_threads {
+                        s.spawn(|_| drain());
+                    }
+                    drain();
+                });
+            }
         }
         Ok(())
     }
@@ -286,5 +305,40 @@ impl Batch {
     pub fn observe(&self, e: usize, obs: &mut [f32]) {
         let (c, l) = self.locate(e);
         self.chunks[c].write_obs(&self.spec, l, obs);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{ActionMode, EnvConfig};
+    use crate::presets::preset;
+
+    /// The calling thread and any number of pool workers share the chunks out differently from
+    /// step to step; the results are the same bits whatever the split.
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let spec = EnvSpec::new(&preset("default-2v2").unwrap(), EnvConfig::defaults(ActionMode::Both)).unwrap();
+        let (n, ad, od) = (300, spec.act_dim, spec.obs_dim);
+        let run = |threads: usize| {
+            let mut b = Batch::new(spec.clone(), n, threads, true).unwrap();
+            let (mut obs, mut fin) = (vec![0.0f32; n * od], vec![0.0f32; n * od]);
+            let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
+            b.reset(&[9], &ResetOptions::default(), None, &mut obs).unwrap();
+            let mut trace = Vec::new();
+            for k in 0..250 {
+                let a: Vec<f32> = (0..n * ad)
+                    .map(|i| (((i * 31 + k * 17) % 41) as f32 / 20.0) - 1.0)
+                    .collect();
+                b.step(&a, &mut obs, &mut rew, &mut te, &mut tr, &mut fin).unwrap();
+                trace.extend(obs.iter().chain(&rew).chain(&fin).map(|x| x.to_bits()));
+                trace.extend(te.iter().chain(&tr).map(|&f| f as u32));
+            }
+            trace
+        };
+        let one = run(1);
+        for threads in [2, 3, 5] {
+            assert!(run(threads) == one, "{threads} threads differ from one");
+        }
     }
 }

@@ -1,8 +1,9 @@
 //! Stepping allocates nothing: a counting global allocator around `Chunk::substep` and, after a
 //! warm-up, `Batch::step` (auto-reset inside the measured window included). On one thread the
-//! count is exactly zero. On a rayon pool the stepping itself allocates nothing; rayon's job
-//! injection from the calling thread recycles one queue block per few dozen calls, so the test
-//! pins that to well under one allocation per step (amortised and bounded, not per step).
+//! count is exactly zero. With `T` threads the stepping itself allocates nothing; handing the
+//! pool its `T - 1` shares boxes one small rayon job each (plus, every few dozen calls, a
+//! recycled job-queue block), all freed before the step returns. The test pins the count to that
+//! and the live bytes to no growth at all.
 //!
 //! Everything runs in one `#[test]` so that no other test thread allocates while we count.
 
@@ -15,21 +16,28 @@ use crash_env::{preset, ActionMode, Batch, Chunk, EnvConfig, EnvSpec, Model, Res
 struct Counting;
 
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+/// Bytes allocated minus bytes freed.
+static LIVE: AtomicUsize = AtomicUsize::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         ALLOCS.fetch_add(1, Ordering::SeqCst);
+        LIVE.fetch_add(layout.size(), Ordering::SeqCst);
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         ALLOCS.fetch_add(1, Ordering::SeqCst);
+        LIVE.fetch_add(layout.size(), Ordering::SeqCst);
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         ALLOCS.fetch_add(1, Ordering::SeqCst);
+        LIVE.fetch_add(new_size, Ordering::SeqCst);
+        LIVE.fetch_sub(layout.size(), Ordering::SeqCst);
         unsafe { System.realloc(ptr, layout, new_size) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE.fetch_sub(layout.size(), Ordering::SeqCst);
         unsafe { System.dealloc(ptr, layout) }
     }
 }
@@ -37,17 +45,21 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-fn allocations_during(f: impl FnOnce()) -> usize {
-    let before = ALLOCS.load(Ordering::SeqCst);
+/// Allocations made while `f` runs, and the growth of live bytes (as a signed number).
+fn allocations_during(f: impl FnOnce()) -> (usize, isize) {
+    let (before, live) = (ALLOCS.load(Ordering::SeqCst), LIVE.load(Ordering::SeqCst));
     f();
-    ALLOCS.load(Ordering::SeqCst) - before
+    (
+        ALLOCS.load(Ordering::SeqCst) - before,
+        LIVE.load(Ordering::SeqCst) as isize - live as isize,
+    )
 }
 
 fn check_chunk(name: &str) {
     let m = Model::new(&preset(name).unwrap());
     let mut ch = Chunk::new(&m, MAX_LANES);
     ch.substep(&m);
-    let n = allocations_during(|| {
+    let (n, _) = allocations_during(|| {
         for _ in 0..3000 {
             ch.substep(&m);
         }
@@ -86,7 +98,7 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
     }
     let mut ended = 0;
     let steps = max_steps + 10;
-    let n = allocations_during(|| {
+    let (n, growth) = allocations_during(|| {
         // Longer than an episode can last, so every lane auto-resets inside the window.
         for _ in 0..steps {
             ended += step();
@@ -99,12 +111,19 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
             "{name}, {num_envs} envs: Batch::step allocated {n} times after warm-up"
         );
     } else {
+        // One job box per pool share per step, and a queue block now and then.
         assert!(
-            n * 16 <= steps,
+            n <= steps * (threads - 1) + steps / 16,
             "{name}, {num_envs} envs, {threads} threads: {n} allocations in {steps} steps"
         );
     }
-    eprintln!("{name}, {num_envs} envs, {threads} threads: {n} allocations in {steps} steps");
+    // Whatever a step allocates is freed by the time it returns (a queue block rayon keeps for
+    // reuse may be in flight at either end of the window).
+    assert!(
+        growth.abs() <= 4096,
+        "{name}, {num_envs} envs, {threads} threads: live bytes grew by {growth} in {steps} steps"
+    );
+    eprintln!("{name}, {num_envs} envs, {threads} threads: {n} allocations in {steps} steps, live bytes {growth:+}");
 }
 
 #[test]
