@@ -59,7 +59,8 @@ class TrainCollisionVecEnv(VecEnv):
 
     Args:
         num_envs: number of environments.
-        num_threads: worker threads (0: one per core).
+        num_threads: threads, the calling one included (0: one per core); a step smaller than
+            4096 carriage-lanes (envs × carriages) runs on the calling thread alone.
         render_mode: ``None`` or ``"rgb_array"`` (renders env 0).
         **env_kwargs: the single env's arguments (``scenario``, ``action_mode``, ...).
     """

@@ -16,7 +16,9 @@ class TrainCollisionVectorEnv(VectorEnv):
 
     Returned by ``gymnasium.make_vec("crash_env/TrainCollision-v0", num_envs=N)``. The batch is
     stepped in one call into Rust on struct-of-arrays state with the GIL released, on
-    ``num_threads`` worker threads (0: one per core). Finished envs reset inside the same step
+    ``num_threads`` threads (0: one per core), the calling thread among them; a step smaller than
+    4096 carriage-lanes (envs × carriages) runs on the calling thread alone, as waking a parked
+    worker costs more than it saves. Finished envs reset inside the same step
     (``autoreset_mode = SAME_STEP``): the returned observation is the new episode's first, and
     ``infos["final_obs"]`` / ``infos["final_info"]`` hold the ended episode's last observation
     and summary (with ``infos["_final_obs"]`` as the mask). ``reset(seed=s)`` seeds env ``i``

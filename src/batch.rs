@@ -12,6 +12,12 @@ use std::sync::Mutex;
 use crate::env::{EnvChunk, EnvSpec, Info, ResetOptions, StepOut, MAX_LANES};
 use crate::error::{Error, Result};
 
+/// Smallest step (envs × carriages) that is shared out with the pool: below it the calling thread
+/// steps every chunk alone. Waking a parked worker costs more than it saves for small batches; on
+/// the 2-vCPU VM this was tuned on, 2 threads took 2.5× longer than one at 256 `default-2v2` envs
+/// (1024 carriage-lanes), broke even at 1024 envs and were 1.3-1.6× faster at 4096.
+pub const PARALLEL_MIN_CARRIAGE_LANES: usize = 4096;
+
 /// One chunk with its slices of the action and output buffers, as the zipped iterators yield it.
 type ChunkWork<'a> = (
     (((&'a mut EnvChunk, &'a [f32]), &'a mut [f32]), &'a mut [f32]),
@@ -218,35 +224,30 @@ impl Batch {
         };
         // act_dim >= 1 always (EnvSpec::new rejects a mode with nothing to command).
         let act_chunk = lpc * ad;
-        match &self.pool {
-            None => self
-                .chunks
-                .iter_mut()
-                .zip(actions.chunks(act_chunk))
-                .zip(obs.chunks_mut(lpc * od))
-                .zip(reward.chunks_mut(lpc))
-                .zip(
-                    terminated
-                        .chunks_mut(lpc)
-                        .zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))),
-                )
-                .for_each(work),
+        let items = self
+            .chunks
+            .iter_mut()
+            .zip(actions.chunks(act_chunk))
+            .zip(obs.chunks_mut(lpc * od))
+            .zip(reward.chunks_mut(lpc))
+            .zip(
+                terminated
+                    .chunks_mut(lpc)
+                    .zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))),
+            );
+        let threads = self.num_threads;
+        match self
+            .pool
+            .as_ref()
+            .filter(|_| n * spec.model.n_car >= PARALLEL_MIN_CARRIAGE_LANES)
+        {
+            // One thread, or too little work to be worth waking a worker for.
+            None => items.for_each(work),
             // The calling thread takes chunks too, from the same queue as the pool's
-            // `num_threads - 1` workers: it starts at once instead of waiting for a parked worker
+            // `threads - 1` workers: it starts at once instead of waiting for a parked worker
             // to wake, and whoever is quicker takes more chunks.
             Some(pool) => {
-                let items = Mutex::new(
-                    self.chunks
-                        .iter_mut()
-                        .zip(actions.chunks(act_chunk))
-                        .zip(obs.chunks_mut(lpc * od))
-                        .zip(reward.chunks_mut(lpc))
-                        .zip(
-                            terminated
-                                .chunks_mut(lpc)
-                                .zip(truncated.chunks_mut(lpc).zip(final_obs.chunks_mut(lpc * od))),
-                        ),
-                );
+                let items = Mutex::new(items);
                 let drain = || loop {
                     let next = items.lock().unwrap_or_else(|e| e.into_inner()).next();
                     match next {
@@ -255,7 +256,7 @@ impl Batch {
                     }
                 };
                 pool.in_place_scope(|s| {
-                    for _ in 1..self.num_threads {
+                    for _ in 1..threads {
                         s.spawn(|_| drain());
                     }
                     drain();
@@ -315,12 +316,12 @@ mod tests {
     use crate::presets::preset;
 
     /// The calling thread and any number of pool workers share the chunks out differently from
-    /// step to step; the results are the same bits whatever the split.
+    /// step to step; the results are the same bits whatever the split, and as on one thread.
     #[test]
     fn results_do_not_depend_on_the_thread_count() {
         let spec = EnvSpec::new(&preset("default-2v2").unwrap(), EnvConfig::defaults(ActionMode::Both)).unwrap();
-        let (n, ad, od) = (300, spec.act_dim, spec.obs_dim);
-        let run = |threads: usize| {
+        let (ad, od) = (spec.act_dim, spec.obs_dim);
+        let run = |threads: usize, n: usize| {
             let mut b = Batch::new(spec.clone(), n, threads, true).unwrap();
             let (mut obs, mut fin) = (vec![0.0f32; n * od], vec![0.0f32; n * od]);
             let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
@@ -336,9 +337,12 @@ mod tests {
             }
             trace
         };
-        let one = run(1);
-        for threads in [2, 3, 5] {
-            assert!(run(threads) == one, "{threads} threads differ from one");
+        // Below and above the size from which the pool takes a share.
+        for n in [300, PARALLEL_MIN_CARRIAGE_LANES / spec.model.n_car + 76] {
+            let one = run(1, n);
+            for threads in [2, 3, 5] {
+                assert!(run(threads, n) == one, "{n} envs: {threads} threads differ from one");
+            }
         }
     }
 }

@@ -131,7 +131,9 @@ fn stepping_allocates_nothing() {
     for name in ["default-2v2", "realistic", "seed-2v2", "seed-extra-cart"] {
         check_chunk(name);
     }
-    for threads in [1, 2] {
+    for threads in [1, 2, 3] {
+        // 1100 envs of 4 carriages: large enough that the pool takes a share.
+        check_batch("default-2v2", ActionMode::Damping, 1100, threads);
         check_batch("default-2v2", ActionMode::Damping, 256, threads);
         check_batch("default-2v2", ActionMode::Both, 100, threads);
         check_batch("realistic", ActionMode::Braking, 130, threads);

@@ -64,14 +64,17 @@ def test_same_seed_same_trajectories_across_processes_and_threads(mode):
     assert all(ended >= 8 for _, ended in runs.values()), runs
 
 
-@pytest.mark.parametrize("threads", [1, 2, 0])
-def test_thread_count_does_not_change_trajectories_in_process(threads):
+# 140 envs: more than one 128-lane chunk, stepped by the calling thread alone (below
+# PARALLEL_MIN_CARRIAGE_LANES); 1100 envs of 4 carriages: shared out with the pool.
+@pytest.mark.parametrize("num_envs", [140, 1100])
+@pytest.mark.parametrize("threads", [1, 2, 3, 0])
+def test_thread_count_does_not_change_trajectories_in_process(threads, num_envs):
     def trajectory(t):
-        env = TrainCollisionVectorEnv(num_envs=140, num_threads=t, action_mode="both")  # > one 128-lane chunk
+        env = TrainCollisionVectorEnv(num_envs=num_envs, num_threads=t, action_mode="both")
         out = [env.reset(seed=9)[0]]
         rng = np.random.default_rng(1)
         for _ in range(150):
-            a = rng.uniform(-1, 1, size=(140, env.single_action_space.shape[0])).astype(np.float32)
+            a = rng.uniform(-1, 1, size=(num_envs, env.single_action_space.shape[0])).astype(np.float32)
             obs, rew, term, trunc, _ = env.step(a)
             out += [obs, rew, term, trunc]
         return out
