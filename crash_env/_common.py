@@ -164,7 +164,7 @@ class Recycler:
 
     def __init__(self, depth: int = 3):
         self._depth = depth
-        # Per slot: [array, rows set by the last `scatter` into it (None: all may be set)].
+        # Per slot: [array, indices set since its last `blanked` (None: anything may be set)].
         self._slots: dict[str, list[list[Any]]] = {}
         # What an unreferenced pooled array counts, measured rather than assumed (the count of
         # a borrowed reference differs between Python versions).
