@@ -67,7 +67,7 @@ class TrainCollisionVectorEnv(VectorEnv):
         self._term = np.zeros(n, dtype=bool)
         self._trunc = np.zeros(n, dtype=bool)
         self._recycler = Recycler()
-        self._info_slots, self._info_kinds = _info_slots(self.core.info_layout())
+        self._info_slots, self._info_rows = _info_slots(self.core.info_layout())
         self._renderer = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
@@ -120,12 +120,12 @@ class TrainCollisionVectorEnv(VectorEnv):
         ``masks``). The core writes the ended envs' rows straight into three recycled blocks (one
         per kind of entry); the arrays handed out are rows of those blocks."""
         rec, n, n_if = self._recycler, self.num_envs, self.scenario.n_interfaces
-        kinds = self._info_kinds
+        rows = self._info_rows
         blocks = {
-            "float": rec.blanked("final_info float", (len(kinds["float"]), n), np.float64, idx, axis=1),
-            "flag": rec.blanked("final_info flag", (len(kinds["flag"]), n), np.bool_, idx, axis=1),
+            "float": rec.blanked("final_info float", (rows["float"], n), np.float64, idx, axis=1),
+            "flag": rec.blanked("final_info flag", (rows["flag"], n), np.bool_, idx, axis=1),
             "per_interface": rec.blanked(
-                "final_info per_interface", (len(kinds["per_interface"]), n, n_if), np.float64, idx, axis=1
+                "final_info per_interface", (rows["per_interface"], n, n_if), np.float64, idx, axis=1
             ),
         }
         self.core.infos_into(idx.tolist(), blocks["float"], blocks["flag"], blocks["per_interface"], final_episode=True)
@@ -158,17 +158,17 @@ class TrainCollisionVectorEnv(VectorEnv):
         self.core.restore(state["core_state"])
 
 
-def _info_slots(layout: list[tuple[str, str]]) -> tuple[list[tuple[str | None, str, str | None, int]], dict[str, list[str]]]:
+def _info_slots(layout: list[tuple[str, str]]) -> tuple[list[tuple[str | None, str, str | None, int]], dict[str, int]]:
     """Where each entry of the batched ``final_info`` comes from, in dict order, one slot per
     ``_key`` mask: (parent dict or None, key, kind of block or None for a nested dict, row in its
-    block). A nested dict's own mask follows its last entry."""
-    kinds: dict[str, list[str]] = {"float": [], "flag": [], "per_interface": []}
+    block). A nested dict's own mask follows its last entry. Also the rows of each kind's block."""
+    rows = {"float": 0, "flag": 0, "per_interface": 0}
     slots: list[tuple[str | None, str, str | None, int]] = []
     for i, (name, kind) in enumerate(layout):
         parent, _, key = name.rpartition(".")
-        slots.append((parent or None, key, kind, len(kinds[kind])))
-        kinds[kind].append(name)
+        slots.append((parent or None, key, kind, rows[kind]))
+        rows[kind] += 1
         nxt = layout[i + 1][0].rpartition(".")[0] if i + 1 < len(layout) else ""
         if parent and nxt != parent:
             slots.append((None, parent, None, -1))
-    return slots, kinds
+    return slots, rows

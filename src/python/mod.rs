@@ -373,7 +373,7 @@ impl Entry {
 }
 
 /// The entries of an episode summary, in the order the dicts list them; `energy.<x>` entries nest
-/// under `"energy"`. `info`, `infos`, `infos_into` and `info_layout` all follow this one list.
+/// under `"energy"`. `info`, `infos_into` and `info_layout` all follow this one list.
 const INFO_ENTRIES: [(&str, Entry); 18] = [
     ("peak_decel_g", Entry::Float(|i| i.peak_decel_g)),
     ("impact_speed_kmh", Entry::Float(|i| i.impact_speed_kmh)),
@@ -701,30 +701,6 @@ impl PyBatch {
                 Entry::Float(f) => PyFloat::new(py, f(&i)).into_any(),
                 Entry::Flag(f) => PyBool::new(py, f(&i)).to_owned().into_any(),
                 Entry::PerInterface(f) => PyArray1::from_slice(py, f(&i)).into_any(),
-            };
-            put_nested(&d, name, value)?;
-        }
-        Ok(d)
-    }
-
-    /// Episode summaries of the envs `envs` as arrays, one row per listed env: the scalar entries
-    /// of `info(e)` as 1-D arrays, `stroke_used` / `max_deflection_m` as `[k, interfaces]`, and
-    /// `energy` as a dict of 1-D arrays. One call instead of one `info` per env.
-    #[pyo3(signature = (envs, final_episode=false))]
-    fn infos<'py>(&self, py: Python<'py>, envs: Vec<usize>, final_episode: bool) -> PyResult<Bound<'py, PyDict>> {
-        for &e in &envs {
-            self.check_env(e)?;
-        }
-        let all: Vec<Info> = envs.iter().map(|&e| self.inner.info(e, final_episode)).collect();
-        let (rows, n_if) = (all.len(), self.inner.spec.model.n_if);
-        let d = PyDict::new(py);
-        for (name, entry) in INFO_ENTRIES {
-            let value = match entry {
-                Entry::Float(f) => PyArray1::from_iter(py, all.iter().map(f)).into_any(),
-                Entry::Flag(f) => PyArray1::from_iter(py, all.iter().map(f)).into_any(),
-                Entry::PerInterface(f) => PyArray1::from_iter(py, all.iter().flat_map(|i| f(i).iter().copied()))
-                    .reshape([rows, n_if])?
-                    .into_any(),
             };
             put_nested(&d, name, value)?;
         }
