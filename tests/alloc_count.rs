@@ -118,9 +118,10 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
         );
     }
     // Whatever a step allocates is freed by the time it returns (a queue block rayon keeps for
-    // reuse may be in flight at either end of the window).
+    // reuse may be in flight at either end of the window). Live bytes may fall: the worker
+    // threads of the previous batches' pools exit, and free what they held, in the background.
     assert!(
-        growth.abs() <= 4096,
+        growth <= 4096,
         "{name}, {num_envs} envs, {threads} threads: live bytes grew by {growth} in {steps} steps"
     );
     eprintln!("{name}, {num_envs} envs, {threads} threads: {n} allocations in {steps} steps, live bytes {growth:+}");
