@@ -1,4 +1,5 @@
-//! Fuzzing of scenario parsing and env configuration (DESIGN.md §6: no panic, only `Err`).
+//! Fuzzing of scenario parsing and env configuration (the bad-input rules in docs/robustness.md:
+//! no panic, only `Err`).
 //!
 //! * random text, and the presets' TOML/JSON with random mutations (numbers swapped for extreme
 //!   values, tokens inserted, bytes deleted, keys misspelled), through `Scenario::from_toml_str` /
@@ -476,8 +477,8 @@ proptest! {
     }
 }
 
-/// What the fuzzer found (issue 6), as concrete documents that validation must reject: each was
-/// once accepted and then overflowed to inf/NaN while stepping.
+/// What the fuzzer found while validation was being hardened, as concrete documents that
+/// validation must reject: each was once accepted and then overflowed to inf/NaN while stepping.
 #[test]
 fn fuzz_findings_are_rejected() {
     let base = || preset("default-2v2").unwrap();

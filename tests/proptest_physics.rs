@@ -1,8 +1,8 @@
-//! Property tests of the physics core over random valid scenarios and random commands
-//! (DESIGN.md §6): all state finite, resistance never accelerates a carriage, contacts never pull,
-//! a carriage under a force below its static capacity stays exactly at rest, the energy ledger
-//! balances (and its error shrinks with the substep), momentum is conserved without friction,
-//! brakes and barrier.
+//! Property tests of the physics core over random valid scenarios and random commands (the
+//! invariants in docs/robustness.md): all state finite, resistance never accelerates a carriage,
+//! contacts never pull, a carriage under a force below its static capacity stays exactly at rest,
+//! the energy ledger balances (and its error shrinks with the substep), momentum is conserved
+//! without friction, brakes and barrier.
 //!
 //! Scenarios: 1–2 trains of 1–6 carriages, log-uniform masses (5–100 t), random couplers and
 //! contact (spring, damper, stroke, end stop, semi-active range), optional barrier, Coulomb and

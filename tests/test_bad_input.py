@@ -1,4 +1,4 @@
-"""The bad-input matrix (DESIGN.md §6), row by row.
+"""The bad-input matrix (the table in docs/robustness.md), row by row.
 
 Every invalid scenario field, env argument, reset option, action and call order must raise
 ``ValueError`` (Gymnasium's own ``ResetNeeded`` for a step before reset through ``gymnasium.make``'s

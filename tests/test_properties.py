@@ -1,4 +1,5 @@
-"""Property tests (hypothesis) of the physics through the Python API (DESIGN.md §6).
+"""Property tests (hypothesis) of the physics through the Python API (the invariants listed in
+docs/robustness.md).
 
 Random valid scenarios (1-2 trains of 1-6 carriages; random masses, couplers, contact, strokes,
 end stops, semi-active ranges, barrier, friction, Davis terms, brakes, gaps and speeds; substep

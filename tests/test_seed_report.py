@@ -1,4 +1,5 @@
-"""The seed presets reproduce the founding report (DESIGN §2 table) and the analytic results."""
+"""The seed presets reproduce the founding report, *Mathematical Model and Simulation of a Train
+Accident* (the table in docs/scenarios.md), and the analytic results."""
 
 import numpy as np
 import pytest
