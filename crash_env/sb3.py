@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from ._common import Recycler, check_actions, check_seed, make_core, parse_reset_options, spaces_of
+from ._common import Recycler, check_actions, check_seed, make_core, parse_reset_options, seeds_list, spaces_of
 
 
 class EnvView:
@@ -94,8 +94,13 @@ class TrainCollisionVecEnv(VecEnv):
     def num_threads(self) -> int:
         return self.core.num_threads
 
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seed env ``i`` with ``seed + i`` at the next ``reset()`` (a random base when None)."""
+    def seed(self, seed: int | Sequence[int] | None = None) -> Sequence[int | None]:
+        """Seed env ``i`` with ``seed + i`` at the next ``reset()`` (a random base when None), or,
+        given a list of one seed per env, env ``i`` with ``seed[i]``."""
+        if seed is not None and not isinstance(seed, (int, np.integer)):
+            seeds = seeds_list(seed, self.num_envs)
+            self._seeds = list(seeds)
+            return seeds
         if seed is not None:
             base = check_seed(seed)
             if base + self.num_envs > 2**64:
