@@ -8,7 +8,7 @@ Paths measured (``kind`` in the results):
 * ``sb3_dummy`` / ``sb3_subproc``: Stable-Baselines3 ``DummyVecEnv`` / ``SubprocVecEnv``;
 * ``native_vector``: ``crash_env.TrainCollisionVectorEnv`` (Gymnasium ``VectorEnv``), per thread count;
 * ``native_sb3``: ``crash_env.sb3.TrainCollisionVecEnv`` (SB3 ``VecEnv``), per thread count;
-* ``numpy``: ``crash_env.numpy_model.NumpyVecEnv``, the same model and episode logic in numpy;
+* ``numpy``: ``NumpyVecEnv`` of ``benchmarks/numpy_model.py``, the same model and episode logic in numpy;
 * ``cartpole_make``: CartPole-v1 through ``gymnasium.make``; ``cartpole_vector``: Gymnasium's
   ``CartPoleVectorEnv`` (outside yardsticks).
 
@@ -153,7 +153,7 @@ def _sb3_vector(env):
 
 
 def _numpy_env(n: int):
-    from crash_env.numpy_model import NumpyVecEnv
+    from numpy_model import NumpyVecEnv  # beside this script (benchmarks/ is sys.path[0])
 
     env = NumpyVecEnv(n, seed=0)
     env.reset()

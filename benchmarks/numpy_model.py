@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from .scenarios import as_scenario
+from crash_env import as_scenario
 
 __all__ = ["NumpyModel", "NumpyVecEnv", "simulate"]
 
