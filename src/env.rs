@@ -99,6 +99,9 @@ pub const MAX_LANES: usize = 128;
 /// Closing rate below which an interface counts as settled, m/s.
 pub const SETTLED_RATE: f64 = 0.05;
 
+/// The running-peak observation is the peak deceleration divided by this many g.
+pub const PEAK_SCALE_G: f64 = 10.0;
+
 /// A validated model plus configuration: everything the episode logic needs that is shared.
 #[derive(Debug, Clone)]
 pub struct EnvSpec {
@@ -234,6 +237,30 @@ impl EnvSpec {
             n.extend((0..self.model.n_trains).map(|t| format!("brake[{t}]")));
         }
         n
+    }
+
+    /// What each observation entry is divided by, in the entry's physical unit (m/s for
+    /// velocities and closing rates, m for deflections and gaps, m/s² for the peak, s for the
+    /// time, 1 for brake applications); NaN for the damping entries, which are log-normalised
+    /// (see [`Self::action_of_damping`]). In [`Self::obs_names`] order.
+    pub fn obs_scales(&self) -> Vec<f64> {
+        let m = &self.model;
+        let mut s = Vec::with_capacity(self.obs_dim);
+        s.extend((0..m.n_car).map(|_| self.v_scale));
+        s.extend(self.stroke_scale.iter().copied());
+        s.extend((0..m.n_if).map(|_| self.v_scale));
+        s.extend(m.semi.iter().map(|_| f64::NAN));
+        s.extend((0..m.n_trains).map(|_| 1.0));
+        s.extend(m.contacts.iter().map(|_| self.gap_scale));
+        s.push(self.peak_scale());
+        s.push(self.max_steps as f64 * self.cfg.control_dt);
+        s
+    }
+
+    /// Scale of the running-peak observation, m/s²: 10 g.
+    #[inline]
+    pub fn peak_scale(&self) -> f64 {
+        PEAK_SCALE_G * self.model.g
     }
 
     /// Damping for a normalised command `a ∈ [−1, 1]`, log-scaled onto `[c_min, c_max]`, N·s/m.
@@ -589,7 +616,7 @@ impl EnvChunk {
             k += 1;
         }
         let st = &self.stats;
-        let peak_scale = 10.0 * m.g;
+        let peak_scale = spec.peak_scale();
         put_column(obs, od, k, st.peak[lanes.clone()].iter().map(|&p| p / peak_scale));
         let max_steps = spec.max_steps as f64;
         put_column(

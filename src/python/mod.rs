@@ -5,8 +5,8 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use numpy::{
-    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3,
-    PyUntypedArrayMethods,
+    IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadwriteArray1, PyReadwriteArray2,
+    PyReadwriteArray3, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -316,6 +316,58 @@ impl PyScenario {
     fn contact_interfaces(&self) -> Vec<usize> {
         self.inner.contact_interfaces()
     }
+    /// The compiled model: per-carriage and per-interface parameters as the physics uses them
+    /// (resistances and brake limits in N, strokes `inf` when unlimited).
+    fn compiled<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let m = crate::physics::Model::new(&self.inner);
+        let d = PyDict::new(py);
+        d.set_item("mass", m.mass.clone())?;
+        d.set_item("length", m.length.clone())?;
+        d.set_item("train_of", m.train_of.clone())?;
+        d.set_item("x0", m.x0.clone())?;
+        d.set_item("r_static", m.r_static.clone())?;
+        d.set_item("r_kin", m.r_kin.clone())?;
+        d.set_item("davis_b", m.davis_b.clone())?;
+        d.set_item("davis_c", m.davis_c.clone())?;
+        d.set_item("brake_max", m.brake_max.clone())?;
+        d.set_item("brake_alpha", m.brake_alpha.clone())?;
+        d.set_item(
+            "brake_lag",
+            self.inner.carriages().map(|(_, c)| c.brake_lag).collect::<Vec<_>>(),
+        )?;
+        d.set_item(
+            "kind",
+            m.is_contact
+                .iter()
+                .map(|&c| if c { "contact" } else { "coupler" })
+                .collect::<Vec<_>>(),
+        )?;
+        d.set_item("is_barrier", m.is_barrier.clone())?;
+        d.set_item("stiffness", m.k.clone())?;
+        d.set_item("damping", m.c_passive.clone())?;
+        d.set_item("stroke", m.stroke.clone())?;
+        d.set_item("end_stop_stiffness", m.k_stop.clone())?;
+        d.set_item("end_stop_damping", m.c_stop.clone())?;
+        d.set_item("c_min", m.c_min.clone())?;
+        d.set_item("c_max", m.c_max.clone())?;
+        d.set_item("c_alpha", m.c_alpha.clone())?;
+        d.set_item(
+            "lag",
+            self.inner
+                .interfaces()
+                .iter()
+                .map(|s| s.spec.semi_active.as_ref().map_or(0.0, |sa| sa.lag))
+                .collect::<Vec<_>>(),
+        )?;
+        d.set_item("semi", m.semi.clone())?;
+        d.set_item("contacts", m.contacts.clone())?;
+        d.set_item("g", m.g)?;
+        d.set_item("substep", m.h)?;
+        d.set_item("mu_k", self.inner.resistance.mu_k)?;
+        d.set_item("mu_s", self.inner.resistance.mu_s)?;
+        d.set_item("has_barrier", self.inner.barrier.is_some())?;
+        Ok(d)
+    }
     /// Highest natural frequency of the chain with end stops engaged, rad/s.
     fn highest_natural_frequency(&self) -> f64 {
         self.inner.highest_natural_frequency()
@@ -608,15 +660,26 @@ impl PyBatch {
         self.inner.autoreset
     }
 
-    /// Damping (N·s/m) of interface `j` for a normalised command `a`.
-    fn damping_of_action(&self, j: usize, a: f64) -> PyResult<f64> {
+    /// Damping (N·s/m) of interface `j` for a normalised command `a` (a float or an array).
+    fn damping_of_action<'py>(&self, py: Python<'py>, j: usize, a: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         self.check_if(j)?;
-        Ok(self.inner.spec.damping_of_action(j, a))
+        map_elementwise(py, a, "a", |x| self.inner.spec.damping_of_action(j, x))
     }
-    /// Normalised command for damping `c` (N·s/m) of interface `j`.
-    fn action_of_damping(&self, j: usize, c: f64) -> PyResult<f64> {
+    /// Normalised command for damping `c` (N·s/m) of interface `j` (a float or an array).
+    fn action_of_damping<'py>(&self, py: Python<'py>, j: usize, c: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         self.check_if(j)?;
-        Ok(self.inner.spec.action_of_damping(j, c))
+        map_elementwise(py, c, "c", |x| self.inner.spec.action_of_damping(j, x))
+    }
+    /// What each observation entry is divided by, in its physical unit (m/s, m, m/s² for the
+    /// peak, s for the time, 1 for brakes); NaN for the log-normalised damping entries.
+    #[getter]
+    fn obs_scales(&self) -> Vec<f64> {
+        self.inner.spec.obs_scales()
+    }
+    /// The resolved configuration, as a dict of the env's keyword arguments.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        config_dict(py, &self.inner.spec.cfg)
     }
 
     /// Reset envs into `obs` (`[num_envs, obs_dim]` float32, written in place). `seeds`: empty,
@@ -850,6 +913,43 @@ impl PyBatch {
     }
 }
 
+/// `f` applied to a float (returns a float) or to every entry of an array (returns a float64
+/// array of the same shape).
+fn map_elementwise<'py>(
+    py: Python<'py>,
+    x: &Bound<'py, PyAny>,
+    name: &str,
+    f: impl Fn(f64) -> f64,
+) -> PyResult<Bound<'py, PyAny>> {
+    if let Ok(v) = x.extract::<f64>() {
+        return Ok(PyFloat::new(py, f(v)).into_any());
+    }
+    let a: numpy::PyArrayLikeDyn<'py, f64, numpy::AllowTypeChange> = x
+        .extract()
+        .map_err(|_| Error::BadInput(format!("{name} must be a number or an array of numbers")))?;
+    Ok(a.as_array().mapv(f).into_pyarray(py).into_any())
+}
+
+/// An [`EnvConfig`] as a dict of the env keyword arguments that set it.
+fn config_dict<'py>(py: Python<'py>, c: &EnvConfig) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("action_mode", c.action_mode.as_str())?;
+    d.set_item("speed_range_kmh", c.speed_range_kmh)?;
+    d.set_item("gap_range_m", c.gap_range_m)?;
+    d.set_item("control_dt", c.control_dt)?;
+    d.set_item("max_time", c.max_time)?;
+    d.set_item("reward_runout", c.w_runout)?;
+    d.set_item("reward_jerk", c.w_jerk)?;
+    Ok(d)
+}
+
+/// The env configuration's defaults for an action mode, as a dict of keyword arguments.
+#[pyfunction]
+#[pyo3(signature = (action_mode="damping"))]
+fn env_defaults<'py>(py: Python<'py>, action_mode: &str) -> PyResult<Bound<'py, PyDict>> {
+    config_dict(py, &EnvConfig::defaults(ActionMode::parse(action_mode)?))
+}
+
 /// The native module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -858,6 +958,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(presets, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_self_test, m)?)?;
+    m.add_function(wrap_pyfunction!(env_defaults, m)?)?;
+    m.add("SETTLED_RATE", crate::env::SETTLED_RATE)?;
+    m.add("PEAK_SCALE_G", crate::env::PEAK_SCALE_G)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
