@@ -32,6 +32,7 @@ The model, per substep ``h`` (semi-implicit Euler):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -388,8 +389,12 @@ class NumpyVecEnv:
 
     Same spaces, action map, observation layout, reward (``−Δ(peak deceleration)/g``),
     termination and truncation rules and same-step auto-reset as the native vector envs; its
-    random draws come from numpy, so episodes are not the native ones. ``step`` takes actions
-    ``[num_envs, act_dim]`` in [−1, 1] and returns ``(obs, reward, terminated, truncated)``.
+    random draws come from numpy, so episodes are not the native ones, unless ``draw`` supplies
+    them: ``draw(idx)`` returns the striking train's speeds (km/h) and the gaps (m) for the envs
+    ``idx`` being reset (``tests/test_numpy_episode.py`` reads the native env's). ``step`` takes
+    actions ``[num_envs, act_dim]`` in [−1, 1] and returns ``(obs, reward, terminated,
+    truncated)``; ``final_obs`` then holds the last observation of every env (meaningful where
+    an episode ended).
     """
 
     SETTLED_RATE = 0.05
@@ -403,6 +408,7 @@ class NumpyVecEnv:
         control_dt: float = 0.01,
         seed: int | None = None,
         reward_jerk: float = 0.0,
+        draw: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
     ):
         self.model = m = NumpyModel(scenario, num_envs)
         p = m.p
@@ -422,6 +428,7 @@ class NumpyVecEnv:
         self.act_dim = (len(p.semi) if self.damping else 0) + (p.n_trains if braking else 0)
         self.obs_dim = p.n_car + 2 * p.n_if + len(p.semi) + p.n_trains + len(p.contacts) + 2
         self.rng = np.random.default_rng(seed)
+        self.draw = draw if draw is not None else self._draw
         self._ln_lo = np.log(p.c_min[p.semi])
         self._ln_hi = np.log(p.c_max[p.semi])
         self._train_count = np.bincount(p.train_of, minlength=p.n_trains)[:, None]
@@ -438,12 +445,11 @@ class NumpyVecEnv:
     def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
         m, p = self.model, self.model.p
         mask = np.ones(self.num_envs, dtype=bool) if mask is None else mask
-        k = int(mask.sum())
-        lo, hi = self.speed_range
-        glo, ghi = self.gap_range
-        speeds = np.broadcast_to(p.speed0_kmh, (k, p.n_trains)).copy()
-        speeds[:, 0] = lo + (hi - lo) * self.rng.random(k)
-        m.reset(mask, speeds, glo + (ghi - glo) * self.rng.random(k))
+        idx = np.flatnonzero(mask)
+        speed, gap = self.draw(idx)
+        speeds = np.broadcast_to(p.speed0_kmh, (len(idx), p.n_trains)).copy()
+        speeds[:, 0] = speed
+        m.reset(mask, speeds, np.asarray(gap, dtype=float))
         self.steps[mask] = 0
         self.peak[mask] = 0.0
         self.impacted[mask] = False
@@ -453,6 +459,14 @@ class NumpyVecEnv:
         self.accel[:, mask] = 0.0
         self.max_def[:, mask] = 0.0
         return self._obs()
+
+    def _draw(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Striking-train speeds (km/h) and contact gaps (m) for the envs ``idx``: uniform over the
+        configured ranges, from numpy's generator."""
+        k = len(idx)
+        lo, hi = self.speed_range
+        glo, ghi = self.gap_range
+        return lo + (hi - lo) * self.rng.random(k), glo + (ghi - glo) * self.rng.random(k)
 
     def _com(self) -> np.ndarray:
         p = self.model.p
@@ -514,9 +528,12 @@ class NumpyVecEnv:
             self.com_impact = np.where(hit, self._com(), self.com_impact)
             self.impacted |= hit
         self.max_def = np.maximum(self.max_def, np.where(p.contact, d, np.abs(d)))
-        ok = np.where(p.contact, ((d <= 0.0) & (rate <= 0.0)) | (np.abs(rate) < self.SETTLED_RATE),
-                      np.abs(rate) < self.SETTLED_RATE)
-        settled = ok.all(axis=0)
+        # Settled: every interface closing slower than SETTLED_RATE, or, for a contact, separating
+        # (opening and transmitting nothing: the gap open, or an absorber without a spring left
+        # compressed while the trains drift apart).
+        slow = np.abs(rate) < self.SETTLED_RATE
+        separating = (rate <= 0.0) & ((d <= 0.0) | (m.force <= 0.0))
+        settled = np.where(p.contact, separating | slow, slow).all(axis=0)
         spread_ok = a_max <= 0.5 * peak
         reward = -(peak - p_prev) / p.g - self.w_jerk * jerk / p.g
         runout = np.where(self.impacted, self._com() - self.com_impact, self.runout)
