@@ -46,7 +46,7 @@ fmt:
 	cargo fmt
 	$(BIN)/ruff check --fix crash_env tests training benchmarks
 
-# The README's seed-reproduction figures (preset:duration in s).
+# The seed-reproduction figures of docs/scenarios.md (preset:duration in s, the --duration shown there).
 FIGURES := seed-1v1-frictionless:3 seed-1v1:20 seed-extra-cart:3 seed-2v1:20 seed-2v2:20 default-2v2:3
 figures: $(VENV)/.built
 	for f in $(FIGURES); do p=$${f%%:*}; d=$${f##*:}; \
