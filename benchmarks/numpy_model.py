@@ -45,7 +45,7 @@ __all__ = ["NumpyModel", "NumpyVecEnv", "simulate"]
 
 @dataclass
 class _Params:
-    """A scenario as flat per-carriage / per-interface arrays (column vectors for broadcasting)."""
+    """The compiled scenario as arrays (column vectors for broadcasting over envs)."""
 
     n_car: int
     n_if: int
@@ -78,82 +78,48 @@ class _Params:
     gap: float
 
 
-def _lag(h: float, tau: float) -> float:
-    return 1.0 if tau <= 0.0 else 1.0 - float(np.exp(-h / tau))
-
-
 def _params(scenario: Any) -> _Params:
-    d = as_scenario(scenario).to_dict()
-    h, g = float(d["substep"]), float(d["g"])
-    res = d.get("resistance", {})
-    mu_s, mu_k = res.get("mu_s", 0.15), res.get("mu_k", 0.05)
-    da, db, dc = res.get("davis_a", 0.0), res.get("davis_b", 0.0), res.get("davis_c", 0.0)
-    adhesion = d.get("adhesion", 0.15)
-    cars, train_of, ifs = [], [], []  # ifs: (spec, is_contact, is_barrier)
-    trains = d["trains"]
-    for ti, tr in enumerate(trains):
-        for ci, car in enumerate(tr["carriages"]):
-            cars.append(car)
-            train_of.append(ti)
-            if ci + 1 < len(tr["carriages"]):
-                ifs.append((tr.get("coupler", {}), False, False))
-            elif ti + 1 < len(trains):
-                ifs.append((d.get("contact", {}), True, False))
-            elif d.get("barrier") is not None:
-                ifs.append((d["barrier"], True, True))
-    mass = np.array([c["mass"] for c in cars], dtype=float)
-    tonnes = mass / 1000.0
-    length = np.array([c.get("length", 25.0) for c in cars], dtype=float)
+    """The core's compilation of ``scenario`` (:meth:`Scenario.compiled`: resistances, adhesion-
+    limited brake forces, lag factors, interface kinds, initial positions), as arrays; the
+    scenario's own initial speeds and gap from its fields."""
+    sc = as_scenario(scenario)
+    c = sc.compiled()
+    d = sc.to_dict()
 
-    def col(xs):
-        return np.asarray(xs, dtype=float)[:, None]
+    def col(key):
+        return np.asarray(c[key], dtype=float)[:, None]
 
-    semi, c_min, c_max, c_alpha = [], [], [], []
-    for j, (s, _, _) in enumerate(ifs):
-        sa = s.get("semi_active")
-        if sa is not None:
-            semi.append(j)
-            c_min.append(sa["c_min"])
-            c_max.append(sa["c_max"])
-            c_alpha.append(_lag(h, sa.get("lag", 0.02)))
-        else:
-            c_min.append(s.get("damping", 0.0))
-            c_max.append(s.get("damping", 0.0))
-            c_alpha.append(1.0)
-    # Centres end to end, rear to front, the striking train's front at x = 0.
-    len0 = sum(c.get("length", 25.0) for c in trains[0]["carriages"])
-    x0 = -len0 + np.cumsum(length) - 0.5 * length
-    brake_force = np.array([c.get("brake_force", 0.0) for c in cars], dtype=float)
+    kind = np.asarray(c["kind"])
     return _Params(
-        n_car=len(cars),
-        n_if=len(ifs),
-        n_trains=len(trains),
-        h=h,
-        g=g,
-        mass=col(mass),
-        length=length,
-        train_of=np.array(train_of, dtype=np.intp),
-        speed0_kmh=np.array([t.get("speed_kmh", 0.0) for t in trains], dtype=float),
-        r_static=col(mu_s * mass * g + da * tonnes),
-        r_kin=col(mu_k * mass * g + da * tonnes),
-        davis_b=col(db * tonnes),
-        davis_c=col(dc * tonnes),
-        brake_max=col(np.minimum(brake_force, adhesion * mass * g)),
-        brake_alpha=col([_lag(h, c.get("brake_lag", 1.0)) for c in cars]),
-        contact=np.array([c for _, c, _ in ifs], dtype=bool)[:, None],
-        barrier=np.array([b for _, _, b in ifs], dtype=bool),
-        k=col([s.get("stiffness", 0.0) for s, _, _ in ifs]),
-        c_passive=col([s.get("damping", 0.0) for s, _, _ in ifs]),
-        stroke=col([s.get("stroke", np.inf) if s.get("stroke") is not None else np.inf for s, _, _ in ifs]),
-        k_stop=col([s.get("end_stop_stiffness", 1e8) for s, _, _ in ifs]),
-        c_stop=col([s.get("end_stop_damping", 1e6) for s, _, _ in ifs]),
-        c_min=col(c_min),
-        c_max=col(c_max),
-        c_alpha=col(c_alpha),
-        semi=np.array(semi, dtype=np.intp),
-        contacts=np.array([j for j, (_, c, _) in enumerate(ifs) if c], dtype=np.intp),
-        x0=x0,
-        gap=float(d.get("gap", 0.0)),
+        n_car=len(c["mass"]),
+        n_if=len(kind),
+        n_trains=len(d["trains"]),
+        h=float(c["substep"]),
+        g=float(c["g"]),
+        mass=col("mass"),
+        length=np.asarray(c["length"], dtype=float),
+        train_of=np.asarray(c["train_of"], dtype=np.intp),
+        speed0_kmh=np.array([t["speed_kmh"] for t in d["trains"]], dtype=float),
+        r_static=col("r_static"),
+        r_kin=col("r_kin"),
+        davis_b=col("davis_b"),
+        davis_c=col("davis_c"),
+        brake_max=col("brake_max"),
+        brake_alpha=col("brake_alpha"),
+        contact=(kind == "contact")[:, None],
+        barrier=np.asarray(c["is_barrier"], dtype=bool),
+        k=col("stiffness"),
+        c_passive=col("damping"),
+        stroke=col("stroke"),
+        k_stop=col("end_stop_stiffness"),
+        c_stop=col("end_stop_damping"),
+        c_min=col("c_min"),
+        c_max=col("c_max"),
+        c_alpha=col("c_alpha"),
+        semi=np.asarray(c["semi"], dtype=np.intp),
+        contacts=np.asarray(c["contacts"], dtype=np.intp),
+        x0=np.asarray(c["x0"], dtype=float),
+        gap=float(d["gap"]),
     )
 
 
