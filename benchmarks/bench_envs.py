@@ -407,34 +407,81 @@ def ratios(rows: list[Row]) -> dict[str, float | None]:
     }
 
 
-def plot(rows: list[Row], path: Path) -> None:
+#: Line style per path: (colour, linestyle, marker). Paths of one family share a colour and differ
+#: in linestyle and marker, so every line of the plot has its own combination.
+STYLE: dict[tuple[str, int | None], tuple[str, str, str]] = {
+    ("make", None): ("C0", "none", "o"),
+    ("unwrapped", None): ("C0", "none", "s"),
+    ("gym_sync", None): ("C1", "-", "o"),
+    ("gym_async", None): ("C1", "--", "s"),
+    ("sb3_dummy", None): ("C2", "-", "o"),
+    ("sb3_subproc", None): ("C2", "--", "s"),
+    ("native_vector", 1): ("C3", "-", "o"),
+    ("native_vector", 2): ("C3", "--", "D"),
+    ("native_sb3", 1): ("C4", "-", "^"),
+    ("native_sb3", 2): ("C4", "--", "v"),
+    ("numpy", None): ("C5", "-.", "P"),
+    ("cartpole_make", None): ("0.45", "none", "*"),
+    ("cartpole_vector", None): ("0.45", ":", "X"),
+}
+_EXTRA_STYLES = [(f"C{c}", ls, m) for m in "h*pd<>" for c in (6, 8, 9) for ls in ("-", "--")]
+
+
+def _style(kind: str, threads: int | None, used: set) -> tuple[str, str, str]:
+    st = STYLE.get((kind, threads))
+    if st is None or st in used:  # another thread count, or a path added later
+        st = next(x for x in _EXTRA_STYLES if x not in used)
+    used.add(st)
+    return st
+
+
+def plot(rows: list[Row] | list[dict[str, Any]], path: Path, title: str | None = None) -> None:
+    """Log-log plot of env-steps/s against num_envs, one line per path (median, min-max bars),
+    each with its own colour / linestyle / marker, the legend to the right of the axes.
+    ``rows``: :class:`Row` objects or their ``asdict`` form (the ``rows`` of the JSON)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 5.5))
+    rows = [r if isinstance(r, Row) else Row(**r) for r in rows]
+    fig, ax = plt.subplots(figsize=(11, 5.8), layout="constrained")
     keys = []
     for r in rows:
-        if not r.skipped and (r.kind, r.threads) not in keys:
+        if not r.skipped and r.steps_per_s and (r.kind, r.threads) not in keys:
             keys.append((r.kind, r.threads))
+    used: set = set()
     for kind, threads in keys:
         pts = sorted((r.num_envs, r.steps_per_s, r.min, r.max) for r in rows
-                     if r.kind == kind and r.threads == threads and not r.skipped)
+                     if r.kind == kind and r.threads == threads and not r.skipped and r.steps_per_s)
         n, y, lo, hi = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
-        label = LABEL[kind] + (f", {threads} thread{'s' if threads > 1 else ''}" if threads else "")
-        line = "none" if len(n) == 1 else ("--" if kind.startswith("cartpole") else "-")
-        ax.errorbar(n, y, yerr=[y - lo, hi - y], fmt="o", linestyle=line, capsize=2, label=label)
+        label = LABEL.get(kind, kind) + (f", {threads} thread{'s' if threads > 1 else ''}" if threads else "")
+        colour, line, marker = _style(kind, threads, used)
+        native = kind.startswith("native")
+        ax.errorbar(n, y, yerr=[y - lo, hi - y], color=colour, linestyle=line if len(n) > 1 else "none",
+                    marker=marker, markersize=7 if native else 6, lw=2.0 if native else 1.3, capsize=2, label=label)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("num_envs")
+    ax.set_xlabel("num_envs (envs stepped per call)")
     ax.set_ylabel("env-steps per second")
-    ax.set_title("crash_env: env-steps/s by path (median, min-max bars)")
+    ax.set_title(title or "crash_env default-2v2, damping mode: env-steps/s by path (median of rounds, min-max bars)",
+                 fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_json(json_path: Path | str, path: Path | str) -> None:
+    """Redraw the plot from a results file ``bench_envs.json`` written by an earlier run, e.g.
+    ``python -c "import sys; sys.path.insert(0, 'benchmarks'); import bench_envs;
+    bench_envs.plot_json('benchmarks/results/bench_envs.json', 'docs/bench_envs.png')"``."""
+    data = json.loads(Path(json_path).read_text())
+    meta = data.get("meta", {})
+    when = meta.get("date_utc", "")[:10]
+    title = ("crash_env default-2v2, damping mode: env-steps/s by path (median of rounds, min-max bars)"
+             + (f"\n{when}, {meta.get('cpu_count')} CPUs, {meta.get('platform', '')}" if when else ""))
+    plot(data["rows"], Path(path), title=title)
 
 
 def main(argv: list[str] | None = None) -> int:
