@@ -1,13 +1,22 @@
 """The collision model in numpy, batched over environments: an independent implementation.
 
-It is written from the model's equations (DESIGN §2, the physics module docs), not translated
-from the Rust code, and serves two purposes:
+It is written from the model's equations (the README's physics section, the physics module
+docs), not translated from the Rust code, and serves two purposes:
 
 * a **cross-check** of the Rust dynamics: :func:`simulate` returns the same time series as
   :func:`crash_env.simulate` and ``tests/test_numpy_model.py`` compares them;
 * the **pure-Python yardstick** of the benchmarks: :class:`NumpyVecEnv` runs the same episode
   logic (action map, substeps, observation, reward, termination, auto-reset) on arrays of shape
-  ``(rows, num_envs)``, so every numpy operation covers the whole batch.
+  ``(rows, num_envs)``, so every numpy operation covers the whole batch;
+  ``tests/test_numpy_episode.py`` compares it step by step with the native vector env.
+
+It lives beside the benchmarks, outside the installed package. What it owns is the physics (the
+integrator, the interface forces, the stick-slip projection, the energy ledger) and the episode
+rule (reward, impact, settling, termination). What is not an equation it reads from the core
+rather than restating it: the compiled model (:meth:`crash_env.Scenario.compiled`: resistances,
+adhesion-limited brake forces, lag factors, interface kinds, initial positions), the resolved env
+configuration and its defaults, the observation and action layouts and scales, the log-scaled
+damping map and its inverse, and the settling rate.
 
 The model, per substep ``h`` (semi-implicit Euler):
 
@@ -25,9 +34,10 @@ The model, per substep ``h`` (semi-implicit Euler):
    against the direction of motion (of ``f`` when breaking away): ``v' = v* − dir·h·R_k/m``, but
    it never carries the carriage through zero: if ``v'`` is not in direction ``dir`` the carriage
    stops, ``v' = 0``. Davis terms are per tonne, ``F_brake = min(brake_force, adhesion·m·g)``;
-4. ``δ ← δ + h·(v'_j − v'_{j+1})``, ``x ← x + h·v'``. The energy ledger charges dampers with
-   ``(F − F_elastic)·Δδ`` and resistance with ``−m·(v' − v*)·v'`` (the work over this substep's
-   motion), split between brakes and friction by the brake's share of ``R_k``.
+4. ``δ ← δ + h·(v'_j − v'_{j+1})``, ``x ← x + h·v'``. The energy ledger charges resistance
+   with the kinetic energy it takes, ``½m(v*² − v'²)``, split between brakes and friction by the
+   brake's share of ``R_k``, and dampers with ``(F − F_elastic)`` times the deflection change at
+   the mean of ``v`` and ``v*``.
 """
 
 from __future__ import annotations
@@ -38,7 +48,8 @@ from typing import Any
 
 import numpy as np
 
-from crash_env import as_scenario
+from crash_env import TrainCollisionEnv, as_scenario
+from crash_env._core import SETTLED_RATE
 
 __all__ = ["NumpyModel", "NumpyVecEnv", "simulate"]
 
@@ -350,55 +361,84 @@ def simulate(
     return out
 
 
+def _group(name: str) -> tuple[str, int | None]:
+    """``"closing_rate[3]"`` -> ``("closing_rate", 3)``; ``"time"`` -> ``("time", None)``."""
+    head, _, tail = name.partition("[")
+    return head, int(tail.rstrip("]")) if tail else None
+
+
 class NumpyVecEnv:
     """The environment's episode logic over a :class:`NumpyModel` batch (benchmark yardstick).
 
-    Same spaces, action map, observation layout, reward (``−Δ(peak deceleration)/g``),
-    termination and truncation rules and same-step auto-reset as the native vector envs; its
-    random draws come from numpy, so episodes are not the native ones, unless ``draw`` supplies
-    them: ``draw(idx)`` returns the striking train's speeds (km/h) and the gaps (m) for the envs
-    ``idx`` being reset (``tests/test_numpy_episode.py`` reads the native env's). ``step`` takes
-    actions ``[num_envs, act_dim]`` in [−1, 1] and returns ``(obs, reward, terminated,
-    truncated)``; ``final_obs`` then holds the last observation of every env (meaningful where
-    an episode ended).
+    Same spaces, action map, observation layout, reward (``−Δ(peak deceleration)/g``, the jerk
+    and run-out terms), termination and truncation rules and same-step auto-reset as the native
+    vector envs. What is configuration rather than equations comes from a native env built with
+    the same arguments (``self.core``): the resolved config (ranges, control step, time limit,
+    reward weights, defaults per action mode), the observation and action layouts
+    (``obs_names``, ``action_names``), the observation scales, the log-scaled damping map and its
+    inverse, and the settling rate. Its random draws come from numpy, so episodes are not the
+    native ones, unless ``draw`` supplies them: ``draw(idx)`` returns the striking train's
+    speeds (km/h) and the gaps (m) for the envs ``idx`` being reset
+    (``tests/test_numpy_episode.py`` reads the native env's). ``step`` takes actions
+    ``[num_envs, act_dim]`` in [−1, 1] and returns ``(obs, reward, terminated, truncated)``;
+    ``final_obs`` then holds the last observation of every env (meaningful where an episode
+    ended). ``env_kwargs`` are :class:`crash_env.TrainCollisionEnv`'s (``speed_range_kmh``,
+    ``gap_range_m``, ``control_dt``, ``max_time``, ``reward_runout``, ``reward_jerk``).
     """
-
-    SETTLED_RATE = 0.05
 
     def __init__(
         self,
         num_envs: int,
         scenario: Any = "default-2v2",
         action_mode: str = "damping",
-        speed_range_kmh: tuple[float, float] = (20.0, 60.0),
-        control_dt: float = 0.01,
+        *,
         seed: int | None = None,
-        reward_jerk: float = 0.0,
         draw: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
+        **env_kwargs: Any,
     ):
-        self.model = m = NumpyModel(scenario, num_envs)
+        self.core = core = TrainCollisionEnv(scenario=scenario, action_mode=action_mode, **env_kwargs).core
+        self.model = m = NumpyModel(core.scenario, num_envs)
         p = m.p
-        braking = action_mode in ("braking", "both")
-        self.damping = action_mode in ("damping", "both")
-        self.braking = braking
-        self.num_envs = num_envs
-        self.speed_range = speed_range_kmh
-        self.gap_range = (5.0, 30.0) if braking else (0.5, 0.5)
-        self.dt = control_dt
-        self.w_jerk = reward_jerk
-        self.n_sub = int(round(control_dt / p.h))
-        self.max_steps = max(int(round((8.0 if braking else 3.0) / control_dt)), 1)
-        self.v_scale = max(speed_range_kmh[1] / 3.6, 1.0 / 3.6)
-        self.gap_scale = max(self.gap_range[1], 1.0)
-        self.stroke_scale = np.where(np.isfinite(p.stroke), p.stroke, 1.0)
-        self.act_dim = (len(p.semi) if self.damping else 0) + (p.n_trains if braking else 0)
-        self.obs_dim = p.n_car + 2 * p.n_if + len(p.semi) + p.n_trains + len(p.contacts) + 2
+        cfg = core.config
+        self.num_envs = n = int(num_envs)
+        self.speed_range = cfg["speed_range_kmh"]
+        self.gap_range = cfg["gap_range_m"]
+        self.dt = cfg["control_dt"]
+        self.w_jerk = cfg["reward_jerk"]
+        self.w_runout = cfg["reward_runout"]
+        self.settled_rate = SETTLED_RATE
+        self.n_sub = int(round(self.dt / p.h))
+        self.max_steps = core.max_steps
+        self.act_dim = core.act_dim
+        self.obs_dim = core.obs_dim
+        # Actions: which columns command which interface's damping, which train's brake.
+        acts = [_group(a) for a in core.action_names]
+        self._act_damping = [(k, j) for k, (g, j) in enumerate(acts) if g == "damping"]
+        self._act_brake = np.array([k for k, (g, _) in enumerate(acts) if g == "brake"], dtype=np.intp)
+        # Observations: the entries are gathered from rows of physical quantities (below, in
+        # `_obs`) in the core's order and divided by its scales; the damping entries (scale NaN)
+        # are the core's inverse of the damping map.
+        offsets, at = {}, 0
+        for g, rows in (
+            ("v", p.n_car),
+            ("deflection", p.n_if),
+            ("closing_rate", p.n_if),
+            ("damping", p.n_if),
+            ("brake", p.n_trains),
+            ("gap", p.n_if),
+            ("peak_decel", 1),
+            ("time", 1),
+        ):
+            offsets[g], at = at, at + rows
+        names = [_group(nm) for nm in core.obs_names]
+        self._obs_rows = np.array([offsets[g] + (i or 0) for g, i in names], dtype=np.intp)
+        scales = np.asarray(core.obs_scales, dtype=float)[:, None]
+        self._obs_scale = np.where(np.isnan(scales), 1.0, scales)
+        self._raw = np.zeros((at, n))
+        self._damping_rows = offsets["damping"] + p.semi
         self.rng = np.random.default_rng(seed)
         self.draw = draw if draw is not None else self._draw
-        self._ln_lo = np.log(p.c_min[p.semi])
-        self._ln_hi = np.log(p.c_max[p.semi])
         self._train_count = np.bincount(p.train_of, minlength=p.n_trains)[:, None]
-        n = num_envs
         self.steps = np.zeros(n, dtype=np.int64)
         self.peak = np.zeros(n)
         self.impacted = np.zeros(n, dtype=bool)
@@ -407,6 +447,7 @@ class NumpyVecEnv:
         self.runout = np.zeros(n)
         self.accel = np.zeros((p.n_car, n))
         self.max_def = np.zeros((p.n_if, n))
+        self.final_obs = np.zeros((n, self.obs_dim), dtype=np.float32)
 
     def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
         m, p = self.model, self.model.p
@@ -438,34 +479,37 @@ class NumpyVecEnv:
         p = self.model.p
         return (p.mass * self.model.x).sum(axis=0) / p.mass.sum()
 
+    def _rate(self, v: np.ndarray) -> np.ndarray:
+        """Closing rate of every interface for velocities ``v`` (the barrier stands still)."""
+        m = self.model
+        return v[: m.p.n_if] - np.vstack([v, np.zeros((1, self.num_envs))])[m._right]
+
     def _obs(self) -> np.ndarray:
         m, p = self.model, self.model.p
-        rate = m.v[: p.n_if] - np.vstack([m.v, np.zeros((1, self.num_envs))])[m._right]
-        parts = [m.v / self.v_scale, m.delta / self.stroke_scale, rate / self.v_scale]
-        if len(p.semi):
-            c = np.clip(m.c[p.semi], p.c_min[p.semi], p.c_max[p.semi])
-            span = self._ln_hi - self._ln_lo
-            with np.errstate(invalid="ignore", divide="ignore"):
-                a = np.where(span > 0, np.clip(2.0 * (np.log(c) - self._ln_lo) / span - 1.0, -1.0, 1.0), 0.0)
-            parts.append(a)
+        o, raw = 0, self._raw
+        for rows in (m.v, m.delta, self._rate(m.v)):
+            raw[o : o + len(rows)] = rows
+            o += len(rows)
+        for j, row in zip(p.semi, self._damping_rows, strict=True):
+            raw[row] = self.core.action_of_damping(int(j), m.c[j])
+        o += p.n_if
         brake = np.zeros((p.n_trains, self.num_envs))
         np.add.at(brake, p.train_of, m.u)
-        parts.append(brake / self._train_count)
-        parts.append(np.maximum(-m.delta[p.contacts], 0.0) / self.gap_scale)
-        parts.append((self.peak / (10.0 * p.g))[None, :])
-        parts.append((self.steps / self.max_steps)[None, :])
-        return np.concatenate(parts, axis=0).T.astype(np.float32)
+        raw[o : o + p.n_trains] = brake / self._train_count
+        o += p.n_trains
+        raw[o : o + p.n_if] = np.maximum(-m.delta, 0.0)
+        raw[o + p.n_if] = self.peak
+        raw[o + p.n_if + 1] = self.steps * self.dt
+        return (raw[self._obs_rows] / self._obs_scale).T.astype(np.float32)
 
     def step(self, actions: np.ndarray):
         m, p = self.model, self.model.p
-        a = np.clip(np.asarray(actions, dtype=float).T, -1.0, 1.0)  # [act_dim, num_envs]
-        k = 0
-        if self.damping:
-            t = 0.5 * (a[: len(p.semi)] + 1.0)
-            m.set_damping(np.exp(self._ln_lo + t * (self._ln_hi - self._ln_lo)))
-            k = len(p.semi)
-        if self.braking:
-            m.set_brake(0.5 * (a[k : k + p.n_trains] + 1.0))
+        a = np.asarray(actions, dtype=float).T  # [act_dim, num_envs]
+        for k, j in self._act_damping:
+            # The core's map clips the action to [-1, 1]; the command is clipped to the range.
+            m.c_cmd[j] = np.clip(self.core.damping_of_action(j, a[k]), p.c_min[j, 0], p.c_max[j, 0])
+        if len(self._act_brake):
+            m.set_brake(0.5 * (np.clip(a[self._act_brake], -1.0, 1.0) + 1.0))
         v_start = m.v.copy()
         stop_seen = np.zeros(self.num_envs, dtype=bool)
         for _ in range(self.n_sub):
@@ -479,30 +523,28 @@ class NumpyVecEnv:
         peak = np.maximum(p_prev, a_max)
         self.peak = peak
         self.steps += 1
-        # Impact detection, stroke use and closing rates.
-        right = np.vstack([m.v, np.zeros((1, self.num_envs))])[m._right]
-        rate = m.v[: p.n_if] - right
+        # Impact detection (the closing speed at the start of the step), stroke use, closing rates.
+        rate = self._rate(m.v)
         d = m.delta
         cont = p.contacts
+        com = self._com()
         hit = (d[cont] > 0.0).any(axis=0) & ~self.impacted
         if hit.any():
-            right0 = np.vstack([v_start, np.zeros((1, self.num_envs))])[m._right]
-            first = np.argmax(d[cont] > 0.0, axis=0)
-            j = cont[first]
+            j = cont[np.argmax(d[cont] > 0.0, axis=0)]
             cols = np.arange(self.num_envs)
-            self.impact_speed = np.where(hit, v_start[j, cols] - right0[j, cols], self.impact_speed)
-            self.com_impact = np.where(hit, self._com(), self.com_impact)
+            self.impact_speed = np.where(hit, self._rate(v_start)[j, cols], self.impact_speed)
+            self.com_impact = np.where(hit, com, self.com_impact)
             self.impacted |= hit
         self.max_def = np.maximum(self.max_def, np.where(p.contact, d, np.abs(d)))
-        # Settled: every interface closing slower than SETTLED_RATE, or, for a contact, separating
-        # (opening and transmitting nothing: the gap open, or an absorber without a spring left
-        # compressed while the trains drift apart).
-        slow = np.abs(rate) < self.SETTLED_RATE
+        # Settled: every interface closing slower than the settling rate, or, for a contact,
+        # separating (opening and transmitting nothing: the gap open, or an absorber without a
+        # spring left compressed while the trains drift apart).
+        slow = np.abs(rate) < self.settled_rate
         separating = (rate <= 0.0) & ((d <= 0.0) | (m.force <= 0.0))
         settled = np.where(p.contact, separating | slow, slow).all(axis=0)
         spread_ok = a_max <= 0.5 * peak
-        reward = -(peak - p_prev) / p.g - self.w_jerk * jerk / p.g
-        runout = np.where(self.impacted, self._com() - self.com_impact, self.runout)
+        runout = np.where(self.impacted, com - self.com_impact, self.runout)
+        reward = -(peak - p_prev) / p.g - self.w_runout * (runout - self.runout) - self.w_jerk * jerk / p.g
         self.runout = runout
         all_rest = (m.v == 0.0).all(axis=0)
         terminated = all_rest | (self.impacted & settled & spread_ok)

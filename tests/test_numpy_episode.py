@@ -57,21 +57,36 @@ def load_twin():
 nm = load_twin()
 
 # (preset, action mode, actions: "random" (uniform in [−1.2, 1.2], so clipping is exercised) or a
-# constant command)
+# constant command, env arguments)
 CASES = [
-    ("default-2v2", "damping", "random"),
-    ("default-2v2", "braking", "random"),
-    ("default-2v2", "both", "random"),
-    ("single-1v1", "damping", -0.5),
-    ("single-1v1", "both", "random"),
-    ("realistic", "damping", 0.3),
-    ("realistic", "both", "random"),
+    ("default-2v2", "damping", "random", {}),
+    ("default-2v2", "braking", "random", {}),
+    ("default-2v2", "both", "random", {}),
+    ("single-1v1", "damping", -0.5, {}),
+    ("single-1v1", "both", "random", {}),
+    ("realistic", "damping", 0.3, {}),
+    ("realistic", "both", "random", {}),
+    # Short episodes (truncation), the optional reward terms, other ranges and control step.
+    ("default-2v2", "damping", "random", {"max_time": 0.8, "reward_jerk": 0.05, "reward_runout": 0.5}),
+    (
+        "realistic",
+        "both",
+        "random",
+        {
+            "speed_range_kmh": (10.0, 40.0),
+            "gap_range_m": (0.0, 3.0),
+            "control_dt": 0.02,
+            "max_time": 1.5,
+            "reward_jerk": 0.1,
+            "reward_runout": 1.0,
+        },
+    ),
 ]
 
 
-def _pair(preset, mode):
+def _pair(preset, mode, kwargs):
     """The native vector env and the twin, reset; the twin's draws are the native env's."""
-    native = crash_env.TrainCollisionVectorEnv(num_envs=NUM_ENVS, scenario=preset, action_mode=mode)
+    native = crash_env.TrainCollisionVectorEnv(num_envs=NUM_ENVS, scenario=preset, action_mode=mode, **kwargs)
     core = native.core
 
     def draw(idx):
@@ -80,7 +95,7 @@ def _pair(preset, mode):
         return np.array([i["speed_kmh"] for i in infos]), np.array([i["gap_m"] for i in infos])
 
     obs_native, _ = native.reset(seed=SEED)
-    twin = nm.NumpyVecEnv(NUM_ENVS, scenario=preset, action_mode=mode, draw=draw)
+    twin = nm.NumpyVecEnv(NUM_ENVS, scenario=preset, action_mode=mode, draw=draw, **kwargs)
     obs_twin = twin.reset()
     return native, twin, obs_native, obs_twin
 
@@ -89,9 +104,9 @@ def _close(what, got, want, atol, where):
     np.testing.assert_allclose(got, want, rtol=RTOL, atol=atol, err_msg=f"{what}, {where}")
 
 
-@pytest.mark.parametrize(("preset", "mode", "actions"), CASES)
-def test_episodes_match_the_native_env(preset, mode, actions):
-    native, twin, obs_native, obs_twin = _pair(preset, mode)
+@pytest.mark.parametrize(("preset", "mode", "actions", "kwargs"), CASES)
+def test_episodes_match_the_native_env(preset, mode, actions, kwargs):
+    native, twin, obs_native, obs_twin = _pair(preset, mode, kwargs)
     assert twin.obs_dim == native.single_observation_space.shape[0]
     assert twin.act_dim == native.single_action_space.shape[0]
     _close("reset observation", obs_twin, obs_native, OBS_ATOL, f"{preset} {mode}")
@@ -134,4 +149,6 @@ def test_episodes_match_the_native_env(preset, mode, actions):
     assert live.mean() >= 0.75, f"{preset} {mode}: flags drifted apart in {int((~live).sum())} envs"
     assert np.all(ends[live] >= 1), "every compared env ended an episode and auto-reset"
     assert n_term > 0, "some episodes terminated (not only truncated)"
+    if "max_time" in kwargs:
+        assert n_trunc > 0, "some episodes were truncated"
     assert ends.sum() >= 2 * NUM_ENVS, f"{preset} {mode}: only {ends.sum()} episode ends compared"
