@@ -53,10 +53,10 @@ figures: $(VENV)/.built
 	  $(BIN)/python -m crash_env simulate $$p --duration $$d --plot docs/$$p.png > /dev/null || exit 1; done
 
 train: $(VENV)/.built
-	$(BIN)/python training/train.py --algo ppo --action-mode damping
-	$(BIN)/python training/evaluate.py --run runs/ppo/latest
-	$(BIN)/python training/train.py --algo ppo --action-mode damping --scenario single-1v1
-	$(BIN)/python training/evaluate.py --run runs/ppo/latest
+	$(BIN)/python -m training.train --algo ppo --action-mode damping
+	$(BIN)/python -m training.evaluate --run runs/ppo/latest
+	$(BIN)/python -m training.train --algo ppo --action-mode damping --scenario single-1v1
+	$(BIN)/python -m training.evaluate --run runs/ppo/latest
 
 bench: $(VENV)/.built
 	$(BIN)/python benchmarks/bench_envs.py

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,11 +11,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "training"))
-import common  # noqa: E402
-import enjoy  # noqa: E402
-import evaluate  # noqa: E402
-import train  # noqa: E402
+import crash_env
+from training import baselines, bounds, config, enjoy, evaluation, runs, train
 
 SPEEDS = [20.0, 35.0, 50.0, 60.0]
 
@@ -43,7 +39,7 @@ def test_run_folder(ppo_run: Path):
               "train_summary.json", "eval/evaluations.npz", "scenario.json"):
         assert (ppo_run / f).exists(), f
     latest = ppo_run.parent / "latest"
-    assert train.resolve_run(latest) == ppo_run.resolve()
+    assert runs.resolve_run(latest) == ppo_run.resolve()
     import yaml
 
     cfg = yaml.safe_load((ppo_run / "config.yml").read_text())
@@ -53,17 +49,17 @@ def test_run_folder(ppo_run: Path):
 
 def test_run_numbers_increment(tmp_path: Path):
     base = tmp_path / "runs"
-    a = train.new_run_dir(base, "ppo", "X")
-    b = train.new_run_dir(base, "ppo", "X")
+    a = runs.new_run_dir(base, "ppo", "X")
+    b = runs.new_run_dir(base, "ppo", "X")
     assert (a.name, b.name) == ("X_1", "X_2")
-    train.point_latest(b)
+    runs.point_latest(b)
     assert (base / "ppo" / "latest").resolve() == b.resolve()
 
 
 def test_model_loads_and_evaluates(ppo_run: Path):
-    model, cfg, norm, path = train.load_run(ppo_run)
+    model, cfg, norm, path = runs.load_run(ppo_run)
     assert path.name == "best_model.zip" and norm is not None and not norm.training
-    infos = common.run_episodes(common.env_kwargs_of(cfg), train.policy_fn(model, norm), speeds_kmh=SPEEDS)
+    infos = evaluation.run_episodes(config.env_kwargs_of(cfg), runs.policy_fn(model, norm), speeds_kmh=SPEEDS)
     assert [round(i["speed_kmh"], 6) for i in infos] == SPEEDS
     assert all(np.isfinite(i["peak_decel_g"]) and i["peak_decel_g"] > 0 for i in infos)
     out = enjoy.enjoy(str(ppo_run), episodes=1, speed_kmh=40.0, compare_passive=False)
@@ -73,7 +69,7 @@ def test_model_loads_and_evaluates(ppo_run: Path):
 @pytest.fixture(scope="module")
 def report(ppo_run: Path, tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("report")
-    return evaluate.evaluate(ppo_run, episodes=6, seed=500, grid=np.array([20.0, 40.0, 60.0]), out=out,
+    return evaluation.evaluate(ppo_run, episodes=6, seed=500, grid=np.array([20.0, 40.0, 60.0]), out=out,
                              c_grid_size=7, plots=True, quiet=True) | {"_out": out}
 
 
@@ -86,12 +82,12 @@ def test_report_keys(report: dict):
         assert k in saved
     for name in ("random", "grid"):
         res = saved["results"][name]
-        for c in (evaluate.POLICY, evaluate.PASSIVE, evaluate.FIXED_SPEED, evaluate.FIXED_GLOBAL, evaluate.FEEDBACK,
-                  evaluate.BOUND):
+        for c in (evaluation.POLICY, evaluation.PASSIVE, evaluation.FIXED_SPEED, evaluation.FIXED_GLOBAL, evaluation.FEEDBACK,
+                  evaluation.BOUND):
             assert c in res, (name, c)
             for k in ("mean_g", "median_g", "worst_g", "end_stop_hits", "ratio_to_bound_mean"):
                 assert k in res[c], (name, c, k)
-    assert saved["results"]["random"][evaluate.POLICY]["episodes"] == 6
+    assert saved["results"]["random"][evaluation.POLICY]["episodes"] == 6
     assert "policy_vs_best_global_fixed_pct_lower" in saved["goals"]
     assert "| policy |" in (out / "report.md").read_text()
 
@@ -99,23 +95,23 @@ def test_report_keys(report: dict):
 def test_bound_below_every_controller(report: dict):
     for name in ("random", "grid"):
         res = report["results"][name]
-        bound = np.asarray(res[evaluate.BOUND]["peaks_g"])
+        bound = np.asarray(res[evaluation.BOUND]["peaks_g"])
         for label, s in res.items():
-            if label != evaluate.BOUND:
+            if label != evaluation.BOUND:
                 assert np.all(np.asarray(s["peaks_g"]) >= bound), (name, label)
 
 
 @pytest.mark.parametrize("scenario", ["single-1v1", "default-2v2"])
 def test_bound_below_baselines_over_speeds(scenario: str):
     kw = {"scenario": scenario, "action_mode": "damping"}
-    layout = common.Layout(kw)
+    layout = baselines.Layout(kw)
     speeds = list(np.linspace(20, 60, 9))
-    ctrls = [layout.passive] + [common.constant_damping(layout, c) for c in np.geomspace(2e4, 3e6, 9)]
-    ctrls += [common.feedback_law(layout, m) for m in evaluate.MARGINS]
+    ctrls = [layout.passive] + [baselines.constant_damping(layout, c) for c in np.geomspace(2e4, 3e6, 9)]
+    ctrls += [baselines.feedback_law(layout, m) for m in evaluation.MARGINS]
     for ctl in ctrls:
-        infos = common.run_episodes(kw, ctl, speeds_kmh=speeds)
-        b = common.lower_bounds_g(kw["scenario"], [i["impact_speed_kmh"] for i in infos])
-        assert np.all(common.peaks(infos) >= b)
+        infos = evaluation.run_episodes(kw, ctl, speeds_kmh=speeds)
+        b = bounds.lower_bounds_g(kw["scenario"], [i["impact_speed_kmh"] for i in infos])
+        assert np.all(evaluation.peaks(infos) >= b)
 
 
 def test_lower_bound_formula():
@@ -124,37 +120,37 @@ def test_lower_bound_formula():
     dv = 50 / 3.6
     m, s, k = 80_000.0, 1.0, 1e8
     f = (m / 2) * dv**2 / 2 / s  # rigid end stop
-    got = common.lower_bound_g(sc, 50.0) * 9.81
+    got = bounds.lower_bound_g(sc, 50.0) * 9.81
     assert f / m + 0.05 * 9.81 > got > 0.95 * (f / m)  # end-stop compliance lowers it a little
     # Compliance exactly: F·(s + F/k) = mu·dv²/2.
     ff = got - 0.05 * 9.81
     assert (ff * m) * (s + ff * m / k) == pytest.approx((m / 2) * dv**2 / 2, rel=1e-9)
-    assert common.lower_bound_g("seed-extra-cart", 50.0) is None  # a barrier: no bound derived
+    assert bounds.lower_bound_g("seed-extra-cart", 50.0) is None  # a barrier: no bound derived
 
 
 def test_fixed_damping_search_returns_grid_minimum():
     kw = {"scenario": "default-2v2", "action_mode": "damping"}
-    layout = common.Layout(kw)
+    layout = baselines.Layout(kw)
     c_grid = np.geomspace(1e5, 2e6, 6)
     sets = {"grid": {"speeds_kmh": [25.0, 55.0]}, "random": {"seeds": [1, 2, 3]}}
-    tables = evaluate.fixed_damping_search(kw, layout, c_grid, sets)
+    tables = evaluation.fixed_damping_search(kw, layout, c_grid, sets)
     for name, spec in sets.items():
-        direct = np.array([common.peaks(common.run_episodes(kw, common.constant_damping(layout, c), **spec))
+        direct = np.array([evaluation.peaks(evaluation.run_episodes(kw, baselines.constant_damping(layout, c), **spec))
                            for c in c_grid])
         np.testing.assert_allclose(tables[name], direct)
-        best, best_c = evaluate.best_per_episode(tables[name], c_grid)
+        best, best_c = evaluation.best_per_episode(tables[name], c_grid)
         np.testing.assert_allclose(best, direct.min(axis=0))
         assert all(b in c_grid for b in best_c)
-        k, c = evaluate.best_global(tables[name], c_grid)
+        k, c = evaluation.best_global(tables[name], c_grid)
         assert tables[name][k].mean() == pytest.approx(direct.mean(axis=1).min()) and c == c_grid[k]
 
 
 def test_seeded_set_matches_single_env():
     kw = {"scenario": "default-2v2", "action_mode": "damping"}
-    infos = common.run_episodes(kw, common.Layout(kw).passive, seeds=[1, 7])
-    env = common.crash_env.TrainCollisionEnv(**kw)
+    infos = evaluation.run_episodes(kw, baselines.Layout(kw).passive, seeds=[1, 7])
+    env = crash_env.TrainCollisionEnv(**kw)
     for s, info in zip([1, 7], infos, strict=True):
-        ref = common.crash_env.rollout(env, "passive", seed=s)["info"]
+        ref = crash_env.rollout(env, "passive", seed=s)["info"]
         assert info["speed_kmh"] == ref["speed_kmh"] and info["peak_decel_g"] == pytest.approx(ref["peak_decel_g"])
 
 
@@ -167,18 +163,18 @@ def test_off_policy_smoke(tmp_path: Path, algo: str):
     ]))
     assert (run / "model.zip").exists() and (run / "config.yml").exists()
     assert any(p.name.startswith("events.out.tfevents") for p in run.iterdir())
-    model, cfg, norm, _ = train.load_run(run, "final")
+    model, cfg, norm, _ = runs.load_run(run, "final")
     assert cfg["algo"] == algo
 
 
 def test_fixed_speed_sets_repeat_in_braking_modes():
     # The gap is drawn in braking modes: fixed-speed sets are seeded so they repeat exactly.
     kw = {"scenario": "default-2v2", "action_mode": "both"}
-    layout = common.Layout(kw)
-    act = common.constant_damping(layout, 5e5, brake=1.0)
-    a = common.run_episodes(kw, act, speeds_kmh=[30.0, 50.0])
-    b = common.run_episodes(kw, act, speeds_kmh=[30.0, 50.0])
+    layout = baselines.Layout(kw)
+    act = baselines.constant_damping(layout, 5e5, brake=1.0)
+    a = evaluation.run_episodes(kw, act, speeds_kmh=[30.0, 50.0])
+    b = evaluation.run_episodes(kw, act, speeds_kmh=[30.0, 50.0])
     assert [i["gap_m"] for i in a] == [i["gap_m"] for i in b]
     assert [i["peak_decel_g"] for i in a] == [i["peak_decel_g"] for i in b]
-    bound = common.lower_bounds_g(kw["scenario"], [i["impact_speed_kmh"] for i in a])
-    assert np.all(common.peaks(a) >= bound)
+    bound = bounds.lower_bounds_g(kw["scenario"], [i["impact_speed_kmh"] for i in a])
+    assert np.all(evaluation.peaks(a) >= bound)

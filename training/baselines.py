@@ -1,0 +1,115 @@
+"""Hand-written controllers the policy is compared with: passive dampers, constant damping
+(one value for every episode or one per episode: the fixed-damping baselines), the "spend the
+remaining stroke at constant force" feedback law, and full emergency braking.
+
+A controller maps a batch of observations ``(n, obs_dim)`` to actions ``(n, act_dim)``, or is
+one constant action row. Everything physical (observation scales, the damping action map,
+stiffnesses, masses) is read from the native core and the compiled scenario."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+import crash_env
+
+Controller = Callable[[np.ndarray], np.ndarray]
+
+
+class Layout:
+    """Where things sit in observations and actions, and the compiled model, for hand-written laws."""
+
+    def __init__(self, env_kwargs: dict[str, Any]):
+        probe = crash_env.TrainCollisionEnv(**env_kwargs)
+        core, sc = probe.core, probe.scenario
+        self.core = core
+        self.scenario = sc
+        self.model = sc.compiled()
+        self.names = list(core.obs_names)
+        self.obs_scales = np.asarray(core.obs_scales, dtype=float)  # NaN: log-normalised
+        self.action_mode = core.action_mode
+        self.act_dim = core.act_dim
+        self.semi = list(self.model["semi"])
+        n_if = sc.n_interfaces
+        self.idx_def = [self.names.index(f"deflection[{j}]") for j in range(n_if)]
+        self.idx_rate = [self.names.index(f"closing_rate[{j}]") for j in range(n_if)]
+        self.strokes = np.asarray(self.model["stroke"], dtype=float)
+        self.stiffness = np.asarray(self.model["stiffness"], dtype=float)
+        self.c_range = [(self.model["c_min"][j], self.model["c_max"][j]) for j in self.semi]
+        self.passive = probe.passive_action()
+        self.passive_damping = np.asarray([core.passive_damping[j] for j in self.semi], dtype=float)
+        m = np.asarray(self.model["mass"], dtype=float)
+        self.masses = m
+        # Reduced mass across every interface: everything behind it against everything ahead.
+        self.mu = np.empty(n_if)
+        for j in range(n_if):
+            left, right = m[: j + 1].sum(), m[j + 1:].sum()
+            self.mu[j] = left if right == 0 else left * right / (left + right)
+
+    def damping_action(self, c: np.ndarray) -> np.ndarray:
+        """Normalised actions for damping values ``c [n, S]`` (the core's map, clipped to the range)."""
+        c = np.asarray(c, dtype=float)
+        cols = [self.core.action_of_damping(j, c[:, k]) for k, j in enumerate(self.semi)]
+        return np.stack(cols, axis=1).astype(np.float32) if cols else np.zeros((c.shape[0], 0), np.float32)
+
+    def full(self, damping_part: np.ndarray, brake: float = -1.0) -> np.ndarray:
+        """Complete action rows: damping entries, then brake entries (``brake`` in [-1, 1])."""
+        n = damping_part.shape[0]
+        if self.action_mode == "damping":
+            return damping_part
+        nb = self.act_dim - (len(self.semi) if self.action_mode == "both" else 0)
+        b = np.full((n, nb), brake, dtype=np.float32)
+        return b if self.action_mode == "braking" else np.concatenate([damping_part, b], axis=1)
+
+
+def constant_damping(layout: Layout, c: float | Sequence[float], brake: float = -1.0) -> np.ndarray:
+    """The constant action holding every semi-active damper at ``c`` (N·s/m)."""
+    cc = np.broadcast_to(np.asarray(c, dtype=float), (len(layout.semi),)).reshape(1, -1)
+    return layout.full(layout.damping_action(cc), brake)[0]
+
+
+def per_env_constant(layout: Layout, c_per_env: Sequence[float]) -> Controller:
+    """Env ``i`` of the batch holds every semi-active damper at ``c_per_env[i]``."""
+    rows = np.stack([constant_damping(layout, c) for c in c_per_env])
+    return lambda obs: rows
+
+
+def emergency_braking(layout: Layout) -> np.ndarray:
+    """Brakes fully on from the start, dampers at their passive setting (braking modes only)."""
+    if layout.action_mode == "damping":
+        raise ValueError("emergency braking needs a braking action mode")
+    if layout.action_mode == "both":
+        return constant_damping(layout, layout.passive_damping, brake=1.0)
+    return np.ones(layout.act_dim, dtype=np.float32)
+
+
+def feedback_law(layout: Layout, margin: float = 0.9, brake: float = -1.0) -> Controller:
+    """"Spend the remaining stroke at constant force": for every semi-active interface with a
+    stroke, while it closes at ``v`` with ``r = margin·(s − δ)`` stroke left, aim at the constant
+    force that stops the relative motion of the masses on either side (reduced mass ``μ``) in
+    exactly ``r``: ``F = μ·v²/(2r)``; command ``c = (F − k·δ)/v`` clipped to the range (the
+    spring ``k·δ`` helps). Opening or idle interfaces get the passive setting. Brakes: ``brake``."""
+    semi = layout.semi
+    mu = layout.mu[semi]
+    s = layout.strokes[semi]
+    k = layout.stiffness[semi]
+    idx_d = [layout.idx_def[j] for j in semi]
+    idx_r = [layout.idx_rate[j] for j in semi]
+    def_scale = layout.obs_scales[idx_d]  # m per unit of the deflection entries
+    rate_scale = layout.obs_scales[idx_r]  # m/s per unit of the closing-rate entries
+    passive_c = layout.passive_damping
+    hi = np.array([r[1] for r in layout.c_range])
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        delta = np.maximum(obs[:, idx_d].astype(float) * def_scale, 0.0)  # an open gap is no stroke
+        v = obs[:, idx_r].astype(float) * rate_scale
+        rem = np.maximum(margin * (s - delta), 1e-3)
+        force = mu * v**2 / (2 * rem)
+        c = np.where(v > 0.05, (force - k * delta) / np.maximum(v, 0.05), passive_c)
+        c = np.where(np.isfinite(s), c, passive_c)
+        c = np.where(rem <= 1e-3, hi, c)
+        return layout.full(layout.damping_action(c), brake)
+
+    return act

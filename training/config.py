@@ -1,0 +1,165 @@
+"""Run configuration: the hyperparameter files (``hyperparams/<algo>.yml``, keyed by env id, then
+action mode, with per-scenario overrides under ``scenarios:``, RL-Zoo style), command-line
+overrides, and the resolved run config written to every run folder as ``config.yml``."""
+
+from __future__ import annotations
+
+import copy
+import os
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+import crash_env
+from crash_env import _core
+
+ENV_ID = crash_env.ENV_ID
+#: Short env id used in run-folder names.
+ENV_SHORT = ENV_ID.split("/")[-1]
+ALGOS = ("ppo", "sac", "td3")
+ACTION_MODES = ("damping", "braking", "both")
+#: Keys of a hyperparameter entry that configure the run rather than the SB3 constructor.
+RUN_KEYS = (
+    "n_envs", "n_timesteps", "policy", "normalize", "early_end", "eval_speeds_kmh", "eval_freq",
+    "checkpoint_freq", "noise_type", "noise_std", "scenarios", "torch_threads",
+)
+#: Base seed of the fixed-speed evaluation sets: env ``i`` is seeded ``GRID_SEED + i`` (only what
+#: is not fixed, e.g. the gap in braking modes, is drawn).
+GRID_SEED = 1_000_000
+
+
+def hyperparams_file(algo: str) -> Any:
+    """The packaged ``hyperparams/<algo>.yml`` (a path-like ``importlib.resources`` traversable)."""
+    return resources.files("training") / "hyperparams" / f"{algo}.yml"
+
+
+def load_hyperparams(algo: str, env_id: str, action_mode: str, scenario: str,
+                     path: str | os.PathLike | None = None) -> dict:
+    """The entry for ``env_id`` / ``action_mode`` of ``<algo>.yml`` (or ``path``), with the
+    scenario's overrides applied."""
+    src = Path(path) if path is not None else hyperparams_file(algo)
+    table = yaml.safe_load(src.read_text()) or {}
+    if env_id not in table:
+        raise SystemExit(f"{src}: no entry for env id {env_id!r} (have {sorted(table)})")
+    by_mode = table[env_id]
+    if action_mode not in by_mode:
+        raise SystemExit(f"{src}: {env_id} has no entry for action mode {action_mode!r} (have {sorted(by_mode)})")
+    hp = copy.deepcopy(by_mode[action_mode])
+    overrides = hp.pop("scenarios", None) or {}
+    if scenario in overrides:
+        hp = deep_update(hp, overrides[scenario])
+    return hp
+
+
+def deep_update(base: dict, new: dict) -> dict:
+    out = dict(base)
+    for k, v in new.items():
+        out[k] = deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def parse_value(text: str) -> Any:
+    return yaml.safe_load(text)
+
+
+def apply_overrides(hp: dict, items: list[str] | None) -> dict:
+    """``key=value`` overrides (YAML values; dotted keys reach into dicts), in place."""
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--hp {item!r}: expected key=value")
+        node = hp
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = parse_value(value)
+    return hp
+
+
+def env_defaults(action_mode: str) -> dict[str, Any]:
+    """The env's own defaults for ``action_mode`` (speed and gap ranges, control step, ...)."""
+    return dict(_core.env_defaults(action_mode))
+
+
+def resolve_config(args: Any) -> dict[str, Any]:
+    """The run config from parsed ``train`` arguments: the hyperparameter entry, its overrides,
+    the run keys split off. ``env_kwargs`` holds only the env arguments this run sets; the env's
+    resolved configuration (defaults included, as the core reports it) is ``env_config``."""
+    hp = load_hyperparams(args.algo, ENV_ID, args.action_mode, args.scenario, args.hyperparams)
+    apply_overrides(hp, args.hp)
+    run = {k: hp.pop(k) for k in list(hp) if k in RUN_KEYS}
+    for key in ("n_envs", "n_timesteps", "eval_freq"):
+        if getattr(args, key) is not None:
+            run[key] = getattr(args, key)
+    env_kwargs: dict[str, Any] = {}
+    if args.speed_range is not None:
+        env_kwargs["speed_range_kmh"] = [float(v) for v in args.speed_range]
+    if args.max_time is not None:
+        env_kwargs["max_time"] = float(args.max_time)
+    cfg: dict[str, Any] = {
+        "algo": args.algo,
+        "env_id": ENV_ID,
+        "scenario": args.scenario,
+        "action_mode": args.action_mode,
+        "env_kwargs": env_kwargs,
+    }
+    env_config = resolved_env_config(cfg)
+    speed_lo, speed_hi = env_config["speed_range_kmh"]
+    cfg |= {
+        "env_config": env_config,
+        "seed": args.seed,
+        "num_threads": args.threads,
+        # One torch thread unless told: on a small shared machine more threads are much slower.
+        "torch_threads": int(args.torch_threads if args.torch_threads is not None else run.get("torch_threads", 1)),
+        "n_envs": int(run.get("n_envs", 16)),
+        "n_timesteps": int(run.get("n_timesteps", 200_000)),
+        "policy": run.get("policy", "MlpPolicy"),
+        "normalize": run.get("normalize", {"norm_obs": True, "norm_reward": False}),
+        "early_end": bool(run.get("early_end", True)),
+        "eval_speeds_kmh": [float(v) for v in run.get("eval_speeds_kmh", np.linspace(speed_lo, speed_hi, 9))],
+        "eval_freq": int(run.get("eval_freq", 20_000)),
+        "checkpoint_freq": int(run.get("checkpoint_freq", 100_000)),
+        "noise_type": run.get("noise_type"),
+        "noise_std": run.get("noise_std", 0.1),
+        "hyperparams": hp,
+    }
+    if isinstance(cfg["normalize"], bool):
+        cfg["normalize"] = {"norm_obs": cfg["normalize"], "norm_reward": False}
+    return cfg
+
+
+def env_kwargs_of(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Env keyword arguments of a run config: the scenario, the action mode and what the run set
+    (``env_kwargs``; a top-level ``speed_range_kmh`` of older run folders is honoured)."""
+    kw: dict[str, Any] = {"scenario": cfg["scenario"], "action_mode": cfg["action_mode"]}
+    if "speed_range_kmh" in cfg:  # run folders written before env_kwargs held only what was set
+        kw["speed_range_kmh"] = tuple(cfg["speed_range_kmh"])
+    for k, v in (cfg.get("env_kwargs") or {}).items():
+        kw[k] = tuple(v) if isinstance(v, list) else v
+    return kw
+
+
+def resolved_env_config(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The env configuration the core resolves from a run config (defaults filled in)."""
+    core = crash_env.TrainCollisionEnv(**env_kwargs_of(cfg)).core
+    out = dict(core.config)
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+def normalizes_obs(cfg: dict[str, Any]) -> bool:
+    """Whether the run trained on ``VecNormalize``-normalised observations."""
+    norm = cfg.get("normalize")
+    return bool(norm.get("norm_obs")) if isinstance(norm, dict) else bool(norm)
+
+
+def scenario_name(name: Any) -> str:
+    if isinstance(name, str):
+        return Path(name).stem if os.path.splitext(name)[1] else name
+    return crash_env.as_scenario(name).name
+
+
+def env_label(cfg: dict) -> str:
+    return f"{ENV_SHORT}-{scenario_name(cfg['scenario'])}-{cfg['action_mode']}"

@@ -1,0 +1,152 @@
+"""Run folders: ``runs/<algo>/<env>_<n>/``, the ``latest`` pointer, and loading a run's model
+together with the ``VecNormalize`` statistics it was trained with.
+
+A policy trained under ``VecNormalize`` only means something on observations normalised with
+*its* statistics: the best model goes with ``vecnormalize_best.pkl``, the final ``model.zip``
+with ``vecnormalize.pkl``, a checkpoint ``model_<k>_steps.zip`` with
+``model_vecnormalize_<k>_steps.pkl``. :func:`load_run` pairs them and refuses a model whose run
+normalised observations but whose statistics are missing."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .config import env_kwargs_of, normalizes_obs
+
+
+def algo_class(algo: str):
+    from stable_baselines3 import PPO, SAC, TD3
+
+    return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+
+
+def new_run_dir(root: Path, algo: str, label: str) -> Path:
+    """A fresh ``root/algo/label_<n>`` (``n`` one above the highest taken)."""
+    base = Path(root) / algo
+    base.mkdir(parents=True, exist_ok=True)
+    pat = re.compile(rf"^{re.escape(label)}_(\d+)$")
+    taken = [int(m.group(1)) for p in base.iterdir() if (m := pat.match(p.name))]
+    n = max(taken, default=0) + 1
+    while True:
+        d = base / f"{label}_{n}"
+        try:
+            d.mkdir()
+            return d
+        except FileExistsError:  # a concurrent run took it
+            n += 1
+
+
+def point_latest(run_dir: Path) -> None:
+    """Point ``<algo>/latest`` at ``run_dir`` (a symlink, or ``latest.txt`` without symlinks)."""
+    link = run_dir.parent / "latest"
+    try:
+        if link.is_symlink() or link.exists():
+            link.unlink()
+        link.symlink_to(run_dir.name, target_is_directory=True)
+    except OSError:
+        (run_dir.parent / "latest.txt").write_text(run_dir.name + "\n")
+
+
+def resolve_run(path: str | os.PathLike) -> Path:
+    """A run folder, following ``latest`` symlinks or ``latest.txt`` pointers."""
+    p = Path(path)
+    if not p.exists() and p.name == "latest" and (p.parent / "latest.txt").exists():
+        p = p.parent / (p.parent / "latest.txt").read_text().strip()
+    p = p.resolve()
+    if not (p / "config.yml").exists():
+        raise SystemExit(f"{path}: not a run folder (no config.yml)")
+    return p
+
+
+def is_run_or_model(path: Any) -> bool:
+    """Whether ``path`` names a run folder (or ``latest``) or a model file inside one."""
+    if not isinstance(path, (str, os.PathLike)):
+        return False
+    p = Path(path)
+    if p.suffix == ".zip":
+        return p.is_file()
+    return (p / "config.yml").exists() or (p.name == "latest" and (p.parent / "latest.txt").exists())
+
+
+def read_config(run_dir: Path) -> dict[str, Any]:
+    return yaml.safe_load((Path(run_dir) / "config.yml").read_text())
+
+
+def stats_path_for(model_path: Path) -> Path:
+    """The ``VecNormalize`` statistics saved with a model file of a run."""
+    p = Path(model_path)
+    if p.stem == "best_model":
+        return p.with_name("vecnormalize_best.pkl")
+    m = re.fullmatch(r"(.*)_(\d+)_steps", p.stem)
+    if m:  # CheckpointCallback: <prefix>_<k>_steps.zip + <prefix>_vecnormalize_<k>_steps.pkl
+        return p.with_name(f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl")
+    return p.with_name("vecnormalize.pkl")
+
+
+def model_path_of(run: str | os.PathLike, which: str = "best") -> tuple[Path, Path]:
+    """(run folder, model file) for a run folder + ``which`` (``best``, falling back to the final
+    model when no best one was saved, or ``final``), or for a model file inside a run folder."""
+    p = Path(run)
+    if p.suffix == ".zip" and p.is_file():
+        for d in (p.parent, p.parent.parent):
+            if (d / "config.yml").exists():
+                return d.resolve(), p.resolve()
+        raise SystemExit(f"{run}: model file outside a run folder (no config.yml beside it or above it)")
+    if which not in ("best", "final"):
+        raise ValueError(f"which = {which!r}: must be 'best' or 'final'")
+    run_dir = resolve_run(p)
+    best = run_dir / "best_model.zip"
+    return run_dir, best if which == "best" and best.exists() else run_dir / "model.zip"
+
+
+def load_vecnormalize(path: str | os.PathLike, venv) -> Any:
+    """Saved ``VecNormalize`` statistics over ``venv``, frozen for evaluation (no updates, raw
+    rewards)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    norm = VecNormalize.load(str(path), venv)
+    norm.training = False
+    norm.norm_reward = False
+    return norm
+
+
+def load_run(run: str | os.PathLike, which: str = "best"):
+    """``(model, config, VecNormalize or None, model path)`` of a run folder (``runs/ppo/latest``
+    works) or of a model file inside one. ``which``: ``best`` (the model that scored best on the
+    fixed-speed evaluation set; the final one if none was saved) or ``final``.
+
+    The statistics are those saved with that very model; if the run normalised observations and
+    they are missing, ``ValueError`` (a policy fed raw observations gives wrong numbers)."""
+    run_dir, model_path = model_path_of(run, which)
+    cfg = read_config(run_dir)
+    model = algo_class(cfg["algo"]).load(str(model_path), device="cpu")
+    stats = stats_path_for(model_path)
+    norm = None
+    if stats.exists():
+        from crash_env.sb3 import TrainCollisionVecEnv
+
+        norm = load_vecnormalize(stats, TrainCollisionVecEnv(1, 1, **env_kwargs_of(cfg)))
+    elif normalizes_obs(cfg):
+        raise ValueError(f"{model_path}: the run trained on normalised observations (config.yml: normalize = "
+                         f"{cfg['normalize']}) but its statistics {stats.name} are missing; refusing to run the "
+                         "policy on raw observations")
+    return model, cfg, norm, model_path
+
+
+def policy_fn(model, norm):
+    """Batched deterministic policy ``obs [n, d] -> actions [n, a]`` on raw observations
+    (normalised with ``norm``'s statistics first, when given)."""
+    from crash_env.rollout import sb3_policy
+
+    act1 = sb3_policy(model, norm)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.asarray(act1(obs), dtype=np.float32).reshape(obs.shape[0], -1)
+
+    return act

@@ -1,0 +1,109 @@
+"""Vector envs for training: the fixed-speed evaluation set and the training-only early end."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from crash_env.sb3 import TrainCollisionVecEnv
+
+from .config import GRID_SEED
+
+
+class FixedSpeedVecEnv(TrainCollisionVecEnv):
+    """A native SB3 VecEnv whose env ``i`` starts every ``reset()`` at ``speeds_kmh[i]`` (and
+    ``gap_m``, if given), seeded ``GRID_SEED + i``: a deterministic evaluation set for
+    ``EvalCallback``. (The plain ``set_options`` lasts for one ``reset()`` only;
+    ``evaluate_policy`` resets at every evaluation.) Episodes that auto-reset inside the batch draw
+    random speeds, but ``evaluate_policy`` with ``n_eval_episodes = num_envs`` counts only the
+    first of each env."""
+
+    def __init__(self, speeds_kmh: Sequence[float], num_threads: int = 1, gap_m: float | None = None, **env_kwargs):
+        self.speeds_kmh = [float(v) for v in speeds_kmh]
+        self.gap_m = gap_m
+        super().__init__(len(self.speeds_kmh), num_threads, **env_kwargs)
+
+    def reset(self):
+        opts = [{"speed_kmh": v} | ({} if self.gap_m is None else {"gap_m": self.gap_m}) for v in self.speeds_kmh]
+        self.set_options(opts)
+        self.seed(GRID_SEED)  # env i: GRID_SEED + i, so the gap (braking modes) repeats too
+        return super().reset()
+
+    def __getstate__(self):
+        st = super().__getstate__()
+        st["speeds_kmh"], st["gap_m"] = self.speeds_kmh, self.gap_m
+        return st
+
+    def __setstate__(self, state):
+        self.__init__(state["speeds_kmh"], state["num_threads"], state["gap_m"], **state["kwargs"])
+
+
+class EarlyEndVecEnv(VecEnvWrapper):
+    """**Training only**: an episode also terminates once every contact has been opening
+    (closing rate < 0) for ``open_steps`` control steps after the impact and no carriage
+    decelerates at more than ``spread`` × the running peak.
+
+    Why: crash_env terminates only when each contact is open *and* opening or settled. A contact
+    absorber with no spring stays geometrically compressed after the trains part, so its
+    deflection stays positive while the trains drift apart, and well-damped episodes run to the
+    3 s time limit: about ten times the 0.2–0.5 s the collision lasts, all with zero reward.
+    Evaluation always uses the unwrapped env, so reported peaks are those of full episodes.
+    ``enabled=False`` gives a pass-through wrapper (the eval env needs the same wrapper layers
+    as the training env for SB3 to sync the ``VecNormalize`` statistics)."""
+
+    def __init__(self, venv: TrainCollisionVecEnv, open_steps: int = 5, spread: float = 0.5, enabled: bool = True):
+        super().__init__(venv)
+        self.open_steps, self.spread, self.enabled = open_steps, spread, enabled
+        core = venv.core
+        names = list(core.obs_names)
+        sc = venv.scenario
+        scales = np.asarray(core.obs_scales, dtype=float)
+        self.contact_rate = [names.index(f"closing_rate[{j}]") for j in sc.contact_interfaces]
+        self.v_idx = [names.index(f"v[{i}]") for i in range(sc.n_carriages)]
+        self.peak_idx = names.index("peak_decel")
+        v_scales = scales[self.v_idx]  # m/s per unit of the velocity entries (one scale for all)
+        if not np.all(v_scales == v_scales[0]):
+            raise ValueError("velocity observations with different scales")
+        self.v_scale = float(v_scales[0])
+        self.peak_scale_g = float(scales[self.peak_idx] / sc.g)  # g per unit of the peak entry
+        self.dt = core.control_dt
+        self.g = sc.g
+        self.open_count = np.zeros(venv.num_envs, dtype=int)
+        self.prev_obs: np.ndarray | None = None
+
+    def reset(self):
+        obs = self.venv.reset()
+        self.open_count[:] = 0
+        self.prev_obs = obs.copy()
+        return obs
+
+    def step_wait(self):
+        obs, rew, dones, infos = self.venv.step_wait()
+        if not self.enabled:
+            return obs, rew, dones, infos
+        prev = self.prev_obs if self.prev_obs is not None else obs
+        peak = obs[:, self.peak_idx] * self.peak_scale_g
+        accel = np.abs(obs[:, self.v_idx] - prev[:, self.v_idx]).max(axis=1) * self.v_scale / self.dt / self.g
+        opening = (obs[:, self.contact_rate] < 0).all(axis=1) & (peak > 0)
+        self.open_count = np.where(opening & ~dones, self.open_count + 1, 0)
+        end = (~dones) & (self.open_count >= self.open_steps) & (accel <= self.spread * peak)
+        for i in np.nonzero(end)[0]:
+            i = int(i)
+            info = self.venv.core.info(i)
+            info["terminal_observation"] = obs[i].copy()
+            info["TimeLimit.truncated"] = False
+            info["early_end"] = True
+            infos[i] = info
+            obs[i] = self.venv.env_method("reset", indices=[i])[0]
+            dones[i] = True
+            self.open_count[i] = 0
+        self.prev_obs = obs.copy()
+        return obs, rew, dones, infos
+
+
+def make_early_end(venv: TrainCollisionVecEnv, open_steps: int = 5, spread: float = 0.5,
+                   enabled: bool = True) -> EarlyEndVecEnv:
+    """``venv`` under :class:`EarlyEndVecEnv` (see there)."""
+    return EarlyEndVecEnv(venv, open_steps, spread, enabled)
