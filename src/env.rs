@@ -6,9 +6,9 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::{num, Domain, Error, Result};
 use crate::physics::{Chunk, Ledger, Model};
-use crate::scenario::{check_between, Scenario, MAX_LENGTH, MAX_SPEED_KMH};
+use crate::scenario::{check_between, substeps_per, ValidScenario, MAX_LENGTH, MAX_SPEED_KMH};
 
 /// What the agent commands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -28,7 +28,7 @@ impl ActionMode {
             "damping" => Ok(ActionMode::Damping),
             "braking" => Ok(ActionMode::Braking),
             "both" => Ok(ActionMode::Both),
-            _ => Err(Error::invalid(
+            _ => Err(Error::config(
                 "action_mode",
                 format!("{s:?}"),
                 "must be one of \"damping\", \"braking\", \"both\"",
@@ -99,6 +99,12 @@ pub const MAX_LANES: usize = 128;
 /// Closing rate below which an interface counts as settled, m/s.
 pub const SETTLED_RATE: f64 = 0.05;
 
+/// Bound of every observation entry: the observation space is `Box(-OBS_BOUND, OBS_BOUND)`.
+/// Entries are normalised to order one (a deflection at an end stop is about 1.1-1.6, a 30 g
+/// peak is 3); what lies beyond the bound (an open gap of kilometres over a 1 m stroke, speeds
+/// far above the drawn range) saturates at it.
+pub const OBS_BOUND: f64 = 100.0;
+
 /// The running-peak observation is the peak deceleration divided by this many g.
 pub const PEAK_SCALE_G: f64 = 10.0;
 
@@ -135,9 +141,9 @@ pub const MAX_WEIGHT: f64 = 1e6;
 fn check_range(field: &str, r: (f64, f64), max: f64, unit: &str) -> Result<()> {
     let (lo, hi) = r;
     if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi >= lo && hi <= max) {
-        return Err(Error::invalid(
+        return Err(Error::config(
             field,
-            format!("({lo}, {hi})"),
+            format!("({}, {})", num(lo), num(hi)),
             format!("must be a (low, high) pair of finite numbers with 0 <= low <= high <= {max} ({unit})"),
         ));
     }
@@ -146,43 +152,58 @@ fn check_range(field: &str, r: (f64, f64), max: f64, unit: &str) -> Result<()> {
 
 impl EnvSpec {
     /// Validate the configuration against the scenario.
-    pub fn new(sc: &Scenario, cfg: EnvConfig) -> Result<Self> {
-        sc.validate()?;
+    pub fn new(sc: &ValidScenario, cfg: EnvConfig) -> Result<Self> {
         check_range("speed_range_kmh", cfg.speed_range_kmh, MAX_SPEED_KMH, "km/h")?;
         check_range("gap_range_m", cfg.gap_range_m, MAX_LENGTH, "m")?;
-        let h = sc.substep;
-        check_between("control_dt", cfg.control_dt, 0.0, false, MAX_CONTROL_DT, "s")?;
-        let n_sub = (cfg.control_dt / h).round();
-        if cfg.control_dt < h * (1.0 - 1e-9) || (n_sub * h - cfg.control_dt).abs() > 1e-9 * cfg.control_dt.max(h) {
-            return Err(Error::invalid(
-                "control_dt",
-                cfg.control_dt,
-                format!("must be a whole multiple (>= 1) of the scenario's substep {h} s"),
-            ));
-        }
+        check_between(
+            Domain::Config,
+            "control_dt",
+            cfg.control_dt,
+            0.0,
+            false,
+            MAX_CONTROL_DT,
+            "s",
+        )?;
+        let n_sub = substeps_per("control_dt", cfg.control_dt, sc.substep)?;
         if !(cfg.max_time.is_finite() && cfg.max_time >= cfg.control_dt && cfg.max_time <= MAX_EPISODE_TIME) {
-            return Err(Error::invalid(
+            return Err(Error::config(
                 "max_time",
-                cfg.max_time,
+                num(cfg.max_time),
                 format!(
                     "must be a finite number >= control_dt = {} and <= {MAX_EPISODE_TIME:e} (s)",
                     cfg.control_dt
                 ),
             ));
         }
-        check_between("reward_runout", cfg.w_runout, 0.0, true, MAX_WEIGHT, "per m")?;
-        check_between("reward_jerk", cfg.w_jerk, 0.0, true, MAX_WEIGHT, "per g")?;
+        check_between(
+            Domain::Config,
+            "reward_runout",
+            cfg.w_runout,
+            0.0,
+            true,
+            MAX_WEIGHT,
+            "per m",
+        )?;
+        check_between(
+            Domain::Config,
+            "reward_jerk",
+            cfg.w_jerk,
+            0.0,
+            true,
+            MAX_WEIGHT,
+            "per g",
+        )?;
         let model = Model::new(sc);
         let mode = cfg.action_mode;
         if mode.damping() && model.semi.is_empty() {
-            return Err(Error::invalid(
+            return Err(Error::config(
                 "action_mode",
                 format!("{:?}", mode.as_str()),
                 format!("scenario {:?} has no semi-active interface; use \"braking\"", sc.name),
             ));
         }
         if mode.braking() && model.brake_max.iter().all(|&b| b <= 0.0) {
-            return Err(Error::invalid(
+            return Err(Error::config(
                 "action_mode",
                 format!("{:?}", mode.as_str()),
                 format!(
@@ -203,7 +224,7 @@ impl EnvSpec {
             v_scale: (cfg.speed_range_kmh.1 / 3.6).max(1.0 / 3.6),
             gap_scale: cfg.gap_range_m.1.max(1.0),
             max_steps: (cfg.max_time / cfg.control_dt).round().max(1.0) as u32,
-            n_sub: n_sub as usize,
+            n_sub,
             stroke_scale,
             act_dim,
             obs_dim,
@@ -404,6 +425,54 @@ pub struct Info {
     pub ledger: Ledger,
 }
 
+/// How one entry of an episode summary is read off an [`Info`].
+#[derive(Clone, Copy)]
+pub enum InfoEntry {
+    /// A number.
+    Float(fn(&Info) -> f64),
+    /// A flag.
+    Flag(fn(&Info) -> bool),
+    /// One number per interface.
+    PerInterface(fn(&Info) -> &[f64]),
+}
+
+impl InfoEntry {
+    /// `"float"`, `"flag"` or `"per_interface"`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            InfoEntry::Float(_) => "float",
+            InfoEntry::Flag(_) => "flag",
+            InfoEntry::PerInterface(_) => "per_interface",
+        }
+    }
+}
+
+/// The info schema: the entries of an episode summary, in the order the dicts list them;
+/// `energy.<x>` entries nest under `"energy"`. Every face's `info` and batched infos follow it.
+pub const INFO_ENTRIES: &[(&str, InfoEntry)] = &[
+    ("peak_decel_g", InfoEntry::Float(|i| i.peak_decel_g)),
+    ("impact_speed_kmh", InfoEntry::Float(|i| i.impact_speed_kmh)),
+    ("speed_kmh", InfoEntry::Float(|i| i.speed_kmh)),
+    ("gap_m", InfoEntry::Float(|i| i.gap_m)),
+    ("stroke_used", InfoEntry::PerInterface(|i| i.stroke_used.as_slice())),
+    (
+        "max_deflection_m",
+        InfoEntry::PerInterface(|i| i.max_deflection_m.as_slice()),
+    ),
+    ("end_stop_hit", InfoEntry::Flag(|i| i.end_stop_hit)),
+    ("impacted", InfoEntry::Flag(|i| i.impacted)),
+    ("runout_m", InfoEntry::Float(|i| i.runout_m)),
+    ("time", InfoEntry::Float(|i| i.time)),
+    ("energy.kinetic", InfoEntry::Float(|i| i.ledger.kinetic)),
+    ("energy.spring", InfoEntry::Float(|i| i.ledger.spring)),
+    ("energy.damper", InfoEntry::Float(|i| i.ledger.damper)),
+    ("energy.friction", InfoEntry::Float(|i| i.ledger.friction)),
+    ("energy.brake", InfoEntry::Float(|i| i.ledger.brake)),
+    ("energy.initial", InfoEntry::Float(|i| i.ledger.initial)),
+    ("energy.balance_error", InfoEntry::Float(|i| i.ledger.balance_error())),
+    ("energy.relative_error", InfoEntry::Float(|i| i.ledger.relative_error())),
+];
+
 /// A chunk of environment lanes: physics state, episode statistics and per-lane RNGs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EnvChunk {
@@ -436,25 +505,21 @@ pub struct ResetOptions {
 }
 
 impl ResetOptions {
-    /// Check the overrides.
+    /// Check the overrides: within the same bounds as the scenario's speeds and gaps.
     pub fn validate(&self) -> Result<()> {
         if let Some(s) = self.speed_kmh {
-            if !(s.is_finite() && s >= 0.0) {
-                return Err(Error::invalid(
-                    "options[\"speed_kmh\"]",
-                    s,
-                    "must be a finite number >= 0 (km/h)",
-                ));
-            }
+            check_between(
+                Domain::Config,
+                "options[\"speed_kmh\"]",
+                s,
+                0.0,
+                true,
+                MAX_SPEED_KMH,
+                "km/h",
+            )?;
         }
         if let Some(g) = self.gap_m {
-            if !(g.is_finite() && g >= 0.0) {
-                return Err(Error::invalid(
-                    "options[\"gap_m\"]",
-                    g,
-                    "must be a finite number >= 0 (m)",
-                ));
-            }
+            check_between(Domain::Config, "options[\"gap_m\"]", g, 0.0, true, MAX_LENGTH, "m")?;
         }
         Ok(())
     }
@@ -482,7 +547,7 @@ fn put_column(obs: &mut [f32], od: usize, k: usize, vals: impl Iterator<Item = f
     let mut col = [0.0f32; MAX_LANES];
     let rows = obs.len() / od;
     for (c, x) in col[..rows].iter_mut().zip(vals) {
-        *c = x as f32;
+        *c = x.clamp(-OBS_BOUND, OBS_BOUND) as f32;
     }
     for (o, &c) in obs.chunks_exact_mut(od).zip(&col[..rows]) {
         o[k] = c;
@@ -511,6 +576,61 @@ impl EnvChunk {
     /// Number of lanes.
     pub fn lanes(&self) -> usize {
         self.phys.lanes
+    }
+
+    /// Whether this chunk (e.g. restored from a snapshot) fits `spec`: every array's length and
+    /// every value's range; else why not.
+    pub fn check(&self, spec: &EnvSpec) -> std::result::Result<(), String> {
+        use crate::physics::{check_rows, MAX_STATE_FORCE, MAX_STATE_LENGTH, MAX_STATE_SPEED};
+        let m = &spec.model;
+        let n = self.lanes();
+        if !(1..=MAX_LANES).contains(&n) {
+            return Err(format!("{n} lanes, expected 1 to {MAX_LANES}"));
+        }
+        self.phys.check(m)?;
+        let accel = MAX_STATE_SPEED / spec.cfg.control_dt;
+        check_rows("accel", &self.accel, m.n_car, n, -accel, accel)?;
+        check_rows("v_start", &self.v_start, m.n_car, n, -MAX_STATE_SPEED, MAX_STATE_SPEED)?;
+        for (name, st) in [("stats", &self.stats), ("final_stats", &self.final_stats)] {
+            let f = |what: &str| format!("{name}.{what}");
+            if st.steps.len() != n || st.steps.iter().any(|&s| s > spec.max_steps) {
+                return Err(f("steps: wrong length or beyond the time limit"));
+            }
+            check_rows(&f("peak"), &st.peak, 1, n, 0.0, accel)?;
+            check_rows(
+                &f("impact_speed"),
+                &st.impact_speed,
+                1,
+                n,
+                -MAX_STATE_SPEED,
+                MAX_STATE_SPEED,
+            )?;
+            check_rows(&f("runout"), &st.runout, 1, n, -MAX_STATE_LENGTH, MAX_STATE_LENGTH)?;
+            check_rows(
+                &f("com_impact"),
+                &st.com_impact,
+                1,
+                n,
+                -MAX_STATE_LENGTH,
+                MAX_STATE_LENGTH,
+            )?;
+            check_rows(&f("speed_kmh"), &st.speed_kmh, 1, n, 0.0, MAX_SPEED_KMH)?;
+            check_rows(&f("gap_m"), &st.gap_m, 1, n, 0.0, MAX_LENGTH)?;
+            check_rows(&f("max_def"), &st.max_def, m.n_if, n, 0.0, MAX_STATE_LENGTH)?;
+            if st.impacted.len() != n || st.end_stop.len() != n || st.ledger.len() != n {
+                return Err(f("flags or ledger: wrong length"));
+            }
+            for l in &st.ledger {
+                let e = [l.kinetic, l.spring, l.damper, l.friction, l.brake, l.initial];
+                if e.iter().any(|x| !(x.is_finite() && x.abs() <= MAX_STATE_FORCE)) {
+                    return Err(f("ledger: a value that is not finite or out of bounds"));
+                }
+            }
+        }
+        if self.rng.len() != n || self.done.len() != n || self.started.len() != n {
+            return Err("generators or flags: wrong length".into());
+        }
+        Ok(())
     }
 
     /// Reset lane `l`: reseed if asked, draw speed and gap (two draws, always, so that seeded

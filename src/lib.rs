@@ -9,6 +9,7 @@
 pub mod batch;
 pub mod env;
 pub mod error;
+pub mod limits;
 pub mod physics;
 pub mod presets;
 pub mod scenario;
@@ -22,5 +23,5 @@ pub use env::{ActionMode, EnvConfig, EnvSpec, Info, ResetOptions};
 pub use error::{Error, Result};
 pub use physics::{Chunk, Ledger, Model};
 pub use presets::preset;
-pub use scenario::Scenario;
-pub use sim::{simulate, Controls, Series};
+pub use scenario::{Scenario, ValidScenario};
+pub use sim::{simulate, simulate_with, Controls, Series};

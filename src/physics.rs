@@ -23,7 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{Kind, Scenario};
+use crate::scenario::{Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH};
 
 /// Carriage-to-carriage index of "no right neighbour" (the fixed barrier).
 pub const BARRIER: usize = usize::MAX;
@@ -33,7 +33,7 @@ pub const BARRIER: usize = usize::MAX;
 #[derive(Debug, Clone)]
 pub struct Model {
     /// The scenario it was compiled from.
-    pub scenario: Scenario,
+    pub scenario: ValidScenario,
     /// Number of carriages.
     pub n_car: usize,
     /// Number of interface elements.
@@ -102,7 +102,7 @@ fn lag_factor(h: f64, tau: f64) -> f64 {
 
 impl Model {
     /// Compile a validated scenario.
-    pub fn new(sc: &Scenario) -> Model {
+    pub fn new(sc: &ValidScenario) -> Model {
         let n_car = sc.n_carriages();
         let h = sc.substep;
         let g = sc.g;
@@ -266,7 +266,73 @@ pub struct Chunk {
     pub end_stop_now: Vec<bool>,
 }
 
+/// `rows × lanes` values, each finite and within `[lo, hi]`; else why not.
+pub(crate) fn check_rows(
+    name: &str,
+    v: &[f64],
+    rows: usize,
+    lanes: usize,
+    lo: f64,
+    hi: f64,
+) -> std::result::Result<(), String> {
+    if v.len() != rows * lanes {
+        return Err(format!("{name} holds {} values, expected {}", v.len(), rows * lanes));
+    }
+    if let Some(x) = v.iter().find(|x| !(x.is_finite() && **x >= lo && **x <= hi)) {
+        return Err(format!("{name} holds {x}, outside [{lo:e}, {hi:e}]"));
+    }
+    Ok(())
+}
+
+/// Largest |velocity| a state may hold, m/s: twice the fastest scenario speed.
+pub const MAX_STATE_SPEED: f64 = 2.0 * MAX_SPEED_KMH / 3.6;
+/// Largest |position| or |deflection| a state may hold, m.
+pub const MAX_STATE_LENGTH: f64 = 1e7;
+/// Largest |force| or energy a state may hold, N or J.
+pub const MAX_STATE_FORCE: f64 = 1e30;
+
 impl Chunk {
+    /// Whether this state can be stepped with `model`: every array's length, and every value
+    /// finite and within the physical bounds (damping inside its range, brakes in [0, 1]).
+    pub fn check(&self, model: &Model) -> std::result::Result<(), String> {
+        let (n, nc, ni, nt) = (self.lanes, model.n_car, model.n_if, model.n_trains);
+        let big = MAX_STATE_FORCE;
+        check_rows("phys.x", &self.x, nc, n, -MAX_STATE_LENGTH, MAX_STATE_LENGTH)?;
+        check_rows("phys.v", &self.v, nc, n, -MAX_STATE_SPEED, MAX_STATE_SPEED)?;
+        check_rows("phys.v_mid", &self.v_mid, nc, n, -MAX_STATE_SPEED, MAX_STATE_SPEED)?;
+        check_rows("phys.delta", &self.delta, ni, n, -MAX_STATE_LENGTH, MAX_STATE_LENGTH)?;
+        check_rows("phys.force", &self.force, ni, n, -big, big)?;
+        check_rows("phys.force_el", &self.force_el, ni, n, -big, big)?;
+        check_rows("phys.u", &self.u, nc, n, 0.0, 1.0)?;
+        check_rows("phys.u_cmd", &self.u_cmd, nt, n, 0.0, 1.0)?;
+        for (name, v) in [("phys.c", &self.c), ("phys.c_cmd", &self.c_cmd)] {
+            check_rows(name, v, ni, n, 0.0, MAX_COEFF)?;
+            for j in 0..ni {
+                let (lo, hi) = (model.c_min[j], model.c_max[j]);
+                if let Some(c) = v[j * n..(j + 1) * n].iter().find(|&&c| c < lo || c > hi) {
+                    return Err(format!(
+                        "{name} holds {c} at interface {j}, outside its range [{lo}, {hi}]"
+                    ));
+                }
+            }
+        }
+        for (name, v) in [
+            ("phys.e_damper", &self.e_damper),
+            ("phys.e_friction", &self.e_friction),
+            ("phys.e_brake", &self.e_brake),
+            ("phys.e_initial", &self.e_initial),
+        ] {
+            check_rows(name, v, 1, n, -big, big)?;
+        }
+        if self.end_stop_now.len() != n {
+            return Err(format!(
+                "phys.end_stop_now holds {} values, expected {n}",
+                self.end_stop_now.len()
+            ));
+        }
+        Ok(())
+    }
+
     /// A chunk of `lanes` copies, all at the scenario's initial state.
     pub fn new(model: &Model, lanes: usize) -> Chunk {
         let nc = model.n_car * lanes;
@@ -785,7 +851,7 @@ pub fn project(v: f64, f: f64, h: f64, m_inv: f64, r_static: f64, r_kin: f64) ->
 mod tests {
     use super::*;
     use crate::presets::preset;
-    use crate::scenario::{Carriage, Interface, Resistance, Train};
+    use crate::scenario::{Carriage, Interface, Resistance, Scenario, Train};
 
     fn one_carriage(mu_s: f64, mu_k: f64, speed_kmh: f64) -> (Model, Chunk) {
         let sc = Scenario {
@@ -813,8 +879,7 @@ mod tests {
             substep: 1e-3,
             gap: 0.0,
         };
-        sc.validate().unwrap();
-        let m = Model::new(&sc);
+        let m = Model::new(&ValidScenario::new(sc).unwrap());
         let ch = Chunk::new(&m, 1);
         (m, ch)
     }
@@ -889,10 +954,10 @@ mod tests {
 
     #[test]
     fn contact_force_is_never_negative_over_a_rebound() {
-        let mut sc = preset("seed-1v1-frictionless").unwrap();
+        let mut sc = preset("seed-1v1-frictionless").unwrap().into_inner();
         sc.contact.stiffness = 5e6;
         sc.contact.damping = 2e4;
-        let m = Model::new(&sc);
+        let m = Model::new(&ValidScenario::new(sc).unwrap());
         let mut ch = Chunk::new(&m, 1);
         let mut separated = false;
         for _ in 0..5000 {
@@ -913,10 +978,10 @@ mod tests {
 
     #[test]
     fn end_stop_engages_when_stroke_is_exhausted() {
-        let mut sc = preset("default-2v2").unwrap();
+        let mut sc = preset("default-2v2").unwrap().into_inner();
         sc.contact.semi_active = None;
         sc.contact.damping = 2e4; // far too soft: the 1 m stroke runs out
-        let m = Model::new(&sc);
+        let m = Model::new(&ValidScenario::new(sc).unwrap());
         let mut ch = Chunk::new(&m, 1);
         let mut hit = false;
         for _ in 0..3000 {

@@ -6,8 +6,11 @@
 //! `b = 400 kN·s/m` (`c = 200 kN·s/m`) reproduces its figures. Carriages are 50 m long, μs = 0.15,
 //! μk = 0.05, g = 9.81.
 
-use crate::error::{Error, Result};
-use crate::scenario::{Carriage, Interface, Resistance, Scenario, SemiActive, Train};
+use crate::error::{Domain, Error, Result};
+use crate::scenario::{Carriage, Interface, Resistance, Scenario, SemiActive, Train, ValidScenario};
+
+/// The scenario an env uses when none is given.
+pub const DEFAULT: &str = "default-2v2";
 
 /// Names of the built-in presets.
 pub const NAMES: [&str; 8] = [
@@ -180,7 +183,7 @@ pub fn realistic() -> Scenario {
 }
 
 /// A built-in scenario by name.
-pub fn preset(name: &str) -> Result<Scenario> {
+pub fn preset(name: &str) -> Result<ValidScenario> {
     let s = match name {
         "seed-1v1-frictionless" => {
             let mut s = seed(
@@ -226,11 +229,15 @@ pub fn preset(name: &str) -> Result<Scenario> {
         }
         "realistic" => realistic(),
         _ => {
-            return Err(Error::UnknownPreset {
-                name: name.into(),
-                known: NAMES.join(", "),
-            })
+            let known = NAMES.join(", ");
+            return Err(Error::rejected(
+                Domain::Scenario,
+                "preset",
+                format!("{name:?}"),
+                format!("one of {known}"),
+                format!("unknown preset {name:?}; known presets: {known}"),
+            ));
         }
     };
-    Ok(s)
+    ValidScenario::new(s)
 }

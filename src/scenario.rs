@@ -10,7 +10,7 @@
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::{num, Domain, Error, Result};
 
 /// Largest number of carriages in one train.
 pub const MAX_CARRIAGES_PER_TRAIN: usize = 32;
@@ -251,6 +251,38 @@ pub const MAX_LENGTH: f64 = 1e4;
 pub const MAX_SPEED_KMH: f64 = 1000.0;
 /// Largest time constant (lags) and substep, s.
 pub const MAX_TIME: f64 = 1e4;
+/// Smallest substep, s: ten thousand times finer than the default, and far below what the
+/// stiffest valid element needs, so finer substeps only make a step take longer.
+pub const MIN_SUBSTEP: f64 = 1e-7;
+/// Most substeps in one control step or sample interval.
+pub const MAX_SUBSTEPS_PER_STEP: f64 = 1e6;
+
+/// How many substeps `h` make up `dt` (a control step or a sample interval, named `field`): a
+/// whole multiple, at least one, at most [`MAX_SUBSTEPS_PER_STEP`]. The one place that rule is
+/// written.
+pub fn substeps_per(field: &str, dt: f64, h: f64) -> Result<usize> {
+    let n = (dt / h).round();
+    let whole = dt.is_finite() && dt >= h * (1.0 - 1e-9) && (n * h - dt).abs() <= 1e-9 * dt.max(h);
+    if !whole {
+        return Err(Error::config(
+            field,
+            num(dt),
+            format!("must be a whole multiple (>= 1) of the scenario's substep {h} s"),
+        ));
+    }
+    if n > MAX_SUBSTEPS_PER_STEP {
+        return Err(Error::config(
+            field,
+            num(dt),
+            format!(
+                "holds {} substeps of {h} s; at most {} substeps make one step",
+                num(n),
+                num(MAX_SUBSTEPS_PER_STEP)
+            ),
+        ));
+    }
+    Ok(n as usize)
+}
 
 fn fmt_bound(x: f64) -> String {
     if x != 0.0 && (x.abs() >= 1e5 || x.abs() < 1e-3) {
@@ -261,15 +293,24 @@ fn fmt_bound(x: f64) -> String {
 }
 
 /// `lo < v <= hi` (or `lo <= v` when `closed`), finite.
-pub(crate) fn check_between(field: &str, v: f64, lo: f64, closed: bool, hi: f64, unit: &str) -> Result<()> {
+pub(crate) fn check_between(
+    domain: Domain,
+    field: &str,
+    v: f64,
+    lo: f64,
+    closed: bool,
+    hi: f64,
+    unit: &str,
+) -> Result<()> {
     let low_ok = if closed { v >= lo } else { v > lo };
     if v.is_finite() && low_ok && v <= hi {
         Ok(())
     } else {
         let op = if closed { ">=" } else { ">" };
         Err(Error::invalid(
+            domain,
             field,
-            v,
+            num(v),
             format!(
                 "must be a finite number {op} {} and <= {} ({unit})",
                 fmt_bound(lo),
@@ -280,11 +321,11 @@ pub(crate) fn check_between(field: &str, v: f64, lo: f64, closed: bool, hi: f64,
 }
 
 fn check_pos(field: &str, v: f64, hi: f64, unit: &str) -> Result<()> {
-    check_between(field, v, 0.0, false, hi, unit)
+    check_between(Domain::Scenario, field, v, 0.0, false, hi, unit)
 }
 
 fn check_nonneg(field: &str, v: f64, hi: f64, unit: &str) -> Result<()> {
-    check_between(field, v, 0.0, true, hi, unit)
+    check_between(Domain::Scenario, field, v, 0.0, true, hi, unit)
 }
 
 impl Interface {
@@ -315,7 +356,7 @@ impl Interface {
             check_pos(&format!("{field}.semi_active.c_min"), sa.c_min, MAX_COEFF, "N*s/m")?;
             check_pos(&format!("{field}.semi_active.c_max"), sa.c_max, MAX_COEFF, "N*s/m")?;
             if sa.c_max < sa.c_min {
-                return Err(Error::invalid(
+                return Err(Error::scenario(
                     format!("{field}.semi_active.c_max"),
                     sa.c_max,
                     format!("must be >= c_min = {} (N*s/m)", sa.c_min),
@@ -323,7 +364,7 @@ impl Interface {
             }
             check_nonneg(&format!("{field}.semi_active.lag"), sa.lag, MAX_TIME, "s")?;
             if self.damping < sa.c_min || self.damping > sa.c_max {
-                return Err(Error::invalid(
+                return Err(Error::scenario(
                     format!("{field}.damping"),
                     self.damping,
                     format!(
@@ -338,39 +379,6 @@ impl Interface {
 }
 
 impl Scenario {
-    /// Parse a TOML document (unknown fields are rejected, the error names the path).
-    pub fn from_toml_str(s: &str) -> Result<Self> {
-        let de = toml::Deserializer::parse(s).map_err(|e| Error::Parse(format!("scenario TOML: {e}")))?;
-        let sc: Scenario = serde_path_to_error::deserialize(de).map_err(path_error)?;
-        sc.validate()?;
-        Ok(sc)
-    }
-
-    /// Build from a parsed value tree (how Python dicts arrive). Validates.
-    pub fn from_value(v: toml::Value) -> Result<Self> {
-        let sc: Scenario = serde_path_to_error::deserialize(v).map_err(path_error)?;
-        sc.validate()?;
-        Ok(sc)
-    }
-
-    /// Parse a JSON document. Validates.
-    pub fn from_json_str(s: &str) -> Result<Self> {
-        let mut de = serde_json::Deserializer::from_str(s);
-        let sc: Scenario = serde_path_to_error::deserialize(&mut de).map_err(path_error)?;
-        sc.validate()?;
-        Ok(sc)
-    }
-
-    /// Serialise to JSON (all values are finite after validation).
-    pub fn to_json(&self) -> String {
-        serde_json::to_string(self).expect("a validated scenario serialises")
-    }
-
-    /// Serialise to TOML.
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).expect("a validated scenario serialises")
-    }
-
     /// Total number of carriages.
     pub fn n_carriages(&self) -> usize {
         self.trains.iter().map(|t| t.carriages.len()).sum()
@@ -425,7 +433,7 @@ impl Scenario {
     /// Check every field; on success also the substep against the stability limit.
     pub fn validate(&self) -> Result<()> {
         if self.trains.is_empty() || self.trains.len() > MAX_TRAINS {
-            return Err(Error::invalid(
+            return Err(Error::scenario(
                 "trains",
                 format!("{} trains", self.trains.len()),
                 format!("must hold 1 to {MAX_TRAINS} trains"),
@@ -434,7 +442,7 @@ impl Scenario {
         for (ti, t) in self.trains.iter().enumerate() {
             let n = t.carriages.len();
             if n == 0 || n > MAX_CARRIAGES_PER_TRAIN {
-                return Err(Error::invalid(
+                return Err(Error::scenario(
                     format!("trains[{ti}].carriages"),
                     format!("{n} carriages"),
                     format!("a train holds 1 to {MAX_CARRIAGES_PER_TRAIN} carriages"),
@@ -442,13 +450,22 @@ impl Scenario {
             }
             for (ci, c) in t.carriages.iter().enumerate() {
                 let f = format!("trains[{ti}].carriages[{ci}]");
-                check_between(&format!("{f}.mass"), c.mass, MASS_RANGE.0, true, MASS_RANGE.1, "kg")?;
+                check_between(
+                    Domain::Scenario,
+                    &format!("{f}.mass"),
+                    c.mass,
+                    MASS_RANGE.0,
+                    true,
+                    MASS_RANGE.1,
+                    "kg",
+                )?;
                 check_pos(&format!("{f}.length"), c.length, MAX_LENGTH, "m")?;
                 check_nonneg(&format!("{f}.brake_force"), c.brake_force, MAX_COEFF, "N")?;
                 check_nonneg(&format!("{f}.brake_lag"), c.brake_lag, MAX_TIME, "s")?;
             }
             t.coupler.validate(&format!("trains[{ti}].coupler"))?;
             check_between(
+                Domain::Scenario,
                 &format!("trains[{ti}].speed_kmh"),
                 t.speed_kmh,
                 -MAX_SPEED_KMH,
@@ -465,7 +482,7 @@ impl Scenario {
         check_nonneg("resistance.mu_k", r.mu_k, 10.0, "dimensionless")?;
         check_nonneg("resistance.mu_s", r.mu_s, 10.0, "dimensionless")?;
         if r.mu_k > r.mu_s {
-            return Err(Error::invalid(
+            return Err(Error::scenario(
                 "resistance.mu_k",
                 r.mu_k,
                 format!("must be <= mu_s = {} (kinetic friction cannot exceed static)", r.mu_s),
@@ -479,10 +496,20 @@ impl Scenario {
         check_pos("substep", self.substep, 10.0, "s")?;
         check_nonneg("gap", self.gap, MAX_LENGTH, "m")?;
         let h_max = self.max_stable_substep();
-        if self.substep > h_max {
-            return Err(Error::invalid(
+        if self.substep < MIN_SUBSTEP {
+            return Err(Error::scenario(
                 "substep",
-                self.substep,
+                num(self.substep),
+                format!(
+                    "must be >= {} s (a finer substep buys no accuracy: the stability limit here is {h_max:.6e} s)",
+                    num(MIN_SUBSTEP)
+                ),
+            ));
+        }
+        if self.substep > h_max {
+            return Err(Error::scenario(
+                "substep",
+                num(self.substep),
                 format!(
                     "exceeds the explicit scheme's stability limit; the largest stable substep is {h_max:.6e} s \
                      (highest natural frequency {:.1} rad/s)",
@@ -591,11 +618,138 @@ fn path_error<E: std::fmt::Display>(e: serde_path_to_error::Error<E>) -> Error {
         }
         [first, ..] => first.to_string(),
     };
-    if path == "." || path.is_empty() {
-        Error::Parse(format!("scenario: {inner}"))
+    parse_error(if path == "." { "" } else { &path }, inner)
+}
+
+/// A scenario document that does not parse: at `path` (empty for the whole document), `what`.
+pub(crate) fn parse_error(path: &str, what: String) -> Error {
+    let message = if path.is_empty() {
+        format!("scenario: {what}")
     } else {
-        Error::Parse(format!("scenario field {path}: {inner}"))
+        format!("scenario field {path}: {what}")
+    };
+    let field = if path.is_empty() { "scenario" } else { path };
+    Error::rejected(Domain::Scenario, field, "", what, message)
+}
+
+/// A scenario that passed [`Scenario::validate`]: the only form the model, the environment and
+/// the simulator accept, so nothing is validated twice. Its fields are read through `Deref`; a
+/// changed copy goes through [`ValidScenario::new`] again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidScenario(Scenario);
+
+impl ValidScenario {
+    /// Validate `sc`.
+    pub fn new(sc: Scenario) -> Result<Self> {
+        sc.validate()?;
+        Ok(ValidScenario(sc))
     }
+
+    /// The scenario, to change and validate again.
+    pub fn into_inner(self) -> Scenario {
+        self.0
+    }
+
+    /// Parse a TOML document (unknown fields are rejected, the error names the path).
+    pub fn from_toml_str(s: &str) -> Result<Self> {
+        check_nesting(s)?;
+        let de = toml::Deserializer::parse(s).map_err(|e| {
+            let what = e.to_string();
+            Error::rejected(
+                Domain::Scenario,
+                "scenario",
+                "",
+                &what,
+                format!("scenario TOML: {what}"),
+            )
+        })?;
+        Self::new(serde_path_to_error::deserialize(de).map_err(path_error)?)
+    }
+
+    /// Parse a JSON document.
+    pub fn from_json_str(s: &str) -> Result<Self> {
+        check_nesting(s)?;
+        let mut de = serde_json::Deserializer::from_str(s);
+        Self::new(serde_path_to_error::deserialize(&mut de).map_err(path_error)?)
+    }
+
+    /// Parse a YAML document (aliases are expanded, within the parser's repetition limit).
+    pub fn from_yaml_str(s: &str) -> Result<Self> {
+        check_nesting(s)?;
+        let v: serde_yaml_ng::Value = serde_yaml_ng::from_str(s).map_err(|e| parse_error("", format!("YAML: {e}")))?;
+        if !v.is_mapping() {
+            return Err(parse_error(
+                "",
+                "expected a dict (a YAML mapping) at the top level".into(),
+            ));
+        }
+        Self::deserialize(v)
+    }
+
+    /// Build from any serde deserializer (how Python dicts arrive, through `pythonize`); errors
+    /// name the path of the field.
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(de: D) -> Result<Self> {
+        Self::new(serde_path_to_error::deserialize(de).map_err(path_error)?)
+    }
+
+    /// Build from a value tree (how Python dicts arrive, converted by `pythonize`).
+    pub fn from_value(v: toml::Value) -> Result<Self> {
+        Self::deserialize(v)
+    }
+
+    /// Serialise to JSON (all values are finite after validation).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(&self.0).expect("a validated scenario serialises")
+    }
+
+    /// Serialise to TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(&self.0).expect("a validated scenario serialises")
+    }
+}
+
+impl std::ops::Deref for ValidScenario {
+    type Target = Scenario;
+    fn deref(&self) -> &Scenario {
+        &self.0
+    }
+}
+
+/// Deepest nesting of lists and tables a scenario document may have. A valid scenario needs 5
+/// (`trains[0].carriages[0]` inside the document, plus a semi-active table); this leaves room and
+/// keeps recursive parsers far from the end of the stack.
+pub const MAX_NESTING: usize = 32;
+
+/// Reject text whose brackets nest deeper than [`MAX_NESTING`] before any recursive parser sees
+/// it (counting every `[`/`{`, also inside strings: conservative, and a scenario has no need for
+/// either inside a name).
+fn check_nesting(s: &str) -> Result<()> {
+    let (mut depth, mut deepest) = (0usize, 0usize);
+    for b in s.bytes() {
+        match b {
+            b'[' | b'{' => {
+                depth += 1;
+                deepest = deepest.max(depth);
+            }
+            b']' | b'}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    // YAML nests by indentation too; its parser has its own recursion limit.
+    if deepest > MAX_NESTING {
+        return Err(nesting_error(deepest));
+    }
+    Ok(())
+}
+
+pub(crate) fn nesting_error(depth: usize) -> Error {
+    Error::rejected(
+        Domain::Scenario,
+        "scenario",
+        format!("nesting depth {depth}"),
+        format!("at most {MAX_NESTING} levels of lists and tables"),
+        format!("scenario: nested {depth} levels deep; a scenario document nests at most {MAX_NESTING} levels of lists and tables"),
+    )
 }
 
 #[cfg(test)]
@@ -608,16 +762,16 @@ mod tests {
         for name in presets::NAMES {
             let s = presets::preset(name).unwrap();
             s.validate().unwrap();
-            let back = Scenario::from_toml_str(&s.to_toml()).unwrap();
+            let back = ValidScenario::from_toml_str(&s.to_toml()).unwrap();
             assert_eq!(back, s, "{name} round-trips through TOML");
-            let back = Scenario::from_json_str(&s.to_json()).unwrap();
+            let back = ValidScenario::from_json_str(&s.to_json()).unwrap();
             assert_eq!(back, s, "{name} round-trips through JSON");
         }
     }
 
     #[test]
     fn unknown_field_named() {
-        let e = Scenario::from_toml_str("[[trains]]\ncarriages = [{ mass = 1.0, masss = 2.0 }]\n").unwrap_err();
+        let e = ValidScenario::from_toml_str("[[trains]]\ncarriages = [{ mass = 1.0, masss = 2.0 }]\n").unwrap_err();
         let msg = e.to_string();
         assert!(msg.contains("masss"), "{msg}");
         assert!(msg.contains("trains[0].carriages[0]"), "{msg}");
@@ -625,21 +779,21 @@ mod tests {
 
     #[test]
     fn bad_values_named() {
-        let mut s = presets::preset("seed-2v2").unwrap();
+        let mut s = presets::preset("seed-2v2").unwrap().into_inner();
         s.trains[1].carriages[0].mass = -3.0;
         let msg = s.validate().unwrap_err().to_string();
         assert!(
             msg.contains("trains[1].carriages[0].mass") && msg.contains(">= 1 and <= 1e7 (kg)"),
             "{msg}"
         );
-        let mut s = presets::preset("seed-2v2").unwrap();
+        let mut s = presets::preset("seed-2v2").unwrap().into_inner();
         s.resistance.mu_k = 0.2;
         assert!(s.validate().unwrap_err().to_string().contains("resistance.mu_k"));
     }
 
     #[test]
     fn stability_limit_rejects_and_names_largest_substep() {
-        let mut s = presets::preset("default-2v2").unwrap();
+        let mut s = presets::preset("default-2v2").unwrap().into_inner();
         s.contact.end_stop_stiffness = 1e12;
         s.substep = 1e-3;
         let e = s.validate().unwrap_err().to_string();
@@ -652,7 +806,7 @@ mod tests {
     #[test]
     fn frequency_of_two_masses_matches_analytic() {
         // Two masses m1, m2 joined by k: omega^2 = k (1/m1 + 1/m2).
-        let mut s = presets::preset("seed-1v1").unwrap();
+        let mut s = presets::preset("seed-1v1").unwrap().into_inner();
         s.contact.stiffness = 4e6;
         let w = s.highest_natural_frequency();
         let expect = (4e6f64 * (2.0 / 80_000.0)).sqrt();

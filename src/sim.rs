@@ -1,8 +1,17 @@
 //! The plain simulator: one scenario, open-loop commands, time series sampled every `sample_dt`.
 
-use crate::error::{Error, Result};
+use std::time::Instant;
+
+use crate::batch::INTERRUPT_POLL;
+use crate::error::{num, Domain, Error, Result};
+use crate::limits;
 use crate::physics::{Chunk, Model};
-use crate::scenario::Scenario;
+use crate::scenario::{check_between, substeps_per, ValidScenario};
+
+/// Longest simulated duration, s.
+pub const MAX_DURATION: f64 = 1e6;
+/// Most samples in one simulation.
+pub const MAX_SAMPLES: usize = 10_000_000;
 
 /// Time series of one simulation. Matrices are row-major `[samples × columns]`.
 #[derive(Debug, Clone, Default)]
@@ -55,36 +64,65 @@ pub struct Controls {
 }
 
 /// Simulate `duration` seconds, sampling every `sample_dt` (a whole multiple of the substep).
-pub fn simulate(sc: &Scenario, duration: f64, sample_dt: f64, controls: &Controls) -> Result<Series> {
-    sc.validate()?;
-    if !(duration.is_finite() && duration > 0.0) {
-        return Err(Error::invalid("duration", duration, "must be a finite number > 0 (s)"));
-    }
-    let h = sc.substep;
-    let n_sub = (sample_dt / h).round();
-    if !(sample_dt.is_finite() && sample_dt > 0.0) || n_sub < 1.0 || (n_sub * h - sample_dt).abs() > 1e-9 * sample_dt {
-        return Err(Error::invalid(
-            "sample_dt",
-            sample_dt,
-            format!("must be a whole multiple (>= 1) of the scenario's substep {h} s"),
+/// Refused when the series would pass the memory limit ([`crate::limits::max_bytes`]).
+pub fn simulate(sc: &ValidScenario, duration: f64, sample_dt: f64, controls: &Controls) -> Result<Series> {
+    simulate_with(sc, duration, sample_dt, controls, &mut || false)
+}
+
+/// [`simulate`], asking `interrupt` at most every [`INTERRUPT_POLL`] whether to stop
+/// ([`Error::Interrupted`] if it says so).
+pub fn simulate_with(
+    sc: &ValidScenario,
+    duration: f64,
+    sample_dt: f64,
+    controls: &Controls,
+    interrupt: &mut dyn FnMut() -> bool,
+) -> Result<Series> {
+    check_between(Domain::Config, "duration", duration, 0.0, false, MAX_DURATION, "s")?;
+    let n_sub = substeps_per("sample_dt", sample_dt, sc.substep)?;
+    let steps = (duration / sample_dt).round().max(1.0);
+    if steps > MAX_SAMPLES as f64 {
+        return Err(Error::config(
+            "duration",
+            num(duration),
+            format!("at most {} samples (duration / sample_dt)", num(MAX_SAMPLES as f64)),
         ));
     }
-    let n_sub = n_sub as usize;
-    let steps = (duration / sample_dt).round().max(1.0) as usize;
-    if steps > 10_000_000 {
-        return Err(Error::invalid("duration", duration, "at most 1e7 samples"));
-    }
+    let steps = steps as usize;
     let m = Model::new(sc);
+    let n = steps + 1;
+    // Per sample: time, x, v, a, brake per carriage; force, deflection, damping per interface;
+    // six ledger terms.
+    let per_sample = 8 * (1 + 4 * m.n_car + 3 * m.n_if + 6) as u64;
+    limits::check_bytes(
+        "duration",
+        num(duration),
+        per_sample.saturating_mul(n as u64),
+        "the time series",
+    )?;
     let check = |name: &str, c: &Option<(usize, Vec<f64>)>, cols: usize| -> Result<()> {
         if let Some((rows, d)) = c {
+            let field = format!("controls[{name:?}]");
             if *rows == 0 || d.len() != rows * cols {
-                return Err(Error::BadInput(format!(
-                    "controls[{name:?}] must have shape (rows, {cols}) with rows >= 1; got {} values in {rows} rows",
-                    d.len()
-                )));
+                return Err(Error::rejected(
+                    Domain::Action,
+                    &field,
+                    format!("{} values in {rows} rows", d.len()),
+                    format!("shape (rows, {cols}) with rows >= 1"),
+                    format!(
+                        "{field} must have shape (rows, {cols}) with rows >= 1; got {} values in {rows} rows",
+                        d.len()
+                    ),
+                ));
             }
-            if d.iter().any(|x| !x.is_finite()) {
-                return Err(Error::BadInput(format!("controls[{name:?}] contains NaN or inf")));
+            if let Some(x) = d.iter().find(|x| !x.is_finite()) {
+                return Err(Error::rejected(
+                    Domain::Action,
+                    &field,
+                    x,
+                    "finite numbers",
+                    format!("{field} contains NaN or inf"),
+                ));
             }
         }
         Ok(())
@@ -93,7 +131,6 @@ pub fn simulate(sc: &Scenario, duration: f64, sample_dt: f64, controls: &Control
     check("brake", &controls.brake, m.n_trains)?;
 
     let mut ch = Chunk::new(&m, 1);
-    let n = steps + 1;
     let mut s = Series {
         n,
         n_car: m.n_car,
@@ -118,6 +155,7 @@ pub fn simulate(sc: &Scenario, duration: f64, sample_dt: f64, controls: &Control
         s.balance_error.push(led.balance_error());
     };
     record(&mut s, &ch, 0.0);
+    let mut last_poll = Instant::now();
     for k in 0..steps {
         if let Some((rows, d)) = &controls.damping {
             let r = k.min(rows - 1);
@@ -133,6 +171,12 @@ pub fn simulate(sc: &Scenario, duration: f64, sample_dt: f64, controls: &Control
         }
         ch.advance(&m, n_sub);
         record(&mut s, &ch, (k + 1) as f64 * sample_dt);
+        if last_poll.elapsed() >= INTERRUPT_POLL {
+            last_poll = Instant::now();
+            if interrupt() {
+                return Err(Error::Interrupted);
+            }
+        }
     }
     s.a = vec![0.0; n * m.n_car];
     for k in 1..n {

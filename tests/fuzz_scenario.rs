@@ -2,7 +2,7 @@
 //! no panic, only `Err`).
 //!
 //! * random text, and the presets' TOML/JSON with random mutations (numbers swapped for extreme
-//!   values, tokens inserted, bytes deleted, keys misspelled), through `Scenario::from_toml_str` /
+//!   values, tokens inserted, bytes deleted, keys misspelled), through `ValidScenario::from_toml_str` /
 //!   `from_json_str`;
 //! * random `toml::Value` trees over the scenario's field names through `Scenario::from_value`
 //!   (how Python dicts arrive);
@@ -17,7 +17,7 @@
 use std::collections::BTreeMap;
 
 use crash_env::env::{ActionMode, EnvConfig, EnvSpec, ResetOptions};
-use crash_env::{preset, Batch, Chunk, Model, Scenario};
+use crash_env::{preset, Batch, Chunk, Model, Scenario, ValidScenario};
 use proptest::prelude::*;
 
 mod common;
@@ -186,11 +186,11 @@ fn apply(text: &str, m: &Mutation) -> String {
 }
 
 /// What must hold for any scenario a parser accepted.
-fn check_accepted(sc: &Scenario) -> Result<(), TestCaseError> {
+fn check_accepted(sc: &ValidScenario) -> Result<(), TestCaseError> {
     prop_assert!(sc.validate().is_ok());
-    let back = Scenario::from_toml_str(&sc.to_toml());
+    let back = ValidScenario::from_toml_str(&sc.to_toml());
     prop_assert!(back.as_ref() == Ok(sc), "TOML round trip: {back:?}");
-    let back = Scenario::from_json_str(&sc.to_json());
+    let back = ValidScenario::from_json_str(&sc.to_json());
     prop_assert!(back.as_ref() == Ok(sc), "JSON round trip: {back:?}");
     let h_max = sc.max_stable_substep();
     prop_assert!(
@@ -202,7 +202,7 @@ fn check_accepted(sc: &Scenario) -> Result<(), TestCaseError> {
 }
 
 /// Simulate 200 substeps (at most 0.5 s) of an accepted scenario: state stays finite.
-fn check_finite(sc: &Scenario) -> Result<(), TestCaseError> {
+fn check_finite(sc: &ValidScenario) -> Result<(), TestCaseError> {
     let m = Model::new(sc);
     let mut ch = Chunk::new(&m, 1);
     prop_assert!(ch.e_initial[0].is_finite(), "initial energy {}", ch.e_initial[0]);
@@ -305,7 +305,7 @@ fn value_tree() -> impl Strategy<Value = toml::Value> {
 fn perturbed_preset() -> impl Strategy<Value = toml::Value> {
     let presets: Vec<toml::Value> = crash_env::presets::NAMES
         .iter()
-        .map(|n| toml::Value::try_from(preset(n).unwrap()).unwrap())
+        .map(|n| toml::Value::try_from(&*preset(n).unwrap()).unwrap())
         .collect();
     (
         0..presets.len(),
@@ -362,14 +362,14 @@ proptest! {
     /// Arbitrary text: an `Err`, never a panic.
     #[test]
     fn random_text_never_panics(s in "\\PC{0,400}") {
-        let _ = Scenario::from_toml_str(&s);
-        let _ = Scenario::from_json_str(&s);
+        let _ = ValidScenario::from_toml_str(&s);
+        let _ = ValidScenario::from_json_str(&s);
     }
 
     /// Presets' TOML and JSON, mutated: an `Err`, or a valid scenario that round-trips.
     #[test]
     fn mutated_documents_never_panic((is_toml, text) in mutated_docs()) {
-        let r = if is_toml { Scenario::from_toml_str(&text) } else { Scenario::from_json_str(&text) };
+        let r = if is_toml { ValidScenario::from_toml_str(&text) } else { ValidScenario::from_json_str(&text) };
         match r {
             Ok(sc) => check_accepted(&sc)?,
             Err(e) => prop_assert!(!e.to_string().is_empty()),
@@ -379,7 +379,7 @@ proptest! {
     /// Random value trees (Python dicts): an `Err`, never a panic.
     #[test]
     fn random_value_trees_never_panic(v in value_tree()) {
-        if let Ok(sc) = Scenario::from_value(v) {
+        if let Ok(sc) = ValidScenario::from_value(v) {
             check_accepted(&sc)?;
         }
     }
@@ -387,7 +387,7 @@ proptest! {
     /// Presets with random fields replaced: an `Err` naming something, or a valid scenario.
     #[test]
     fn perturbed_presets_never_panic(v in perturbed_preset()) {
-        match Scenario::from_value(v) {
+        match ValidScenario::from_value(v) {
             Ok(sc) => check_accepted(&sc)?,
             Err(e) => prop_assert!(!e.to_string().is_empty()),
         }
@@ -395,7 +395,7 @@ proptest! {
 }
 
 fn stays_finite(v: toml::Value) -> Result<(), TestCaseError> {
-    if let Ok(sc) = Scenario::from_value(v) {
+    if let Ok(sc) = ValidScenario::from_value(v) {
         if sc.n_carriages() <= 64 {
             check_finite(&sc)?;
         }
@@ -481,7 +481,7 @@ proptest! {
 /// validation must reject: each was once accepted and then overflowed to inf/NaN while stepping.
 #[test]
 fn fuzz_findings_are_rejected() {
-    let base = || preset("default-2v2").unwrap();
+    let base = || preset("default-2v2").unwrap().into_inner();
     let mut bad: Vec<(&str, Scenario)> = vec![];
     let mut s = base();
     s.trains[1].speed_kmh = -4e162;
@@ -544,7 +544,7 @@ fn fuzz_findings_are_rejected() {
         ),
     ];
     for (what, cfg) in env_bad {
-        if EnvSpec::new(&sc, cfg).is_ok() {
+        if EnvSpec::new(&ValidScenario::new(sc.clone()).unwrap(), cfg).is_ok() {
             failures.push(format!("{what}: accepted"));
         }
     }

@@ -21,7 +21,7 @@
 
 use crash_env::physics::{interface_force, project};
 use crash_env::scenario::{Carriage, Interface, Resistance, SemiActive, Train};
-use crash_env::{Chunk, Model, Scenario};
+use crash_env::{Chunk, Model, Scenario, ValidScenario};
 use proptest::prelude::*;
 
 mod common;
@@ -136,6 +136,11 @@ fn scenario(cars: &[usize], u: &[f64]) -> Scenario {
     sc
 }
 
+/// A generated scenario as the model takes it (generated scenarios are valid).
+fn valid(sc: &Scenario) -> ValidScenario {
+    ValidScenario::new(sc.clone()).expect("generated scenarios are valid")
+}
+
 /// The same scenario without friction, Davis terms, brakes and barrier.
 fn frictionless(mut sc: Scenario) -> Scenario {
     sc.resistance = Resistance {
@@ -219,7 +224,7 @@ fn all_finite(ch: &Chunk) -> bool {
 
 /// Largest relative ledger error over a run at substep `h` (commands held per 10 ms).
 fn max_ledger_error(sc: &Scenario, cmd: &[f64]) -> f64 {
-    let m = Model::new(sc);
+    let m = Model::new(&valid(sc));
     let mut ch = Chunk::new(&m, 1);
     let per_cmd = (0.01 / m.h).round().max(1.0) as usize;
     let mut worst: f64 = 0.0;
@@ -247,7 +252,7 @@ proptest! {
     /// a force within its static capacity stays exactly at rest, the ledger balances.
     #[test]
     fn trajectory_invariants(sc in scenarios(), cmd in commands()) {
-        let m = Model::new(&sc);
+        let m = Model::new(&valid(&sc));
         let mut ch = Chunk::new(&m, 1);
         let mut v_old = ch.v.clone();
         let mut worst: f64 = 0.0;
@@ -280,7 +285,7 @@ proptest! {
                 worst = worst.max(ch.ledger(&m, 0).relative_error().abs());
             }
         }
-        prop_assert!(worst <= LEDGER_TOL, "relative ledger error {worst:.3e} > {LEDGER_TOL} (h = {})\n{}", m.h, sc.to_toml());
+        prop_assert!(worst <= LEDGER_TOL, "relative ledger error {worst:.3e} > {LEDGER_TOL} (h = {})\n{}", m.h, valid(&sc).to_toml());
     }
 
     /// The ledger error shrinks with the substep (first order): at h/4 at most half of that at h.
@@ -365,7 +370,7 @@ fn momentum_conserved_without_friction() {
     runner
         .run(&(scenarios(), commands()), |(sc, cmd)| {
             let sc = frictionless(sc);
-            let m = Model::new(&sc);
+            let m = Model::new(&valid(&sc));
             let mut ch = Chunk::new(&m, 1);
             let p0 = momentum(&m, &ch);
             let scale: f64 = (0..m.n_car).map(|i| m.mass[i] * ch.v[i].abs()).sum::<f64>().max(1.0);
