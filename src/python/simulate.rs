@@ -1,0 +1,68 @@
+//! `simulate`: one scenario open-loop, its time series as numpy arrays.
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::convert::number;
+use super::errors::interruptible;
+use super::scenario::PyScenario;
+use crate::error::Domain;
+use crate::sim::{simulate_with, Controls};
+
+fn controls_rows(a: Option<PyReadonlyArray2<'_, f64>>) -> Option<(usize, Vec<f64>)> {
+    a.map(|a| {
+        let rows = a.shape()[0];
+        (rows, a.as_array().iter().copied().collect())
+    })
+}
+
+/// Simulate a scenario open-loop; returns a dict of numpy arrays (see `crash_env.simulate`).
+#[pyfunction]
+#[pyo3(signature = (scenario, duration, sample_dt, damping=None, brake=None))]
+pub(crate) fn simulate<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    duration: &Bound<'py, PyAny>,
+    sample_dt: &Bound<'py, PyAny>,
+    damping: Option<PyReadonlyArray2<'py, f64>>,
+    brake: Option<PyReadonlyArray2<'py, f64>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let duration = number(duration, Domain::Config, "duration", "must be a finite number > 0 (s)")?;
+    let sample_dt = number(
+        sample_dt,
+        Domain::Config,
+        "sample_dt",
+        "must be a finite number > 0 (s), a whole multiple of the substep",
+    )?;
+    let controls = Controls {
+        damping: controls_rows(damping),
+        brake: controls_rows(brake),
+    };
+    let sc = &scenario.inner;
+    let s = interruptible(py, "simulate", |stop| {
+        simulate_with(sc, duration, sample_dt, &controls, stop)
+    })?;
+    let d = PyDict::new(py);
+    let mat = |v: Vec<f64>, cols: usize| -> PyResult<Bound<'py, PyArray2<f64>>> {
+        PyArray1::from_vec(py, v).reshape([s.n, cols])
+    };
+    d.set_item("t", PyArray1::from_vec(py, s.t.clone()))?;
+    d.set_item("x", mat(s.x.clone(), s.n_car)?)?;
+    d.set_item("v", mat(s.v.clone(), s.n_car)?)?;
+    d.set_item("a", mat(s.a.clone(), s.n_car)?)?;
+    d.set_item("force", mat(s.force.clone(), s.n_if)?)?;
+    d.set_item("deflection", mat(s.deflection.clone(), s.n_if)?)?;
+    d.set_item("damping", mat(s.damping.clone(), s.n_if)?)?;
+    d.set_item("brake", mat(s.brake.clone(), s.n_car)?)?;
+    let e = PyDict::new(py);
+    e.set_item("kinetic", PyArray1::from_vec(py, s.kinetic.clone()))?;
+    e.set_item("spring", PyArray1::from_vec(py, s.spring.clone()))?;
+    e.set_item("damper", PyArray1::from_vec(py, s.e_damper.clone()))?;
+    e.set_item("friction", PyArray1::from_vec(py, s.e_friction.clone()))?;
+    e.set_item("brake", PyArray1::from_vec(py, s.e_brake.clone()))?;
+    e.set_item("balance_error", PyArray1::from_vec(py, s.balance_error.clone()))?;
+    e.set_item("initial", s.initial_energy)?;
+    d.set_item("energy", e)?;
+    Ok(d)
+}
