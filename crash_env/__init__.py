@@ -13,9 +13,24 @@ from __future__ import annotations
 
 import gymnasium
 
-from ._core import Scenario, presets
+from ._core import (
+    ActionError,
+    EnvConfigError,
+    Scenario,
+    ScenarioError,
+    StateError,
+    ValidationError,
+    env_defaults,
+    memory_limit,
+    presets,
+    set_memory_limit,
+)
+from .envs import TrainCollisionEnv
+from .plotting import plot_episode, plot_simulation
+from .rollout import rollout
 from .scenarios import as_scenario
 from .simulate import Simulation, simulate
+from .vector import TrainCollisionVectorEnv
 
 __version__ = "0.1.0"
 
@@ -24,6 +39,28 @@ ENV_ID = "crash_env/TrainCollision-v0"
 #: Backstop on episode length for ``gymnasium.make``; the env truncates itself at ``max_time``.
 MAX_EPISODE_STEPS = 1000
 
+__all__ = [
+    "ENV_ID",
+    "ActionError",
+    "EnvConfigError",
+    "Scenario",
+    "ScenarioError",
+    "Simulation",
+    "StateError",
+    "TrainCollisionEnv",
+    "TrainCollisionVectorEnv",
+    "ValidationError",
+    "as_scenario",
+    "env_defaults",
+    "memory_limit",
+    "plot_episode",
+    "plot_simulation",
+    "presets",
+    "rollout",
+    "set_memory_limit",
+    "simulate",
+]
+
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(
         id=ENV_ID,
@@ -31,22 +68,3 @@ if ENV_ID not in gymnasium.registry:
         vector_entry_point="crash_env.vector:TrainCollisionVectorEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
-
-from .envs import TrainCollisionEnv  # noqa: E402
-from .plotting import plot_episode, plot_simulation  # noqa: E402
-from .rollout import rollout  # noqa: E402
-from .vector import TrainCollisionVectorEnv  # noqa: E402
-
-__all__ = [
-    "ENV_ID",
-    "Scenario",
-    "Simulation",
-    "TrainCollisionEnv",
-    "TrainCollisionVectorEnv",
-    "as_scenario",
-    "plot_episode",
-    "plot_simulation",
-    "presets",
-    "rollout",
-    "simulate",
-]

@@ -1,7 +1,10 @@
-"""What the single env and both vector envs share: argument handling and the native core."""
+"""What the single env and both vector envs share: the native core built from the env keyword
+arguments, the spaces, output buffers, keyword checking, pickling and rendering. Every value is
+validated by the core; the faces only speak Gymnasium's or SB3's protocol."""
 
 from __future__ import annotations
 
+import difflib
 import sys
 from typing import Any
 
@@ -9,140 +12,100 @@ import numpy as np
 from gymnasium import spaces
 
 from . import _core
-from .scenarios import as_scenario
 
-ACTION_MODES = ("damping", "braking", "both")
-RESET_OPTIONS = ("speed_kmh", "gap_m")
-#: Observation bounds: finite, and far beyond anything the normalised entries reach (order one;
-#: a deflection at an end stop is about 1.1-1.6, a 30 g peak is 3).
-OBS_BOUND = 100.0
-
-
-def make_core(
-    scenario: Any = "default-2v2",
-    action_mode: str = "damping",
-    speed_range_kmh: tuple[float, float] = (20.0, 60.0),
-    gap_range_m: tuple[float, float] | None = None,
-    control_dt: float = 0.01,
-    max_time: float | None = None,
-    reward_runout: float = 0.0,
-    reward_jerk: float = 0.0,
-    num_envs: int = 1,
-    num_threads: int = 1,
-    autoreset: bool = False,
-) -> _core.BatchEnv:
-    """Validate the env arguments and build the native batch."""
-    if not isinstance(action_mode, str) or action_mode not in ACTION_MODES:
-        raise ValueError(f'action_mode = {action_mode!r}: must be one of "damping", "braking", "both"')
-    speed = _pair("speed_range_kmh", speed_range_kmh, "km/h")
-    gap = None if gap_range_m is None else _pair("gap_range_m", gap_range_m, "m")
-    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-        raise ValueError(f"num_envs = {num_envs!r}: must be an integer >= 1")
-    if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)) or num_threads < 0:
-        raise ValueError(f"num_threads = {num_threads!r}: must be an integer >= 0 (0: one per core)")
-    return _core.BatchEnv(
-        as_scenario(scenario),
-        action_mode=action_mode,
-        speed_range_kmh=speed,
-        gap_range_m=gap,
-        control_dt=_number("control_dt", control_dt, "a finite number > 0 (s), a whole multiple of the substep"),
-        max_time=None if max_time is None else _number("max_time", max_time, "a finite number >= control_dt (s)"),
-        reward_runout=_number("reward_runout", reward_runout, "a finite number >= 0"),
-        reward_jerk=_number("reward_jerk", reward_jerk, "a finite number >= 0"),
-        num_envs=int(num_envs),
-        num_threads=int(num_threads),
-        autoreset=autoreset,
-    )
+#: The env keyword arguments, all passed to the core; ``None`` means the core's default.
+ENV_KWARGS = (
+    "scenario",
+    "action_mode",
+    "speed_range_kmh",
+    "gap_range_m",
+    "control_dt",
+    "max_time",
+    "reward_runout",
+    "reward_jerk",
+)
+RENDER_MODES = ["rgb_array"]
 
 
-def _number(name: str, value: Any, allowed: str) -> float:
-    """``value`` as a float, or ValueError naming ``name`` and the allowed range (the range
-    itself is checked by the core, which words its error the same way)."""
-    if isinstance(value, (bool, np.bool_)) or isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} = {value!r}: must be {allowed}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}: must be {allowed}") from None
-
-
-def _pair(name: str, r: Any, unit: str) -> tuple[float, float]:
-    allowed = f"a (low, high) pair of finite numbers with 0 <= low <= high ({unit})"
-    if isinstance(r, (str, bytes)) or np.ndim(r) != 1 or len(r) != 2:
-        raise ValueError(f"{name} = {r!r}: must be {allowed}")
-    lo, hi = (_number(name, x, allowed) for x in r)
-    return lo, hi
-
-
-def spaces_of(core: _core.BatchEnv) -> tuple[spaces.Box, spaces.Box]:
-    """(single action space, single observation space)."""
-    act = spaces.Box(-1.0, 1.0, shape=(core.act_dim,), dtype=np.float32)
-    obs = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(core.obs_dim,), dtype=np.float32)
-    return act, obs
-
-
-def parse_reset_options(options: dict[str, Any] | None, extra: tuple[str, ...] = ()) -> dict[str, Any]:
-    """Check reset options; returns keyword arguments for the core's reset."""
-    if options is not None and not isinstance(options, dict):
-        raise ValueError(f"options = {options!r}: must be a dict with keys {list(RESET_OPTIONS + extra)}")
-    options = dict(options or {})
-    unknown = set(options) - set(RESET_OPTIONS) - set(extra)
+def check_kwargs(cls: type, kwargs: dict[str, Any], allowed: tuple[str, ...]) -> None:
+    """A ``TypeError`` naming the class, each unknown keyword and the closest valid one."""
+    unknown = [k for k in kwargs if k not in allowed]
     if unknown:
-        raise ValueError(f"options: unknown keys {sorted(unknown, key=str)}; allowed: {list(RESET_OPTIONS + extra)}")
-    out = {}
-    for k, unit in zip(RESET_OPTIONS, ("km/h", "m"), strict=True):
-        v = options.get(k)
-        if v is not None:
-            x = _number(f'options["{k}"]', v, f"a finite number >= 0 ({unit})")
-            if not (np.isfinite(x) and x >= 0.0):
-                raise ValueError(f'options["{k}"] = {v!r}: must be a finite number >= 0 ({unit})')
-            out[k] = x
-    return out
+        k = unknown[0]
+        close = difflib.get_close_matches(k, allowed, n=1, cutoff=0.5)
+        hint = f"; did you mean {close[0]!r}?" if close else f"; valid keywords: {', '.join(allowed)}"
+        raise TypeError(f"{cls.__name__}() got an unexpected keyword argument {k!r}{hint}")
 
 
-def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """Actions as a C-contiguous float32 array of exactly ``shape``; ValueError otherwise.
-
-    NaN/inf are rejected; finite values outside [-1, 1] are clipped (the core clips again), so a
-    float64 action too large for float32 is clipped rather than turned into inf.
-    """
-    if type(actions) is np.ndarray and actions.dtype == np.float32 and actions.shape == shape:
-        # Fast path: the core checks every entry for NaN/inf before it touches any state.
-        return actions if actions.flags.c_contiguous else np.ascontiguousarray(actions)
-    try:
-        a = np.asarray(actions)
-        if a.dtype.kind in "USVcmM":  # strings, bytes, records, complex, dates
-            raise TypeError(f"dtype {a.dtype} is not a real number type")
-        if a.dtype != np.float32:
-            a = np.asarray(a, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"action must be a numeric array of shape {shape}: {e}") from None
-    if a.shape != shape:
-        raise ValueError(f"action has shape {a.shape}, expected {shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError("action contains NaN or inf; every entry must be finite (values outside [-1, 1] are clipped)")
-    if a.dtype != np.float32:
-        a = np.clip(a, -1.0, 1.0).astype(np.float32)
-    return np.ascontiguousarray(a)
+def check_render_mode(render_mode: str | None) -> None:
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise _core.invalid("config", "render_mode", repr(render_mode), "must be None or 'rgb_array'")
 
 
-def check_seed(seed: Any, name: str = "seed") -> int:
-    """One seed: an integer in [0, 2**64)."""
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**64:
-        raise ValueError(f"{name} = {seed!r}: must be an integer in [0, 2**64)")
-    return int(seed)
+class NativeFace:
+    """The part of every face over the native batch: ``self.core``, the scenario, spaces,
+    output buffers, pickling and rendering. A face calls :meth:`_build` from its ``__init__``."""
 
+    #: What a face's pickle must record beyond the env keyword arguments (set by ``_build``).
+    _kwargs: dict[str, Any]
+    _face_kwargs: dict[str, Any]
 
-def seeds_list(seed: Any, num_envs: int) -> list[int]:
-    """None -> [], int -> [seed] (env i gets seed + i), sequence -> one per env."""
-    if seed is None:
-        return []
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-        return [check_seed(seed)]
-    allowed = f"must be an integer in [0, 2**64), or a list of one such integer per env ({num_envs})"
-    if isinstance(seed, (str, bytes, bool, np.bool_)) or not hasattr(seed, "__len__") or len(seed) != num_envs:
-        raise ValueError(f"seed = {seed!r}: {allowed}")
-    return [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
+    def _build(self, env_kwargs: dict[str, Any], *, num_envs: int | None = None, num_threads: int | None = None,
+               autoreset: bool, single: bool = False, render_mode: str | None = None, **face_kwargs: Any) -> None:
+        check_render_mode(render_mode)
+        self._kwargs = dict(env_kwargs)
+        self._face_kwargs = dict(face_kwargs, render_mode=render_mode)
+        if not single:
+            self._face_kwargs.update(num_envs=num_envs, num_threads=num_threads)
+        self.core = _core.BatchEnv(**env_kwargs, num_envs=num_envs, num_threads=num_threads,
+                                   autoreset=autoreset, single=single)
+        self.scenario = self.core.scenario
+        self.render_mode = render_mode
+        self.obs_names: list[str] = list(self.core.obs_names)
+        self.action_names: list[str] = list(self.core.action_names)
+        n, d = self.core.num_envs, self.core.obs_dim
+        self._obs = np.zeros((n, d), dtype=np.float32)
+        self._final = np.zeros((n, d), dtype=np.float32)
+        self._rew = np.zeros(n, dtype=np.float32)
+        self._term = np.zeros(n, dtype=bool)
+        self._trunc = np.zeros(n, dtype=bool)
+        self._renderer = None
+
+    def _spaces(self) -> tuple[spaces.Box, spaces.Box]:
+        """(single action space, single observation space)."""
+        act = spaces.Box(-1.0, 1.0, shape=(self.core.act_dim,), dtype=np.float32)
+        obs = spaces.Box(-_core.OBS_BOUND, _core.OBS_BOUND, shape=(self.core.obs_dim,), dtype=np.float32)
+        return act, obs
+
+    def _step_core(self, actions: Any) -> None:
+        """One native step with ``actions`` (checked and copied by the core) into the buffers."""
+        self.core.step(actions, self._obs, self._rew, self._term, self._trunc, self._final)
+
+    def passive_action(self) -> np.ndarray:
+        """The action that holds every damper at its passive (seed) setting, brakes released."""
+        a = -np.ones(self.core.act_dim, dtype=np.float32)
+        if self.core.action_mode in ("damping", "both"):
+            passive = self.core.passive_damping
+            for k, j in enumerate(self.scenario.semi_active_interfaces):
+                a[k] = self.core.action_of_damping(j, passive[j])
+        return a
+
+    def _frame(self, index: int = 0) -> np.ndarray:
+        """An ``rgb_array`` frame of env ``index``."""
+        from .render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.scenario)
+        return self._renderer.frame(self.core.state(index), self.core.info(index))
+
+    # Pickling (SubprocVecEnv, checkpoints, deepcopy) rebuilds the face from its arguments and
+    # restores the native state exactly; a thread count of 0 is resolved again where it loads.
+    def __getstate__(self):
+        return {"kwargs": self._kwargs, "face": self._face_kwargs, "core_state": self.core.snapshot()}
+
+    def __setstate__(self, state):
+        self.__init__(**state["kwargs"], **state["face"])
+        self.core.restore(state["core_state"])
 
 
 def _refcount(entry: list[Any]) -> int:
@@ -154,8 +117,8 @@ class Recycler:
 
     A vector env hands back new arrays every step (observations, rewards, the batched infos),
     about 1.1 MB at 4096 envs. Allocating them anew costs more than filling them. glibc gives
-    freed blocks back to the kernel, so the next step faults the pages in again: about 8 µs
-    per 32 kB here, and 0.4 ms of a 2 ms step. So each slot keeps the arrays it has handed out.
+    freed blocks back to the kernel, so the next step would fault the pages in again. So each
+    slot keeps the arrays it has handed out.
     An array whose only remaining reference is the recycler's own is taken back and overwritten.
     That covers every other holder: a variable, a dict, a list, a view (which holds its base), a
     memoryview. An array anyone still holds is never touched; it is dropped from the slot and a

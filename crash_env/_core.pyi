@@ -1,4 +1,5 @@
-"""Type stubs for the native module ``crash_env._core`` (built from ``src/python/mod.rs``)."""
+"""Type stubs for the native module ``crash_env._core`` (built from ``src/python/``; checked
+against the module by ``tests/test_stubs.py``)."""
 
 from os import PathLike
 from typing import Any, overload
@@ -7,6 +8,24 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+DEFAULT_SCENARIO: str
+OBS_BOUND: float
+MAX_ENVS: int
+MAX_THREADS: int
+
+class ValidationError(ValueError):
+    field: str
+    value: str
+    allowed: str
+
+class ScenarioError(ValidationError): ...
+class EnvConfigError(ValidationError): ...
+class ActionError(ValidationError): ...
+class StateError(ValidationError): ...
+
+def invalid(domain: str, field: str, value: str, allowed: str, message: str | None = None) -> ValidationError: ...
+def memory_limit() -> int: ...
+def set_memory_limit(max_bytes: int) -> int: ...
 
 class Scenario:
     """A validated collision scenario."""
@@ -20,7 +39,11 @@ class Scenario:
     @staticmethod
     def from_json(text: str) -> Scenario: ...
     @staticmethod
+    def from_yaml(text: str) -> Scenario: ...
+    @staticmethod
     def from_file(path: str | PathLike[str]) -> Scenario: ...
+    @staticmethod
+    def coerce_from(obj: Any) -> Scenario: ...
     def to_dict(self) -> dict[str, Any]: ...
     def to_toml(self) -> str: ...
     def to_json(self) -> str: ...
@@ -68,8 +91,8 @@ def env_defaults(action_mode: str = "damping") -> dict[str, Any]: ...
 def _panic_self_test() -> None: ...
 def simulate(
     scenario: Scenario,
-    duration: float,
-    sample_dt: float,
+    duration: Any,
+    sample_dt: Any,
     damping: npt.NDArray[np.float64] | None = None,
     brake: npt.NDArray[np.float64] | None = None,
 ) -> dict[str, Any]: ...
@@ -79,17 +102,18 @@ class BatchEnv:
 
     def __init__(
         self,
-        scenario: Scenario,
-        action_mode: str = "damping",
+        scenario: Any = None,
+        action_mode: str | None = None,
         speed_range_kmh: tuple[float, float] | None = None,
         gap_range_m: tuple[float, float] | None = None,
         control_dt: float | None = None,
         max_time: float | None = None,
-        reward_runout: float = 0.0,
-        reward_jerk: float = 0.0,
-        num_envs: int = 1,
-        num_threads: int = 1,
+        reward_runout: float | None = None,
+        reward_jerk: float | None = None,
+        num_envs: int | None = None,
+        num_threads: int | None = None,
         autoreset: bool = False,
+        single: bool = False,
     ) -> None: ...
     @property
     def scenario(self) -> Scenario: ...
@@ -137,17 +161,18 @@ class BatchEnv:
     def obs_scales(self) -> list[float]: ...
     @property
     def config(self) -> dict[str, Any]: ...
+    @property
+    def n_sub(self) -> int: ...
     def reset(
         self,
         obs: npt.NDArray[np.float32],
-        seeds: list[int] = ...,
-        speed_kmh: float | None = None,
-        gap_m: float | None = None,
-        only: list[int] | None = None,
+        seed: int | list[int] | None = None,
+        options: dict[str, Any] | None = None,
+        allow_mask: bool = False,
     ) -> None: ...
     def step(
         self,
-        actions: npt.NDArray[np.float32],
+        actions: npt.ArrayLike,
         obs: npt.NDArray[np.float32],
         reward: npt.NDArray[np.float32],
         terminated: npt.NDArray[np.bool_],

@@ -5,12 +5,11 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
-from ._common import check_actions, check_seed, make_core, parse_reset_options, spaces_of
+from ._common import RENDER_MODES, NativeFace
 
 
-class TrainCollisionEnv(gym.Env):
+class TrainCollisionEnv(NativeFace, gym.Env):
     """Make a rear-end train collision survivable by braking and semi-active coupler damping.
 
     ## Description
@@ -40,7 +39,8 @@ class TrainCollisionEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (m,), float32)``, every entry normalised to order one. With ``N``
+    ``Box(-100, 100, (m,), float32)``, every entry normalised to order one (and saturating at
+    ±100, far beyond what a valid episode reaches). With ``N``
     carriages, ``J`` interfaces, ``S`` semi-active interfaces, ``T`` trains and ``C`` contacts
     (``default-2v2``: N=4, J=3, S=3, T=2, C=1, m=18):
 
@@ -99,28 +99,31 @@ class TrainCollisionEnv(gym.Env):
     | ``max_time``      | mode-dependent  | time limit, s                                         |
     | ``reward_runout`` | ``0``           | weight of the run-out term, per m                     |
     | ``reward_jerk``   | ``0``           | weight of the jerk term, per g                        |
-    | ``render_mode``   | ``None``        | ``"rgb_array"`` for display-free frames               |
+    | ``render_mode``   | ``None``        | ``"rgb_array"`` for display-free frames (no ``"human"``) |
+
+    Every default is the core's (``crash_env._core.env_defaults(action_mode)`` lists them);
+    passing ``None`` means the default. A bad value raises a ``ValueError`` subclass
+    (``crash_env.EnvConfigError``, ``ScenarioError``, ``ActionError``) naming the field, the value
+    and the allowed range (``.field``, ``.value``, ``.allowed``).
 
     ``gymnasium.make("crash_env/TrainCollision-v0", **kwargs)`` passes them through.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 100}
 
     def __init__(
         self,
-        scenario: Any = "default-2v2",
-        action_mode: str = "damping",
-        speed_range_kmh: tuple[float, float] = (20.0, 60.0),
+        scenario: Any = None,
+        action_mode: str | None = None,
+        speed_range_kmh: tuple[float, float] | None = None,
         gap_range_m: tuple[float, float] | None = None,
-        control_dt: float = 0.01,
+        control_dt: float | None = None,
         max_time: float | None = None,
-        reward_runout: float = 0.0,
-        reward_jerk: float = 0.0,
+        reward_runout: float | None = None,
+        reward_jerk: float | None = None,
         render_mode: str | None = None,
     ):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
-        self._kwargs = dict(
+        kwargs = dict(
             scenario=scenario,
             action_mode=action_mode,
             speed_range_kmh=speed_range_kmh,
@@ -130,49 +133,31 @@ class TrainCollisionEnv(gym.Env):
             reward_runout=reward_runout,
             reward_jerk=reward_jerk,
         )
-        self.core = make_core(**self._kwargs, num_envs=1, num_threads=1, autoreset=False)
-        self.scenario = self.core.scenario
-        self.render_mode = render_mode
-        self.action_space, self.observation_space = spaces_of(self.core)
-        self.obs_names: list[str] = list(self.core.obs_names)
-        self.action_names: list[str] = list(self.core.action_names)
-        d = self.core.obs_dim
-        self._obs = np.zeros((1, d), dtype=np.float32)
-        self._final = np.zeros((1, d), dtype=np.float32)
-        self._rew = np.zeros(1, dtype=np.float32)
-        self._term = np.zeros(1, dtype=bool)
-        self._trunc = np.zeros(1, dtype=bool)
-        self._renderer = None
-
-    # Pickling (SubprocVecEnv, checkpoints, deepcopy) rebuilds the env from its arguments and
-    # restores the native state exactly.
-    def __getstate__(self):
-        return {"kwargs": self._kwargs, "render_mode": self.render_mode, "core_state": self.core.snapshot()}
-
-    def __setstate__(self, state):
-        self.__init__(**state["kwargs"], render_mode=state["render_mode"])
-        self.core.restore(state["core_state"])
-
-    def passive_action(self) -> np.ndarray:
-        """The action that holds every damper at its passive (seed) setting, brakes released."""
-        a = -np.ones(self.action_space.shape, dtype=np.float32)
-        if self.core.action_mode in ("damping", "both"):
-            passive = self.core.passive_damping
-            for k, j in enumerate(self.scenario.semi_active_interfaces):
-                a[k] = self.core.action_of_damping(j, passive[j])
-        return a
+        self._build(kwargs, autoreset=False, single=True, render_mode=render_mode)
+        self.action_space, self.observation_space = self._spaces()
+        # Frames follow the control step, so a recorded video plays in real time.
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.core.control_dt)}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        # Check everything before anything is touched: a rejected reset leaves the episode as it was.
-        seeds = [] if seed is None else [check_seed(seed)]
-        kw = parse_reset_options(options)
-        super().reset(seed=seed)
-        self.core.reset(self._obs, seeds=seeds, **kw)
+        """Start an episode; returns ``(observation, info)``.
+
+        ``seed`` (an integer in [0, 2**64)) reseeds the episode generator: the same seed gives
+        the same episode. ``options``: ``{"speed_kmh": v, "gap_m": d}`` fixes the striking
+        train's speed (km/h, at most 1000) or the gap at the contacts (m) instead of drawing
+        them. Nothing changes when an argument is rejected.
+        """
+        self.core.reset(self._obs, seed=seed, options=options)
+        super().reset(seed=None if seed is None else int(seed))
         return self._obs[0].copy(), self.core.info(0)
 
     def step(self, action):
-        a = check_actions(action, self.action_space.shape).reshape(1, -1)
-        self.core.step(a, self._obs, self._rew, self._term, self._trunc, self._final)
+        """Advance one control step; returns ``(observation, reward, terminated, truncated, info)``.
+
+        ``action``: shape ``(n,)``, values in [-1, 1] (finite values beyond are clipped; NaN or
+        inf raise ``ActionError`` and leave the state as it was). See the class docstring for
+        what the entries command, the reward and the episode end.
+        """
+        self._step_core(action)
         return (
             self._obs[0].copy(),
             float(self._rew[0]),
@@ -182,12 +167,11 @@ class TrainCollisionEnv(gym.Env):
         )
 
     def state(self) -> dict[str, Any]:
-        """Physical state: x, v, a per carriage; deflection, force, damping per interface; time."""
+        """Physical state: x, v, a, brake per carriage; deflection, force, damping per interface; time."""
         return self.core.state(0)
 
     def render(self):
+        """An ``rgb_array`` frame (``render_mode="rgb_array"``), else ``None``."""
         if self.render_mode != "rgb_array":
             return None
-        from .render import render_env
-
-        return render_env(self)
+        return self._frame()

@@ -12,7 +12,8 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from ._common import Recycler, check_actions, check_seed, make_core, parse_reset_options, seeds_list, spaces_of
+from . import _core
+from ._common import ENV_KWARGS, RENDER_MODES, NativeFace, Recycler, check_kwargs
 
 
 class EnvView:
@@ -26,8 +27,8 @@ class EnvView:
         self.action_space = vec.action_space
         self.scenario = vec.scenario
         self.action_mode = vec.core.action_mode
-        self.obs_names = list(vec.core.obs_names)
-        self.action_names = list(vec.core.action_names)
+        self.obs_names = vec.obs_names
+        self.action_names = vec.action_names
 
     def info(self, final_episode: bool = False) -> dict[str, Any]:
         """Episode summary (the current episode, or the one that just ended)."""
@@ -37,14 +38,20 @@ class EnvView:
         """Physical state of this env."""
         return self._vec.core.state(self.index)
 
+    def passive_action(self) -> np.ndarray:
+        """The action that holds every damper at its passive setting, brakes released."""
+        return self._vec.passive_action()
+
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> np.ndarray:
         """Reset just this env; returns its first observation."""
-        kw = parse_reset_options(options)
-        self._vec.core.reset(self._vec._obs, seeds=[] if seed is None else [int(seed)], only=[self.index], **kw)
+        seeds = None if seed is None else [seed if i == self.index else 0 for i in range(self._vec.num_envs)]
+        mask = np.arange(self._vec.num_envs) == self.index
+        self._vec.core.reset(self._vec._obs, seed=seeds, options={**(options or {}), "reset_mask": mask},
+                             allow_mask=True)
         return self._vec._obs[self.index].copy()
 
 
-class TrainCollisionVecEnv(VecEnv):
+class TrainCollisionVecEnv(NativeFace, VecEnv):
     """``num_envs`` crash_env environments as one SB3 ``VecEnv``, stepped natively in Rust.
 
     Same-step reset: when an env's episode ends, the observation returned for it is the new
@@ -54,41 +61,32 @@ class TrainCollisionVecEnv(VecEnv):
     ``VecMonitor`` and ``VecNormalize``.
 
     ``seed(s)`` seeds env ``i`` with ``s + i`` at the next ``reset()``, matching a single
-    ``TrainCollisionEnv`` reset with seed ``s + i``. ``set_options({"speed_kmh": ...})`` fixes the
-    next reset's speed or gap.
+    ``TrainCollisionEnv`` reset with seed ``s + i``; ``seed([s0, s1, ...])`` gives env ``i`` seed
+    ``s_i``. ``set_options({"speed_kmh": ...})`` fixes the next reset's speed or gap.
 
     Args:
         num_envs: number of environments.
-        num_threads: threads, the calling one included (0: one per core); a step smaller than
-            4096 carriage-lanes (envs × carriages) runs on the calling thread alone.
+        num_threads: threads, the calling one included (0: one per core; default 1); a step
+            smaller than 4096 carriage-lanes (envs × carriages) runs on the calling thread alone.
         render_mode: ``None`` or ``"rgb_array"`` (renders env 0).
         **env_kwargs: the single env's arguments (``scenario``, ``action_mode``, ...).
     """
 
-    def __init__(self, num_envs: int = 1, num_threads: int = 1, render_mode: str | None = None, **env_kwargs: Any):
-        if render_mode is not None and render_mode != "rgb_array":
-            raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
-        self._kwargs = dict(env_kwargs)
-        self.core = make_core(**env_kwargs, num_envs=num_envs, num_threads=num_threads, autoreset=True)
-        self.scenario = self.core.scenario
-        self.render_mode = render_mode
-        act, obs = spaces_of(self.core)
-        n, d = self.core.num_envs, self.core.obs_dim
-        self._obs = np.zeros((n, d), dtype=np.float32)
-        self._final = np.zeros((n, d), dtype=np.float32)
-        self._rew = np.zeros(n, dtype=np.float32)
-        self._term = np.zeros(n, dtype=bool)
-        self._trunc = np.zeros(n, dtype=bool)
+    def __init__(self, num_envs: int = 1, num_threads: int | None = None, render_mode: str | None = None,
+                 **env_kwargs: Any):
+        check_kwargs(type(self), env_kwargs, ENV_KWARGS + ("num_envs", "num_threads", "render_mode"))
+        self._build(env_kwargs, num_envs=num_envs, num_threads=num_threads, autoreset=True, render_mode=render_mode)
+        act, obs = self._spaces()
+        n = self.core.num_envs
         self._actions: np.ndarray | None = None
         self._recycler = Recycler()
-        self._renderer = None
         self.observation_space = obs
         self.action_space = act
         self.num_envs = n
         self.views = [EnvView(self, i) for i in range(n)]
         super().__init__(n, obs, act)
         # VecEnv.__init__ derives metadata from render_mode; rgb_array is what we draw.
-        self.metadata = {"render_modes": ["rgb_array"] if render_mode else []}
+        self.metadata = {"render_modes": RENDER_MODES if render_mode else []}
 
     @property
     def num_threads(self) -> int:
@@ -96,28 +94,40 @@ class TrainCollisionVecEnv(VecEnv):
 
     def seed(self, seed: int | Sequence[int] | None = None) -> Sequence[int | None]:
         """Seed env ``i`` with ``seed + i`` at the next ``reset()`` (a random base when None), or,
-        given a list of one seed per env, env ``i`` with ``seed[i]``."""
-        if seed is not None and not isinstance(seed, (int, np.integer)):
-            seeds = seeds_list(seed, self.num_envs)
-            self._seeds = list(seeds)
-            return seeds
-        if seed is not None:
-            base = check_seed(seed)
-            if base + self.num_envs > 2**64:
-                raise ValueError(f"seed = {seed}: seed + num_envs must stay below 2**64")
-        return super().seed(seed)
+        given a list of one seed per env, env ``i`` with ``seed[i]``. Checked now."""
+        if seed is None:
+            return super().seed(None)
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = seed
+        # The core checks them (an integer each, in range) without touching any env.
+        self.core.reset(self._obs.copy(), seed=seeds, options={"reset_mask": np.zeros(self.num_envs, bool)},
+                        allow_mask=True)
+        self._seeds = [int(s) for s in seeds]
+        return list(self._seeds)
+
+    def set_options(self, options: list[dict] | dict | None = None) -> None:
+        """Options for the next ``reset()`` (one dict for all envs or one per env), checked now."""
+        per_env = options if isinstance(options, list) else [options] * self.num_envs
+        none = {"reset_mask": np.zeros(self.num_envs, bool)}
+        for o in per_env:
+            if o is not None and not isinstance(o, dict):
+                raise _core.invalid("config", "options", repr(o), "must be a dict with keys ['speed_kmh', 'gap_m']")
+            self.core.reset(self._obs.copy(), options={**(o or {}), **none}, allow_mask=True)
+        super().set_options(options)
 
     def reset(self):
-        # Check every env's seed and options before any env is touched.
-        seeds = [None if s is None else check_seed(s, f"seed of env {i}") for i, s in enumerate(self._seeds)]
-        kws = [parse_reset_options(o) for o in self._options]
-        if all(s is None for s in seeds) and not any(kws):
-            self.core.reset(self._obs)
-        elif not any(kws) and all(s is not None for s in seeds):
-            self.core.reset(self._obs, seeds=seeds)
+        seeds, opts = self._seeds, self._options
+        uniform = all(s is None for s in seeds) or all(s is not None for s in seeds)
+        if not any(opts) and uniform:
+            self.core.reset(self._obs, seed=None if seeds[0] is None else seeds)
         else:
-            for i, (s, kw) in enumerate(zip(seeds, kws, strict=True)):
-                self.core.reset(self._obs, seeds=[] if s is None else [s], only=[i], **kw)
+            # Per-env options: one masked reset each (the seeds and options were checked when set).
+            for i, (s, o) in enumerate(zip(seeds, opts, strict=True)):
+                mask = np.arange(self.num_envs) == i
+                self.core.reset(self._obs, seed=None if s is None else _full(seeds),
+                                options={**(o or {}), "reset_mask": mask}, allow_mask=True)
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
@@ -132,11 +142,10 @@ class TrainCollisionVecEnv(VecEnv):
         a = self._actions
         if np.ndim(a) == 1 and self.core.act_dim == 1 and np.shape(a)[0] == self.num_envs:
             a = np.reshape(a, (-1, 1))
-        a = check_actions(a, (self.num_envs, self.core.act_dim))
+        self._step_core(a)
         self._actions = None
-        self.core.step(a, self._obs, self._rew, self._term, self._trunc, self._final)
         dones = self._term | self._trunc
-        # One fresh dict per env, as SB3 expects (about 0.2 ms at 4096 envs, ~10 % of a step).
+        # One fresh dict per env, as SB3 expects.
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for i in np.flatnonzero(dones):
             info = self.core.info(int(i), final_episode=True)
@@ -168,21 +177,14 @@ class TrainCollisionVecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         if self.render_mode != "rgb_array":
             return [None for _ in range(self.num_envs)]
-        from .render import render_env
-
-        return [render_env(self, i) for i in range(self.num_envs)]
+        return [self._frame(i) for i in range(self.num_envs)]
 
     def render(self, mode: str | None = None) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        from .render import render_env
+        return self._frame()
 
-        return render_env(self)
 
-    def __getstate__(self):
-        return {"kwargs": self._kwargs, "num_envs": self.num_envs, "num_threads": self.core.num_threads,
-                "render_mode": self.render_mode, "core_state": self.core.snapshot()}
-
-    def __setstate__(self, state):
-        self.__init__(state["num_envs"], state["num_threads"], state["render_mode"], **state["kwargs"])
-        self.core.restore(state["core_state"])
+def _full(seeds: list[int | None]) -> list[int]:
+    """One seed per env, 0 where none is set (only envs with a seed are reset with one)."""
+    return [0 if s is None else s for s in seeds]

@@ -126,5 +126,5 @@ def simulate(
         raise ValueError(f"controls: unknown keys {sorted(unknown)}; allowed: 'damping', 'brake'")
     damping = _schedule(controls.get("damping"), len(sc.semi_active_interfaces), "damping")
     brake = _schedule(controls.get("brake"), sc.n_trains, "brake")
-    d = _core.simulate(sc, float(duration), float(sample_dt), damping, brake)
+    d = _core.simulate(sc, duration, sample_dt, damping, brake)
     return Simulation(scenario=sc, **d)

@@ -8,10 +8,11 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._common import Recycler, check_actions, make_core, parse_reset_options, seeds_list, spaces_of
+from . import _core
+from ._common import ENV_KWARGS, RENDER_MODES, NativeFace, Recycler, check_kwargs
 
 
-class TrainCollisionVectorEnv(VectorEnv):
+class TrainCollisionVectorEnv(NativeFace, VectorEnv):
     """``num_envs`` copies of :class:`~crash_env.TrainCollisionEnv` stepped natively.
 
     Returned by ``gymnasium.make_vec("crash_env/TrainCollision-v0", num_envs=N)``. The batch is
@@ -32,63 +33,46 @@ class TrainCollisionVectorEnv(VectorEnv):
     ``num_threads`` and ``max_episode_steps`` (a step limit on top of ``max_time``).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 50}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": RENDER_MODES, "render_fps": 100}
 
     def __init__(
         self,
         num_envs: int = 1,
-        num_threads: int = 1,
+        num_threads: int | None = None,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
         **env_kwargs: Any,
     ):
-        if render_mode is not None and render_mode != "rgb_array":
-            raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
-        probe = make_core(**env_kwargs, num_envs=1)
+        check_kwargs(type(self), env_kwargs, ENV_KWARGS + ("num_envs", "num_threads", "max_episode_steps", "render_mode"))
+        kwargs = dict(env_kwargs)
         if max_episode_steps is not None:
-            if int(max_episode_steps) < 1:
-                raise ValueError(f"max_episode_steps = {max_episode_steps!r}: must be an integer >= 1")
-            limit = int(max_episode_steps) * probe.control_dt
-            if limit < probe.max_time:
-                env_kwargs = {**env_kwargs, "max_time": limit}
-        self._kwargs = dict(env_kwargs, num_envs=num_envs, num_threads=num_threads)
-        self.core = make_core(**env_kwargs, num_envs=num_envs, num_threads=num_threads, autoreset=True)
+            steps = _core.BatchEnv(**env_kwargs)
+            limit = _step_limit(max_episode_steps) * steps.control_dt
+            if limit < steps.max_time:
+                kwargs["max_time"] = limit
+        self._build(kwargs, num_envs=num_envs, num_threads=num_threads, autoreset=True, render_mode=render_mode)
+        self._face_kwargs["max_episode_steps"] = None  # already folded into max_time
         self.num_envs = self.core.num_envs
         self.num_threads = self.core.num_threads
-        self.scenario = self.core.scenario
-        self.render_mode = render_mode
-        self.single_action_space, self.single_observation_space = spaces_of(self.core)
+        self.single_action_space, self.single_observation_space = self._spaces()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        n, d = self.num_envs, self.core.obs_dim
-        self._obs = np.zeros((n, d), dtype=np.float32)
-        self._final = np.zeros((n, d), dtype=np.float32)
-        self._rew = np.zeros(n, dtype=np.float32)
-        self._term = np.zeros(n, dtype=bool)
-        self._trunc = np.zeros(n, dtype=bool)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.core.control_dt)}
         self._recycler = Recycler()
         self._info_slots, self._info_rows = _info_slots(self.core.info_layout())
-        self._renderer = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
-        if options is not None and not isinstance(options, dict):
-            raise ValueError(f"options = {options!r}: must be a dict with keys ['speed_kmh', 'gap_m', 'reset_mask']")
-        opts = dict(options or {})
-        mask = opts.pop("reset_mask", None)
-        kw = parse_reset_options(opts)
-        seeds = seeds_list(seed, self.num_envs)
-        only = None
-        if mask is not None:
-            mask = np.asarray(mask, dtype=bool)
-            if mask.shape != (self.num_envs,):
-                raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
-            only = [int(i) for i in np.nonzero(mask)[0]]
-        self.core.reset(self._obs, seeds=seeds, only=only, **kw)
+        """Reset every env (or those of ``options["reset_mask"]``); returns ``(obs, infos)``.
+
+        ``seed``: one integer (env ``i`` gets ``seed + i``) or one per env. ``options``:
+        ``speed_kmh``, ``gap_m`` (applied to every env reset) and ``reset_mask``.
+        """
+        self.core.reset(self._obs, seed=seed, options=options, allow_mask=True)
         return self._obs.copy(), {"peak_decel_g": self.core.peak_decel_g()}
 
     def step(self, actions):
-        a = check_actions(actions, (self.num_envs, self.core.act_dim))
-        self.core.step(a, self._obs, self._rew, self._term, self._trunc, self._final)
+        """Step every env; envs whose episode ends reset in the same step (see the class docs)."""
+        self._step_core(actions)
         rec, n = self._recycler, self.num_envs
         infos: dict[str, Any] = {"peak_decel_g": self.core.peak_decel_g(out=rec.take("peak", (n,), np.float64))}
         done = np.logical_or(self._term, self._trunc)
@@ -144,18 +128,16 @@ class TrainCollisionVectorEnv(VectorEnv):
         return self.core.info(int(i), final_episode=final_episode)
 
     def render(self):
+        """An ``rgb_array`` frame of env 0 (``render_mode="rgb_array"``), else ``None``."""
         if self.render_mode != "rgb_array":
             return None
-        from .render import render_env
+        return self._frame()
 
-        return render_env(self)
 
-    def __getstate__(self):
-        return {"kwargs": self._kwargs, "render_mode": self.render_mode, "core_state": self.core.snapshot()}
-
-    def __setstate__(self, state):
-        self.__init__(**state["kwargs"], render_mode=state["render_mode"])
-        self.core.restore(state["core_state"])
+def _step_limit(max_episode_steps: Any) -> int:
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
+        raise _core.invalid("config", "max_episode_steps", repr(max_episode_steps), "must be an integer >= 1")
+    return int(max_episode_steps)
 
 
 def _info_slots(layout: list[tuple[str, str]]) -> tuple[list[tuple[str | None, str, str | None, int]], dict[str, int]]:

@@ -306,22 +306,22 @@ def arow(kwargs: dict, *fragments: str, only: tuple[str, ...] | None = None) -> 
     ARG_ROWS.append((",".join(f"{k}={v!r}" for k, v in kwargs.items()), kwargs, fragments, only))
 
 
-for v in ("dampnig", "Damping", None, 3):
+for v in ("dampnig", "Damping", 3):
     arow({"action_mode": v}, "action_mode", '"damping", "braking", "both"')
 arow({"scenario": "seed-2v2", "action_mode": "damping"}, "action_mode", "no semi-active interface")
 arow({"scenario": "seed-2v2", "action_mode": "braking"}, "action_mode", "no brakes")
-for v in ((60.0, 20.0), (-10.0, 20.0), (NAN, 60.0), (20.0, INF), (20.0,), (1, 2, 3), "fast", ("a", "b"), None, 50.0):
+for v in ((60.0, 20.0), (-10.0, 20.0), (NAN, 60.0), (20.0, INF), (20.0,), (1, 2, 3), "fast", ("a", "b"), 50.0):
     arow({"speed_range_kmh": v}, "speed_range_kmh", "0 <= low <= high", "km/h")
 for v in ((5.0, 1.0), (-1.0, 1.0), (NAN, 1.0), (0.0, INF), (1.0, 2.0, 3.0), "near"):
     arow({"gap_range_m": v}, "gap_range_m", "0 <= low <= high", "(m)")
-for v in (0.0, -0.01, NAN, INF, "x", None):
+for v in (0.0, -0.01, NAN, INF, "x"):
     arow({"control_dt": v}, "control_dt", "> 0")
 arow({"control_dt": 0.0005}, "control_dt", "whole multiple (>= 1) of the scenario's substep 0.001 s")
 arow({"control_dt": 0.0105}, "control_dt", "whole multiple (>= 1) of the scenario's substep 0.001 s")
 for v in (0.0, -1.0, NAN, INF, 0.005, "x"):
     arow({"max_time": v}, "max_time", ">= control_dt")
 for name in ("reward_runout", "reward_jerk"):
-    for v in (-1.0, NAN, INF, "x", None):
+    for v in (-1.0, NAN, INF, "x"):
         arow({name: v}, name, ">= 0")
 for v in (0, -1, 2.5, True, "4"):
     arow({"num_envs": v}, "num_envs", ">= 1", only=("vector", "make_vec", "sb3"))
@@ -700,9 +700,8 @@ if __name__ == "__main__":
 
 def test_peak_decel_out_buffer_checked():
     from crash_env import _core
-    from crash_env._common import make_core
 
-    core = make_core(num_envs=4)
+    core = _core.BatchEnv(num_envs=4)
     assert isinstance(core, _core.BatchEnv)
     with pytest.raises(ValueError, match="out holds 3 values, expected num_envs = 4"):
         core.peak_decel_g(out=np.zeros(3))
@@ -713,3 +712,160 @@ def test_peak_decel_out_buffer_checked():
     out = np.full(4, np.nan)
     assert core.peak_decel_g(out=out) is out
     np.testing.assert_array_equal(out, core.peak_decel_g())
+
+
+@pytest.mark.parametrize("ctor", ["env", "vector", "sb3"])
+def test_none_means_the_core_default(ctor):
+    """Every env keyword defaults to None, which the core reads as its own default."""
+    names = ("action_mode", "speed_range_kmh", "gap_range_m", "control_dt", "max_time", "reward_runout", "reward_jerk")
+    env = CONSTRUCTORS[ctor](**{k: None for k in names})
+    core = env.unwrapped.core if hasattr(env, "unwrapped") and not hasattr(env, "core") else env.core
+    assert core.config == crash_env.env_defaults("damping")
+    assert core.scenario == Scenario.preset(crash_env._core.DEFAULT_SCENARIO)
+
+
+# --------------------------------------------------------------------------------------------
+# Structured errors and resource guards.
+# --------------------------------------------------------------------------------------------
+def test_structured_errors_carry_field_value_allowed():
+    with pytest.raises(crash_env.EnvConfigError) as ei:
+        TrainCollisionEnv(speed_range_kmh=(60.0, 20.0))
+    e = ei.value
+    assert isinstance(e, ValueError) and isinstance(e, crash_env.ValidationError)
+    assert (e.field, e.value) == ("speed_range_kmh", "(60, 20)")
+    assert "0 <= low <= high" in e.allowed
+    with pytest.raises(crash_env.ScenarioError) as ei:
+        Scenario.preset("seed-9v9")
+    assert ei.value.field == "preset"
+    env = TrainCollisionEnv()
+    env.reset(seed=0)
+    with pytest.raises(crash_env.ActionError) as ei:
+        env.step(np.array([np.nan, 0.0, 0.0], dtype=np.float32))
+    assert ei.value.field == "action"
+
+
+def test_huge_values_are_value_errors_shown_compactly():
+    with pytest.raises(crash_env.EnvConfigError, match=r"1e300"):
+        TrainCollisionEnv(reward_jerk=1e300)
+    for kw in ({"num_envs": 2**40}, {"num_envs": 2**70}, {"num_threads": 10**6}, {"num_threads": 2**64}):
+        with pytest.raises(crash_env.EnvConfigError):
+            TrainCollisionVectorEnv(**kw)
+    with pytest.raises(crash_env.EnvConfigError):
+        TrainCollisionEnv(control_dt=10**400)
+    env = TrainCollisionEnv()
+    for opt in ({"speed_kmh": 1e300}, {"speed_kmh": 1e6}, {"gap_m": 1e300}, {"speed_kmh": 10**400}):
+        with pytest.raises(crash_env.EnvConfigError):
+            env.reset(options=opt)
+
+
+def test_memory_is_estimated_before_allocating():
+    sc = Scenario.from_dict({"trains": [{"carriages": [{"mass": 8e4}] * 32}] * 8})
+    with pytest.raises(crash_env.EnvConfigError, match="memory limit"):
+        crash_env.simulate(sc, 1e5, sample_dt=0.01)
+    with pytest.raises(crash_env.EnvConfigError, match="memory limit"):
+        TrainCollisionVectorEnv(num_envs=2**24)
+
+
+def test_nested_input_is_refused_without_recursion():
+    x: list = []
+    for _ in range(20000):
+        x = [x]
+    with pytest.raises(crash_env.ScenarioError, match="nested"):
+        Scenario.from_dict({"name": x})
+    loop: list = []
+    loop.append(loop)
+    with pytest.raises(crash_env.ScenarioError, match="nested"):
+        Scenario.from_dict({"trains": loop})
+
+
+def test_yaml_alias_bomb_is_refused(tmp_path):
+    lines = ['a: &a ["x","x","x","x","x","x","x","x","x"]']
+    for i in range(1, 9):
+        prev = chr(ord("a") + i - 1)
+        cur = chr(ord("a") + i)
+        lines.append(f"{cur}: &{cur} [*{prev},*{prev},*{prev},*{prev},*{prev},*{prev},*{prev},*{prev},*{prev}]")
+    p = tmp_path / "bomb.yaml"
+    p.write_text("\n".join(lines))
+    with pytest.raises(crash_env.ScenarioError):
+        Scenario.from_file(p)
+
+
+def test_substep_bounded_below():
+    with pytest.raises(crash_env.ScenarioError, match="substep"):
+        Scenario.preset("default-2v2").replace({"substep": 1e-12})
+
+
+def test_seeds_are_checked_not_coerced():
+    env = TrainCollisionEnv()
+    env.reset(seed=np.int64(5))  # numpy integers are integers
+    for bad in ("7", 1.9, True, -1, 2**64):
+        with pytest.raises(crash_env.EnvConfigError):
+            env.reset(seed=bad)
+    venv = TrainCollisionVecEnv(num_envs=2)
+    with pytest.raises(crash_env.EnvConfigError):
+        venv.env_method("reset", seed="7")
+    with pytest.raises(crash_env.EnvConfigError):
+        venv.set_options({"speed_kmh": -5})
+    venv.reset()  # the rejected options left nothing behind
+
+
+def test_restore_checks_every_array_and_value():
+    import json
+
+    env = TrainCollisionEnv()
+    env.reset(seed=1)
+    good = env.core.snapshot()
+    state = json.loads(good)
+    short = json.loads(good)
+    short[0]["phys"]["x"] = short[0]["phys"]["x"][:2]
+    fast = json.loads(good)
+    fast[0]["phys"]["v"][0] = 1e308
+    for bad in (short, fast):
+        with pytest.raises(crash_env.StateError, match="does not fit"):
+            env.core.restore(json.dumps(bad).encode())
+    env.core.restore(json.dumps(state).encode())
+    env.step(env.action_space.sample())
+
+
+def test_pickles_load_with_another_thread_count():
+    import pickle
+
+    venv = TrainCollisionVectorEnv(num_envs=300, num_threads=1)
+    venv.reset(seed=3)
+    blob = venv.core.snapshot()
+    other = TrainCollisionVectorEnv(num_envs=300, num_threads=3)
+    other.core.restore(blob)
+    a = np.zeros((300, venv.core.act_dim), dtype=np.float32)
+    assert np.array_equal(venv.step(a)[0], other.step(a)[0])
+    again = pickle.loads(pickle.dumps(venv))
+    assert np.array_equal(again.step(a)[0], venv.step(a)[0])
+
+
+def test_observations_stay_inside_the_declared_box():
+    for kw in (
+        {"action_mode": "braking", "gap_range_m": (1e4, 1e4)},
+        {"scenario": "realistic", "action_mode": "both", "speed_range_kmh": (1000.0, 1000.0)},
+    ):
+        env = TrainCollisionEnv(**kw)
+        obs, _ = env.reset(seed=0)
+        box = env.observation_space
+        for _ in range(50):
+            assert box.contains(obs), kw
+            obs, _, term, trunc, _ = env.step(env.action_space.sample())
+            if term or trunc:
+                break
+
+
+def test_unaligned_float32_actions_are_accepted():
+    env = TrainCollisionEnv()
+    env.reset(seed=0)
+    raw = np.zeros(3 * 4 + 1, dtype=np.uint8)[1:].view(np.float32)
+    assert not raw.flags.aligned
+    env.step(raw)
+
+
+def test_wrong_keyword_names_the_class_and_the_closest():
+    with pytest.raises(TypeError, match=r"TrainCollisionVecEnv\(\) got an unexpected keyword argument 'n_envs'.*num_envs"):
+        TrainCollisionVecEnv(n_envs=2)
+    with pytest.raises(TypeError, match=r"TrainCollisionVectorEnv\(\).*'actionmode'.*action_mode"):
+        TrainCollisionVectorEnv(actionmode="damping")

@@ -103,7 +103,7 @@ def scenarios(draw, frictionless: bool = False, semi_contact: bool | None = None
         "resistance": {"mu_k": mu_k, "mu_s": mu_k + draw(st.floats(0.0, 0.2))},
         "adhesion": draw(st.floats(0.0, 0.3)),
         "gap": draw(st.one_of(st.just(0.0), st.floats(0.0, 1.0))),
-        "substep": 1e-9,  # replaced below by the stable substep
+        "substep": 1e-7,  # replaced below by the stable substep
     }
     if draw(st.booleans()):
         d["resistance"].update(
