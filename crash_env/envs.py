@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import gymnasium as gym
 
+from . import _core
 from ._common import RENDER_MODES, NativeFace
 
 
@@ -100,6 +102,7 @@ class TrainCollisionEnv(NativeFace, gym.Env):
     | ``reward_runout`` | ``0``           | weight of the run-out term, per m                     |
     | ``reward_jerk``   | ``0``           | weight of the jerk term, per g                        |
     | ``render_mode``   | ``None``        | ``"rgb_array"`` for display-free frames (no ``"human"``) |
+    | ``num_threads``   | ``None``        | no effect: an integer >= 0, accepted so that the vector keywords pass through ``make_vec`` |
 
     Every default is the core's (``crash_env._core.env_defaults(action_mode)`` lists them);
     passing ``None`` means the default. A bad value raises a ``ValueError`` subclass
@@ -107,6 +110,10 @@ class TrainCollisionEnv(NativeFace, gym.Env):
     and the allowed range (``.field``, ``.value``, ``.allowed``).
 
     ``gymnasium.make("crash_env/TrainCollision-v0", **kwargs)`` passes them through.
+    ``num_threads`` belongs to the native vector envs; a single env steps on the calling thread,
+    but accepts (and checks) the keyword so that ``gymnasium.make_vec(...,
+    vectorization_mode="sync" or "async", num_threads=...)``, which hands its keywords to every
+    single env, takes the same keywords as the native vector env.
     """
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": 100}
@@ -122,7 +129,14 @@ class TrainCollisionEnv(NativeFace, gym.Env):
         reward_runout: float | None = None,
         reward_jerk: float | None = None,
         render_mode: str | None = None,
+        num_threads: int | None = None,
     ):
+        if num_threads is not None and (
+            not isinstance(num_threads, numbers.Integral) or isinstance(num_threads, bool)
+            or not 0 <= num_threads <= _core.MAX_THREADS
+        ):
+            raise _core.invalid("config", "num_threads", repr(num_threads),
+                                f"must be an integer >= 0 (0: one per core) and <= {_core.MAX_THREADS}")
         kwargs = dict(
             scenario=scenario,
             action_mode=action_mode,

@@ -93,7 +93,19 @@ array keeps its block alive: one row of floats, flags or per-interface values pe
 
 `render_mode="rgb_array"` gives 640×200 frames drawn with numpy (no display): carriages coloured
 green → red by deceleration (5 g = red), a stroke gauge under every interface (red past the end
-stop), the running peak as a bar.
+stop), the running peak as a bar. That is the only mode crash_env itself offers
+(`metadata["render_modes"] == ["rgb_array"]`; `TrainCollisionEnv(render_mode="human")` raises
+`EnvConfigError`). `gymnasium.make("crash_env/TrainCollision-v0", render_mode="human")` is
+nevertheless accepted: Gymnasium builds the env with `"rgb_array"` and wraps it in its
+`HumanRendering` wrapper (with a warning), which shows the frames in a pygame window. pygame is
+not a dependency of crash_env (`pip install pygame`); without it `gym.make` succeeds and the
+first `reset` raises `DependencyNotInstalled`.
+
+`metadata["render_fps"]` is `1 / control_dt` (100 at the default 10 ms control step; 50 with
+`control_dt=0.02`), one frame per control step, so the `HumanRendering` window and Gymnasium's
+`RecordVideo` wrapper (which needs moviepy) play an episode in real time: a 3 s crash is a 3 s
+video of 300 frames. `python -m training.enjoy --gif crash.gif` writes a GIF without moviepy
+(see [training.md](training.md#rendering-and-videos)).
 
 `crash_env.plot_episode(env, policy, seed=..., options=..., compare="passive", path=...)` runs one
 episode (`crash_env.rollout`) and plots its deceleration, velocity, deflection/stroke and damping
