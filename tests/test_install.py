@@ -62,7 +62,8 @@ def test_make_vec_sync_takes_the_native_keywords_and_matches_the_native_env():
         if "final_obs" in n[4]:
             mask = n[4]["_final_obs"]
             assert np.array_equal(mask, s[4]["_final_obs"])
-            assert np.array_equal(np.stack(s[4]["final_obs"][mask]), n[4]["final_obs"][mask])
+            final = [np.stack(list(np.asarray(i["final_obs"])[mask])) for i in (s[4], n[4])]
+            assert np.array_equal(*final), f"step {k}: final_obs differs"
     assert ended > 0, "no episode ended: the comparison did not cover an auto-reset"
     sync.close()
     native.close()
