@@ -184,7 +184,7 @@ def build(kind: str, n: int, threads: int | None):
     if kind == "gym_async":
         return _gym_vector(gym.vector.AsyncVectorEnv([lambda: gym.make(ENV_ID)] * n, context="fork"))
     if kind == "native_vector":
-        return _gym_vector(crash_env.TrainCollisionVectorEnv(num_envs=n, num_threads=threads))
+        return _gym_vector(crash_env.TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=n, num_threads=threads))
     if kind == "cartpole_vector":
         from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 

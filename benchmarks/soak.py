@@ -57,7 +57,7 @@ def soak(
 ) -> dict[str, Any]:
     """Run the soak; returns the figures (see the module docstring)."""
     env = crash_env.TrainCollisionVectorEnv(
-        num_envs=num_envs, num_threads=num_threads, scenario=scenario, action_mode=action_mode
+        autoreset_mode="same_step", num_envs=num_envs, num_threads=num_threads, scenario=scenario, action_mode=action_mode
     )
     rng = np.random.default_rng(seed)
     n_calls = max(1, int(round(float(steps) / num_envs)))

@@ -51,7 +51,7 @@ class NativeFace:
     _face_kwargs: dict[str, Any]
 
     def _build(self, env_kwargs: dict[str, Any], *, num_envs: int | None = None, num_threads: int | None = None,
-               autoreset: bool, single: bool = False, render_mode: str | None = None, **face_kwargs: Any) -> None:
+               autoreset: str, single: bool = False, render_mode: str | None = None, **face_kwargs: Any) -> None:
         check_render_mode(render_mode)
         self._kwargs = dict(env_kwargs)
         self._face_kwargs = dict(face_kwargs, render_mode=render_mode)

@@ -147,7 +147,7 @@ class TrainCollisionEnv(NativeFace, gym.Env):
             reward_runout=reward_runout,
             reward_jerk=reward_jerk,
         )
-        self._build(kwargs, autoreset=False, single=True, render_mode=render_mode)
+        self._build(kwargs, autoreset="disabled", single=True, render_mode=render_mode)
         self.action_space, self.observation_space = self._spaces()
         # Frames follow the control step, so a recorded video plays in real time.
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.core.control_dt)}

@@ -75,7 +75,8 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
     def __init__(self, num_envs: int = 1, num_threads: int | None = None, render_mode: str | None = None,
                  **env_kwargs: Any):
         check_kwargs(type(self), env_kwargs, ENV_KWARGS + ("num_envs", "num_threads", "render_mode"))
-        self._build(env_kwargs, num_envs=num_envs, num_threads=num_threads, autoreset=True, render_mode=render_mode)
+        self._build(env_kwargs, num_envs=num_envs, num_threads=num_threads, autoreset="same_step",
+                    render_mode=render_mode)
         act, obs = self._spaces()
         n = self.core.num_envs
         self._actions: np.ndarray | None = None

@@ -19,21 +19,34 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
     stepped in one call into Rust on struct-of-arrays state with the GIL released, on
     ``num_threads`` threads (0: one per core), the calling thread among them; a step smaller than
     4096 carriage-lanes (envs × carriages) runs on the calling thread alone, as waking a parked
-    worker costs more than it saves. Finished envs reset inside the same step
-    (``autoreset_mode = SAME_STEP``): the returned observation is the new episode's first, and
-    ``infos["final_obs"]`` / ``infos["final_info"]`` hold the ended episode's last observation
-    and summary (with ``infos["_final_obs"]`` as the mask). ``reset(seed=s)`` seeds env ``i``
-    with ``s + i``, so env ``i`` reproduces ``TrainCollisionEnv`` reset with seed ``s + i``.
+    worker costs more than it saves. ``reset(seed=s)`` seeds env ``i`` with ``s + i``, so env
+    ``i`` reproduces ``TrainCollisionEnv`` reset with seed ``s + i``.
 
-    ``infos`` also carries, for every env, the running ``peak_decel_g`` of its current episode.
-    Reset options: ``speed_kmh``, ``gap_m`` (applied to every env reset) and ``reset_mask``
-    (a boolean array: reset only those envs).
+    ``autoreset_mode`` (declared in ``metadata["autoreset_mode"]``) says when an env whose
+    episode ended is reset, as Gymnasium defines the modes:
+
+    * ``NEXT_STEP`` (the default, as in Gymnasium): the ending step returns the episode's last
+      observation with ``terminated``/``truncated`` set; the next step ignores that env's
+      action, resets it and returns the new episode's first observation, reward 0 and both
+      flags false. What RLlib, CleanRL-style loops and Gymnasium's vector wrappers expect.
+    * ``SAME_STEP``: the ending step returns the new episode's first observation;
+      ``infos["final_obs"]`` / ``infos["final_info"]`` hold the ended episode's last observation
+      and summary (``infos["_final_obs"]``, ``infos["_final_info"]`` the masks).
+    * ``DISABLED``: no reset; reset ended envs with ``reset(options={"reset_mask": mask})``
+      before stepping them again.
+
+    ``infos`` carries, for every env, the running ``peak_decel_g`` of its current episode; in
+    ``NEXT_STEP`` and ``DISABLED`` modes the step where episodes end also carries their summary
+    (``impact_speed_kmh``, ``stroke_used``, ``end_stop_hit``, ``energy``, ...) set for the
+    ended envs. Every entry has its ``_key`` mask, as in Gymnasium's own vector envs. Reset
+    options: ``speed_kmh``, ``gap_m`` (applied to every env reset) and ``reset_mask``.
 
     Keyword arguments are the single env's (see its docstring), plus ``num_envs``,
-    ``num_threads`` and ``max_episode_steps`` (a step limit on top of ``max_time``).
+    ``num_threads``, ``autoreset_mode`` and ``max_episode_steps`` (a step limit on top of
+    ``max_time``).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": RENDER_MODES, "render_fps": 100}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": RENDER_MODES, "render_fps": 100}
 
     def __init__(
         self,
@@ -41,23 +54,28 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
         num_threads: int | None = None,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **env_kwargs: Any,
     ):
-        check_kwargs(type(self), env_kwargs, ENV_KWARGS + ("num_envs", "num_threads", "max_episode_steps", "render_mode"))
+        check_kwargs(type(self), env_kwargs,
+                     ENV_KWARGS + ("num_envs", "num_threads", "max_episode_steps", "render_mode", "autoreset_mode"))
+        mode = _autoreset_mode(autoreset_mode)
         kwargs = dict(env_kwargs)
         if max_episode_steps is not None:
             steps = _core.BatchEnv(**env_kwargs)
             limit = _step_limit(max_episode_steps) * steps.control_dt
             if limit < steps.max_time:
                 kwargs["max_time"] = limit
-        self._build(kwargs, num_envs=num_envs, num_threads=num_threads, autoreset=True, render_mode=render_mode)
+        self._build(kwargs, num_envs=num_envs, num_threads=num_threads, autoreset=_CORE_MODE[mode],
+                    render_mode=render_mode, autoreset_mode=_CORE_MODE[mode])
+        self._mode = mode
         self._face_kwargs["max_episode_steps"] = None  # already folded into max_time
         self.num_envs = self.core.num_envs
         self.num_threads = self.core.num_threads
         self.single_action_space, self.single_observation_space = self._spaces()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.core.control_dt)}
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.core.control_dt), "autoreset_mode": mode}
         self._recycler = Recycler()
         self._info_slots, self._info_rows = _info_slots(self.core.info_layout())
 
@@ -68,28 +86,43 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
         ``speed_kmh``, ``gap_m`` (applied to every env reset) and ``reset_mask``.
         """
         self.core.reset(self._obs, seed=seed, options=options, allow_mask=True)
-        return self._obs.copy(), {"peak_decel_g": self.core.peak_decel_g()}
+        return self._obs.copy(), {"peak_decel_g": self.core.peak_decel_g(),
+                                  "_peak_decel_g": np.ones(self.num_envs, dtype=bool)}
 
     def step(self, actions):
-        """Step every env; envs whose episode ends reset in the same step (see the class docs)."""
+        """Step every env; what happens to envs whose episode ends depends on ``autoreset_mode``."""
         self._step_core(actions)
         rec, n = self._recycler, self.num_envs
-        infos: dict[str, Any] = {"peak_decel_g": self.core.peak_decel_g(out=rec.take("peak", (n,), np.float64))}
         done = np.logical_or(self._term, self._trunc)
-        if done.any():
-            idx = np.flatnonzero(done)
-            # One gather, then a row view of it per ended env (the views share no memory with
-            # the env's buffers).
-            rows = np.empty(len(idx), dtype=object)
-            for j, row in enumerate(self._final[idx]):
-                rows[j] = row
-            # Every `_key` mask equals `done`: rows of one block, filled in one go.
-            masks = rec.take("masks", (2 + len(self._info_slots), n), np.dtype(bool))
-            masks[...] = done
-            infos["final_obs"] = rec.scatter("final_obs", n, idx, rows, blank=None)
-            infos["_final_obs"] = masks[0]
-            infos["final_info"] = self._final_info(idx, masks[2:])
-            infos["_final_info"] = masks[1]
+        any_done = bool(done.any())
+        idx = np.flatnonzero(done) if any_done else None
+        # Every `_key` mask of this step: row 0 all set (running peaks), the others `done`.
+        n_masks = 3 + len(self._info_slots)
+        masks = rec.take("masks", (n_masks, n), np.dtype(bool))
+        masks[0] = True
+        infos: dict[str, Any] = {
+            "peak_decel_g": self.core.peak_decel_g(out=rec.take("peak", (n,), np.float64)),
+            "_peak_decel_g": masks[0],
+        }
+        if any_done:
+            masks[1:] = done
+            summary = self._final_info(idx, masks[3:])
+            if self._mode is AutoresetMode.SAME_STEP:
+                # One gather, then a row view of it per ended env (the views share no memory with
+                # the env's buffers).
+                rows = np.empty(len(idx), dtype=object)
+                for j, row in enumerate(self._final[idx]):
+                    rows[j] = row
+                infos["final_obs"] = rec.scatter("final_obs", n, idx, rows, blank=None)
+                infos["_final_obs"] = masks[1]
+                infos["final_info"] = summary
+                infos["_final_info"] = masks[2]
+            else:
+                # The ended episodes' summaries, beside the running peaks (which, for an env
+                # that has just ended, are its episode's peak).
+                for k, v in summary.items():
+                    if k not in infos:
+                        infos[k] = v
         return (
             rec.copy("obs", self._obs),
             rec.copy("reward", self._rew, np.float64),
@@ -132,6 +165,21 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
         if self.render_mode != "rgb_array":
             return None
         return self._frame()
+
+
+#: The core's name of each mode.
+_CORE_MODE = {AutoresetMode.NEXT_STEP: "next_step", AutoresetMode.SAME_STEP: "same_step",
+              AutoresetMode.DISABLED: "disabled"}
+
+
+def _autoreset_mode(mode: Any) -> AutoresetMode:
+    if isinstance(mode, AutoresetMode):
+        return mode
+    for m, name in _CORE_MODE.items():
+        if isinstance(mode, str) and mode in (name, m.name, m.value):
+            return m
+    allowed = "must be a gymnasium.vector.AutoresetMode or one of 'next_step', 'same_step', 'disabled'"
+    raise _core.invalid("config", "autoreset_mode", repr(mode), allowed)
 
 
 def _step_limit(max_episode_steps: Any) -> int:

@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use crate::env::{EnvChunk, EnvSpec, Info, InfoEntry, ResetOptions, StepOut, INFO_ENTRIES, MAX_LANES};
+use crate::env::{Autoreset, EnvChunk, EnvSpec, Info, InfoEntry, ResetOptions, StepOut, INFO_ENTRIES, MAX_LANES};
 use crate::error::{Domain, Error, Result};
 use crate::limits;
 
@@ -46,7 +46,7 @@ pub struct Batch {
     /// Number of environments.
     pub num_envs: usize,
     /// Reset finished lanes inside `step`.
-    pub autoreset: bool,
+    pub autoreset: Autoreset,
     pool: Option<rayon::ThreadPool>,
     num_threads: usize,
     /// The actions of the next step, copied in by [`Batch::set_actions`] and checked there: what
@@ -81,7 +81,8 @@ pub struct LaneState {
 impl Batch {
     /// `num_envs` lanes; `num_threads` workers (0: one per core, 1: the calling thread only).
     /// Refused beyond [`MAX_ENVS`], [`MAX_THREADS`] or the memory limit ([`limits::max_bytes`]).
-    pub fn new(spec: EnvSpec, num_envs: usize, num_threads: usize, autoreset: bool) -> Result<Self> {
+    pub fn new(spec: EnvSpec, num_envs: usize, num_threads: usize, autoreset: impl Into<Autoreset>) -> Result<Self> {
+        let autoreset = autoreset.into();
         if !(1..=MAX_ENVS).contains(&num_envs) {
             return Err(Error::config(
                 "num_envs",
@@ -303,7 +304,7 @@ impl Batch {
                 if !ch.started[l] {
                     return Err(state_error(Some(e), format!("env {e}: step() before reset()")));
                 }
-                if ch.done[l] {
+                if ch.done[l] && self.autoreset != Autoreset::NextStep {
                     return Err(state_error(
                         Some(e),
                         format!("env {e}: step() after the episode ended; call reset() first"),
@@ -605,6 +606,11 @@ impl Batch {
         self.lanes_per_chunk = lpc;
         self.interrupted = false;
         Ok(())
+    }
+
+    /// Which envs' episodes have ended and not been reset yet.
+    pub fn ended(&self) -> Vec<bool> {
+        self.chunks.iter().flat_map(|c| c.done.iter().copied()).collect()
     }
 
     /// Current observation of env `e`.

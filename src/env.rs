@@ -525,6 +525,55 @@ impl ResetOptions {
     }
 }
 
+/// When a batch resets an env whose episode ended (Gymnasium's autoreset modes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Autoreset {
+    /// At the next step: the ending step returns the episode's last observation; the next step
+    /// ignores the env's action, resets it and returns the new episode's first observation with
+    /// reward 0 and both flags false. Gymnasium's default.
+    NextStep,
+    /// In the same step: the ending step returns the new episode's first observation; the last
+    /// one is kept aside (`final_obs`, the final statistics).
+    SameStep,
+    /// Never: an ended env must be reset by the caller before it steps again.
+    Disabled,
+}
+
+impl Autoreset {
+    /// Parse `"next_step" | "same_step" | "disabled"`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "next_step" => Ok(Autoreset::NextStep),
+            "same_step" => Ok(Autoreset::SameStep),
+            "disabled" => Ok(Autoreset::Disabled),
+            _ => Err(Error::config(
+                "autoreset_mode",
+                format!("{s:?}"),
+                "must be one of \"next_step\", \"same_step\", \"disabled\"",
+            )),
+        }
+    }
+    /// The name.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Autoreset::NextStep => "next_step",
+            Autoreset::SameStep => "same_step",
+            Autoreset::Disabled => "disabled",
+        }
+    }
+}
+
+impl From<bool> for Autoreset {
+    /// `true`: [`Autoreset::SameStep`]; `false`: [`Autoreset::Disabled`].
+    fn from(b: bool) -> Self {
+        if b {
+            Autoreset::SameStep
+        } else {
+            Autoreset::Disabled
+        }
+    }
+}
+
 /// Outputs of one lane's step, written into the caller's buffers.
 pub struct StepOut<'a> {
     /// Observation after the step (after the reset, if the lane auto-reset), `[lanes × obs_dim]`.
@@ -807,7 +856,7 @@ impl EnvChunk {
     /// carriage, impact and settling per interface, the centre of mass, the observation column
     /// by column), so that it vectorises; only the rare episode ends go lane by lane. Each lane
     /// sees the same operations in the same order as if it were alone.
-    pub fn step(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
+    pub fn step(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: Autoreset, out: StepOut<'_>) {
         // Compiled three times, like the physics, so that the row loops vectorise as wide as the
         // CPU allows; the operations, and so the results, are the same in every copy.
         #[cfg(target_arch = "x86_64")]
@@ -828,18 +877,18 @@ impl EnvChunk {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn step_avx2(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
+    unsafe fn step_avx2(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: Autoreset, out: StepOut<'_>) {
         self.step_impl(spec, actions, autoreset, out);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn step_avx512(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
+    unsafe fn step_avx512(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: Autoreset, out: StepOut<'_>) {
         self.step_impl(spec, actions, autoreset, out);
     }
 
     #[inline(always)]
-    fn step_impl(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: bool, out: StepOut<'_>) {
+    fn step_impl(&mut self, spec: &EnvSpec, actions: &[f32], autoreset: Autoreset, out: StepOut<'_>) {
         let m = &spec.model;
         let nl = self.lanes();
         let od = spec.obs_dim;
@@ -943,15 +992,23 @@ impl EnvChunk {
         }
         self.write_obs_lanes(spec, 0..nl, out.obs);
         for l in 0..nl {
+            let obs = &mut out.obs[l * od..(l + 1) * od];
+            if self.done[l] {
+                // Next-step autoreset of an episode that ended at the last step: whatever the
+                // physics just did to the lane is overwritten by the reset.
+                self.reset_lane(spec, l, &ResetOptions::default(), obs);
+                out.reward[l] = 0.0;
+                out.terminated[l] = false;
+                out.truncated[l] = false;
+                continue;
+            }
             if out.terminated[l] || out.truncated[l] {
-                let obs = &mut out.obs[l * od..(l + 1) * od];
                 out.final_obs[l * od..(l + 1) * od].copy_from_slice(obs);
                 self.final_stats.copy_lane(&self.stats, l, nl, m.n_if);
                 self.final_stats.ledger[l] = self.phys.ledger(m, l);
-                if autoreset {
-                    self.reset_lane(spec, l, &ResetOptions::default(), obs);
-                } else {
-                    self.done[l] = true;
+                match autoreset {
+                    Autoreset::SameStep => self.reset_lane(spec, l, &ResetOptions::default(), obs),
+                    Autoreset::NextStep | Autoreset::Disabled => self.done[l] = true,
                 }
             }
         }
@@ -1014,7 +1071,7 @@ mod tests {
                 };
                 base.reset_lane(&spec, l, &o, &mut obs[l * spec.obs_dim..(l + 1) * spec.obs_dim]);
             }
-            type Step = fn(&mut EnvChunk, &EnvSpec, &[f32], bool, StepOut<'_>);
+            type Step = fn(&mut EnvChunk, &EnvSpec, &[f32], Autoreset, StepOut<'_>);
             let mut copies: Vec<(&str, Step)> = vec![("dispatched", |c, s, a, r, o| c.step(s, a, r, o))];
             #[cfg(target_arch = "x86_64")]
             {
@@ -1039,7 +1096,7 @@ mod tests {
                     truncated: &mut tr,
                     final_obs: &mut fin,
                 };
-                step(c, &spec, a, true, out);
+                step(c, &spec, a, Autoreset::SameStep, out);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 (bits(&obs), bits(&fin), bits(&rew), te, tr)
             };

@@ -19,7 +19,7 @@ pub mod sim;
 mod python;
 
 pub use batch::Batch;
-pub use env::{ActionMode, EnvConfig, EnvSpec, Info, ResetOptions};
+pub use env::{ActionMode, Autoreset, EnvConfig, EnvSpec, Info, ResetOptions};
 pub use error::{Error, Result};
 pub use physics::{Chunk, Ledger, Model};
 pub use presets::preset;

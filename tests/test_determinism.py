@@ -22,7 +22,7 @@ SCRIPT = textwrap.dedent(
     import crash_env
 
     threads, mode = int(sys.argv[1]), sys.argv[2]
-    env = crash_env.TrainCollisionVectorEnv(num_envs=16, num_threads=threads, action_mode=mode)
+    env = crash_env.TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=16, num_threads=threads, action_mode=mode)
     h = hashlib.sha256()
     obs, _ = env.reset(seed=1234)
     h.update(obs.tobytes())
@@ -70,7 +70,7 @@ def test_same_seed_same_trajectories_across_processes_and_threads(mode):
 @pytest.mark.parametrize("threads", [1, 2, 3, 0])
 def test_thread_count_does_not_change_trajectories_in_process(threads, num_envs):
     def trajectory(t):
-        env = TrainCollisionVectorEnv(num_envs=num_envs, num_threads=t, action_mode="both")
+        env = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=num_envs, num_threads=t, action_mode="both")
         out = [env.reset(seed=9)[0]]
         rng = np.random.default_rng(1)
         for _ in range(150):
@@ -97,7 +97,7 @@ def actions(k: int, n: int, dim: int) -> np.ndarray:
 )
 def test_vector_env_i_is_single_env_seeded_s_plus_i_over_whole_episodes(kwargs):
     n, seed = 4, 77
-    vec = TrainCollisionVectorEnv(num_envs=n, num_threads=2, **kwargs)
+    vec = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=n, num_threads=2, **kwargs)
     singles = [TrainCollisionEnv(**kwargs) for _ in range(n)]
     vobs, _ = vec.reset(seed=seed)
     for i, env in enumerate(singles):

@@ -114,7 +114,7 @@ def test_optional_reward_terms():
 
 
 def test_make_vec_returns_native_vector_env():
-    venv = gym.make_vec(ENV_ID, num_envs=4)
+    venv = gym.make_vec(ENV_ID, num_envs=4, autoreset_mode="same_step")
     assert isinstance(venv.unwrapped, TrainCollisionVectorEnv)
     assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     obs, info = venv.reset(seed=0)
@@ -142,7 +142,7 @@ def single_trajectory(seed, n_steps, actions, **kwargs):
 @pytest.mark.parametrize("mode", ["damping", "both"])
 def test_batch_env_i_reproduces_single_env_seeded_s_plus_i(threads, mode):
     n, steps, seed = 5, 400, 100
-    venv = TrainCollisionVectorEnv(num_envs=n, num_threads=threads, action_mode=mode,
+    venv = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=n, num_threads=threads, action_mode=mode,
                                    speed_range_kmh=(20, 60), max_time=1.5)
     rng = np.random.default_rng(1)
     acts = rng.uniform(-1.2, 1.2, (steps, n, venv.single_action_space.shape[0])).astype(np.float32)
@@ -164,7 +164,7 @@ def test_batch_env_i_reproduces_single_env_seeded_s_plus_i(threads, mode):
 
 
 def test_vector_final_obs_and_info_on_autoreset():
-    venv = TrainCollisionVectorEnv(num_envs=3, max_time=0.2)
+    venv = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=3, max_time=0.2)
     venv.reset(seed=0)
     for _ in range(19):
         _, _, te, tr, info = venv.step(np.zeros((3, 3), np.float32))
@@ -183,7 +183,7 @@ def test_vector_final_info_is_scattered_per_env():
     """Envs end at different steps: ``final_info`` holds each ended env's own summary in its row,
     zeros elsewhere, with ``_key`` masks; the energy ledger too."""
     n = 6
-    venv = TrainCollisionVectorEnv(num_envs=n, speed_range_kmh=(20.0, 60.0))
+    venv = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=n, speed_range_kmh=(20.0, 60.0))
     venv.reset(seed=3)
     seen = np.zeros(n, bool)
     for _ in range(400):
@@ -213,7 +213,7 @@ def test_vector_final_info_is_scattered_per_env():
 
 
 def test_vector_reset_mask_and_options():
-    venv = TrainCollisionVectorEnv(num_envs=3)
+    venv = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=3)
     obs, _ = venv.reset(seed=0, options={"speed_kmh": 30.0})
     np.testing.assert_allclose(obs[:, 0] * 60 / 3.6, 30 / 3.6, rtol=1e-6)
     venv.step(np.zeros((3, 3), np.float32))
@@ -283,7 +283,7 @@ def test_damping_range_narrower_than_its_logarithm_resolves():
 
 
 def test_info_layout_matches_info_and_infos_into_checks_blocks():
-    venv = TrainCollisionVectorEnv(num_envs=5)
+    venv = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=5)
     venv.reset(seed=1)
     core = venv.core
     one = core.info(2)

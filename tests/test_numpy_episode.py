@@ -86,7 +86,7 @@ CASES = [
 
 def _pair(preset, mode, kwargs):
     """The native vector env and the twin, reset; the twin's draws are the native env's."""
-    native = crash_env.TrainCollisionVectorEnv(num_envs=NUM_ENVS, scenario=preset, action_mode=mode, **kwargs)
+    native = crash_env.TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=NUM_ENVS, scenario=preset, action_mode=mode, **kwargs)
     core = native.core
 
     def draw(idx):

@@ -59,7 +59,7 @@ def test_recycler_reuses_only_unreferenced_arrays():
 
 
 def test_held_outputs_are_never_overwritten():
-    venv = TrainCollisionVectorEnv(num_envs=N, speed_range_kmh=(20.0, 60.0))
+    venv = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=N, speed_range_kmh=(20.0, 60.0))
     venv.reset(seed=11)
     rng = np.random.default_rng(0)
     held, view, view_copy = None, None, None
@@ -83,7 +83,7 @@ def test_held_outputs_are_never_overwritten():
 
 def test_dropped_outputs_are_reused():
     """Not a no-op: a loop that drops each step's outputs sees the same few buffers again."""
-    venv = TrainCollisionVectorEnv(num_envs=N)
+    venv = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=N)
     venv.reset(seed=0)
     vec = TrainCollisionVecEnv(num_envs=N)
     vec.reset()
@@ -101,7 +101,7 @@ def test_dropped_outputs_are_reused():
 def test_recycled_final_info_has_no_stale_rows():
     """Every entry of every step's final_info is zero (and its mask false) where no episode ended,
     however often the arrays have been reused."""
-    venv = TrainCollisionVectorEnv(num_envs=N, speed_range_kmh=(20.0, 60.0))
+    venv = TrainCollisionVectorEnv(autoreset_mode="same_step", num_envs=N, speed_range_kmh=(20.0, 60.0))
     venv.reset(seed=5)
     steps_with_ends = 0
     for _ in range(400):

@@ -15,7 +15,7 @@ use super::convert::{self, count, number, pair, show};
 use super::errors::{guarded, interruptible};
 use super::scenario::PyScenario;
 use crate::batch::{Batch, MAX_ENVS, MAX_THREADS};
-use crate::env::{ActionMode, EnvConfig, EnvSpec, InfoEntry, INFO_ENTRIES};
+use crate::env::{ActionMode, Autoreset, EnvConfig, EnvSpec, InfoEntry, INFO_ENTRIES};
 use crate::error::{Domain, Error};
 
 /// The native batch of environments (the core of `TrainCollisionEnv` and both vector envs).
@@ -80,7 +80,7 @@ fn config(
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (scenario=None, action_mode=None, speed_range_kmh=None, gap_range_m=None, control_dt=None, max_time=None, reward_runout=None, reward_jerk=None, num_envs=None, num_threads=None, autoreset=false, single=false))]
+    #[pyo3(signature = (scenario=None, action_mode=None, speed_range_kmh=None, gap_range_m=None, control_dt=None, max_time=None, reward_runout=None, reward_jerk=None, num_envs=None, num_threads=None, autoreset="disabled", single=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         scenario: Option<&Bound<'_, PyAny>>,
@@ -93,7 +93,7 @@ impl PyBatch {
         reward_jerk: Option<&Bound<'_, PyAny>>,
         num_envs: Option<&Bound<'_, PyAny>>,
         num_threads: Option<&Bound<'_, PyAny>>,
-        autoreset: bool,
+        autoreset: &str,
         single: bool,
     ) -> PyResult<Self> {
         let sc = PyScenario::coerce(scenario)?;
@@ -130,6 +130,7 @@ impl PyBatch {
             return Err(Error::config("num_envs", n, "a single env's batch holds one env").into());
         }
         let spec = EnvSpec::new(&sc, cfg)?;
+        let autoreset = Autoreset::parse(autoreset)?;
         let inner = guarded("BatchEnv", || Batch::new(spec, n, t, autoreset))?;
         Ok(PyBatch {
             inner: Mutex::new(inner),
@@ -238,10 +239,14 @@ impl PyBatch {
         let m = &b.spec.model;
         Ok(m.c_min.iter().zip(&m.c_max).map(|(&a, &b)| (a, b)).collect())
     }
-    /// Whether finished envs reset inside `step`.
+    /// When finished envs reset: `"next_step"`, `"same_step"` or `"disabled"`.
     #[getter]
-    fn autoreset(&self) -> PyResult<bool> {
-        Ok(self.lock()?.autoreset)
+    fn autoreset(&self) -> PyResult<&'static str> {
+        Ok(self.lock()?.autoreset.as_str())
+    }
+    /// Which envs' episodes have ended and not been reset yet (next-step and disabled modes).
+    fn ended<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        Ok(PyArray1::from_vec(py, self.lock()?.ended()))
     }
 
     /// Damping (N·s/m) of interface `j` for a normalised command `a` (a float or an array).
