@@ -30,6 +30,8 @@ from .plotting import plot_episode, plot_simulation
 from .rollout import rollout
 from .scenarios import as_scenario
 from .simulate import Simulation, simulate
+from . import tasks
+from .tasks import TASKS, Task
 from .vector import TrainCollisionVectorEnv
 
 __version__ = "0.1.0"
@@ -47,6 +49,8 @@ __all__ = [
     "ScenarioError",
     "Simulation",
     "StateError",
+    "TASKS",
+    "Task",
     "TrainCollisionEnv",
     "TrainCollisionVectorEnv",
     "ValidationError",
@@ -68,3 +72,4 @@ if ENV_ID not in gymnasium.registry:
         vector_entry_point="crash_env.vector:TrainCollisionVectorEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
+tasks.register(MAX_EPISODE_STEPS)
