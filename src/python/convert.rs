@@ -41,10 +41,7 @@ pub(crate) fn number(obj: &Bound<'_, PyAny>, domain: Domain, field: &str, allowe
     if is_text_or_bool(obj) {
         return Err(bad());
     }
-    if obj.is_instance_of::<PyInt>() {
-        // Beyond f64's range: refused here rather than as an OverflowError.
-        return obj.extract::<f64>().map_err(|_| bad());
-    }
+    // An int beyond f64's range is refused here rather than raising OverflowError.
     obj.extract::<f64>().map_err(|_| bad())
 }
 
