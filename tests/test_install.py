@@ -162,6 +162,7 @@ def installed(tmp_path_factory):
     env.pop("VIRTUAL_ENV", None)
     _run([maturin, "build", "--profile", "dev", "--interpreter", sys.executable, "-o", str(wheels)],
          cwd=src, env=env, timeout=1800)
+    shutil.rmtree(tmp / "target", ignore_errors=True)  # about 850 MB that pytest would keep
     (wheel,) = wheels.glob("crash_env-*.whl")
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
     _run([sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install",
