@@ -141,9 +141,11 @@ KNOWN: list[Known] = [
     _binding_type_error("restore", ("restore:env", "restore:vector", "restore:sb3"),
                         _ENV + "env.core.restore('[]')", "bytes"),
     Known("simulate-controls-not-a-dict", ("simulate",), ("TypeError",),
-          r"(?:object is not iterable|cannot convert dictionary update sequence|object is not a mapping).* @ simulate.py",
+          r"(?:object is not iterable|cannot convert dictionary update sequence|object is not a mapping|unhashable type)"
+          r".* @ simulate.py",
           "import crash_env\ncrash_env.simulate('seed-2v2', 1.0, controls=5)",
-          "simulate(controls=<not a dict>) raises TypeError from dict(controls) (crash_env/simulate.py)"),
+          "simulate(controls=<not a dict>) raises TypeError from dict(controls) (crash_env/simulate.py); a list of "
+          "pairs with unhashable keys too"),
     Known("simulate-controls-mixed-keys", ("simulate",), ("TypeError",), r"not supported between instances.* @ simulate.py",
           "import crash_env\ncrash_env.simulate('seed-2v2', 1.0, controls={1: 2, 'a': 3})",
           "simulate(controls=) with unknown keys of mixed types raises TypeError from sorted(unknown) "
@@ -171,14 +173,10 @@ KNOWN: list[Known] = [
           _SB3 + "v.get_attr('index', indices=5)",
           "TrainCollisionVecEnv.get_attr/set_attr/env_method with indices out of range or not integers raise "
           "IndexError / TypeError (SB3's VecEnv._get_indices, as DummyVecEnv does)"),
-    Known("gymnasium-checker-after-refused-reset", ("env:make",), ("TypeError",),
-          r"cannot unpack non-iterable NoneType object.* @ passive_env_checker.py",
-          "import numpy as np, gymnasium as gym, crash_env\nenv = gym.make(crash_env.ENV_ID)\n"
-          "try:\n    env.reset(seed=-1)\nexcept ValueError:\n    pass\nenv.reset(seed=0)\n"
-          "env.step(np.zeros(3, np.float32))",
-          "through gymnasium.make, a first reset() that is refused leaves Gymnasium 1.4's PassiveEnvChecker "
-          "without its previous data, and the first step() then raises TypeError (upstream; crash_env could "
-          "register with disable_env_checker=True)"),
+    Known("sb3-step-none", ("env:sb3",), ("RuntimeError",), r"step_wait\(\) called without step_async",
+          _SB3 + "v.reset()\nv.step(None)",
+          "TrainCollisionVecEnv.step(None) raises RuntimeError('step_wait() called without step_async()'): "
+          "step_async stores None, which step_wait reads as 'no actions' (crash_env/sb3.py)"),
 ]
 
 
@@ -444,8 +442,10 @@ def toml_value(v: Any) -> str:
         return str(int(v))
     if isinstance(v, dict):
         return "{ " + ", ".join(f"{json.dumps(str(k))} = {toml_value(x)}" for k, x in v.items() if x is not None) + " }"
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return "[ " + ", ".join(toml_value(x) for x in list(v) if x is not None) + " ]"
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if isinstance(v, (list, tuple)):
+        return "[ " + ", ".join(toml_value(x) for x in v if x is not None) + " ]"
     return json.dumps(str(v))
 
 
@@ -666,10 +666,16 @@ def test_fuzz_simulate():
 # --------------------------------------------------------------------------------------------
 
 
+VALID: dict[int, st.SearchStrategy] = {}
+
+
 def wild(valid: st.SearchStrategy, *edges: Any, keep=None) -> st.SearchStrategy:
-    """Mostly valid values, sometimes edge values or anything at all."""
+    """Mostly valid values, sometimes edge values or anything at all (``VALID[id(result)]``:
+    the valid part alone)."""
     anything = json_like if keep is None else json_like.filter(keep)
-    return st.one_of(valid, valid, valid, st.sampled_from(list(edges) or [None]), anything)
+    out = st.one_of(valid, valid, valid, st.sampled_from(list(edges) or [None]), anything)
+    VALID[id(out)] = valid
+    return out
 
 
 pairs = st.tuples(st.floats(0, 1000), st.floats(0, 1000)).map(lambda t: (min(t), max(t)))
@@ -709,19 +715,31 @@ FACES = ["env", "make", "vector", "make_vec", "sb3"]
 
 @st.composite
 def env_kwargs(draw, face: str) -> tuple[dict, bool]:
+    # Half the cases build with valid keywords only, so that the calls on the env get fuzzed too.
+    clean = draw(st.booleans())
+
+    def pick(strat: st.SearchStrategy) -> Any:
+        return draw(VALID.get(id(strat), strat) if clean else strat)
+
     kw: dict = {}
     for k, strat in ENV_KWARG_STRATEGIES.items():
         if draw(st.integers(0, 2)) == 0:
-            kw[k] = draw(strat)
+            kw[k] = draw(st.sampled_from(PRESETS)) if clean and k == "scenario" else pick(strat)
+    if clean and kw.get("action_mode") is not None:
+        # A mode the scenario supports: the default's, or "both" on the presets that have both.
+        sc = kw.get("scenario", "default-2v2")
+        kw["action_mode"] = kw["action_mode"] if sc in ("default-2v2", "single-1v1", "realistic") else None
     if face in ("vector", "make_vec", "sb3"):
-        kw["num_envs"] = draw(NUM_ENVS)
+        kw["num_envs"] = pick(NUM_ENVS)
     if face != "make" and draw(st.booleans()):
-        kw["num_threads"] = draw(NUM_THREADS)
+        kw["num_threads"] = pick(NUM_THREADS)
     if face == "vector" and draw(st.booleans()):
-        kw["max_episode_steps"] = draw(MAX_EPISODE_STEPS)
+        kw["max_episode_steps"] = pick(MAX_EPISODE_STEPS)
     if draw(st.integers(0, 5)) == 0:
-        # Gymnasium's make() calls render_mode.endswith(): only strings and None through it.
-        kw["render_mode"] = draw(RENDER_MODES if face in ("make", "make_vec") else st.one_of(RENDER_MODES, json_like))
+        # Gymnasium's make() calls render_mode.endswith() and wraps "human" in its HumanRendering
+        # (pygame): only None, "rgb_array" and wrong strings through it.
+        kw["render_mode"] = draw(st.sampled_from([None, "rgb_array", "rgb", ""]) if face in ("make", "make_vec")
+                                 else st.one_of(RENDER_MODES, json_like))
     broken = False
     if draw(st.integers(0, 10)) == 0:
         kw[draw(st.sampled_from(["action_modes", "n_envs", "scenarios", "speed_range", "seed"]))] = 1
