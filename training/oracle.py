@@ -1,0 +1,404 @@
+"""The oracle: the best open-loop action schedule of one evaluation episode.
+
+Every episode of a task's evaluation set starts from known initial conditions (its seed and,
+on the speed grid, a fixed speed), and the system is deterministic given them, so the best
+action *sequence* for that episode is a well-posed optimisation problem: minimise the episode's
+peak deceleration (minus its return). No policy, which only sees observations, can beat its
+optimum on that episode; where a policy does, the oracle has not converged.
+
+The schedule is piecewise linear in the control steps: ``K`` knots per damping entry spread
+over the *impact window* (from one step before the reference run's first contact to
+``window`` × that run's contact duration later), held before and after; brake entries get a
+few knots before the contact as well (their job is to lower the impact speed). Values live in
+the action space ``[-1, 1]`` (CMA-ES with box bounds).
+
+The search, per episode (:func:`solve`):
+
+1. **warm starts**, replayed open loop: passive, a log grid of constant dampings (with the
+   brakes off and, where braking is an action, fully on), constant brake levels, and the
+   feedback law of :mod:`training.baselines` at every stroke margin (its closed-loop action
+   sequence recorded and replayed); each both at full resolution and projected onto the knots;
+2. **CMA-ES** (``cma``) from the best projected warm start, with IPOP restarts (the population
+   doubles at each restart, from the best point so far);
+3. **refinement** on a schedule with twice the knots (the current schedule embedded exactly),
+   a short small-step CMA-ES run, then a batched coordinate pattern search.
+
+Every generation's candidates are evaluated together on **one native batch**: a
+``TrainCollisionVectorEnv`` with ``num_envs`` = the population size, every lane reset with the
+same seed (and options), so every lane replays the same episode under its own schedule, and the
+whole population is stepped in one call per control step until every lane's episode has ended.
+The env runs in ``next_step`` autoreset mode: a lane's peak is read from
+``infos["peak_decel_g"]`` at the step where its episode ends (lanes that ended are reset by the
+core on their next step and ignored from then on).
+
+The returned peak is the best over everything evaluated, warm starts included, so on each
+episode the oracle is never worse than the replayed passive, constant-damping, full-braking or
+feedback-law sequences.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+
+import crash_env
+from crash_env.tasks import Task
+
+from . import baselines
+from .baselines import Layout
+
+#: Stroke margins of the feedback-law warm starts (as in training.evaluation).
+MARGINS = (0.6, 0.7, 0.8, 0.9, 1.0)
+
+
+@dataclass(frozen=True)
+class OracleSettings:
+    """The oracle's schedule and budget. ``budget`` counts episode evaluations (env rollouts)."""
+
+    #: Knots per damping entry over the impact window.
+    knots: int = 8
+    #: Brake knots before the reference contact, and over the impact window.
+    brake_knots_pre: int = 4
+    brake_knots_post: int = 4
+    #: Impact window, in units of the reference run's contact duration.
+    window: float = 1.3
+    #: CMA-ES evaluations per episode, over all (IPOP) runs.
+    budget: int = 9600
+    #: IPOP restarts after the first run (population doubled each time).
+    restarts: int = 2
+    #: Initial CMA-ES step size (action units).
+    sigma0: float = 0.25
+    #: Evaluations of the final refinement (doubled knots): half small-step CMA-ES, half pattern search.
+    refine_budget: int = 4800
+    #: Constant dampings of the warm starts (log grid over the range).
+    n_constants: int = 21
+    seed: int = 1
+
+    def scaled(self, factor: float) -> OracleSettings:
+        """The same settings with ``factor`` × the search budgets (for convergence checks)."""
+        return replace(self, budget=int(round(self.budget * factor)),
+                       refine_budget=int(round(self.refine_budget * factor)))
+
+
+# --------------------------------------------------------------------------------------------
+# One episode, replayed on a native batch
+# --------------------------------------------------------------------------------------------
+class Episode:
+    """One evaluation episode of a task: ``seed`` and, if not ``None``, a fixed ``speed_kmh``.
+
+    :meth:`peaks` replays a batch of open-loop schedules on one native vector env whose every lane
+    is reset with this episode's seed and options."""
+
+    def __init__(self, task: Task, seed: int, speed_kmh: float | None, layout: Layout | None = None):
+        self.task = task
+        self.kwargs = dict(task.kwargs)
+        self.seed = int(seed)
+        self.speed_kmh = speed_kmh
+        self.options = {"speed_kmh": float(speed_kmh)} if speed_kmh is not None else None
+        self.layout = layout or Layout(self.kwargs)
+        self._envs: dict[int, crash_env.TrainCollisionVectorEnv] = {}
+        #: ``num_envs`` of the batch of every :meth:`peaks` call, in order.
+        self.batch_sizes: list[int] = []
+        self.evaluations = 0
+        probe = self.env(1)
+        self.max_steps = int(probe.core.max_steps)
+        self.act_dim = int(probe.core.act_dim)
+        kinds = list(self.layout.model["kind"])
+        self.contact = kinds.index("contact") if "contact" in kinds else None
+
+    def env(self, n: int) -> crash_env.TrainCollisionVectorEnv:
+        if n not in self._envs:
+            self._envs[n] = crash_env.TrainCollisionVectorEnv(
+                num_envs=n, num_threads=1, autoreset_mode="next_step", **self.kwargs)
+        return self._envs[n]
+
+    def peaks(self, schedules: np.ndarray) -> np.ndarray:
+        """Peak deceleration (g) of the episode under each schedule ``[P, T, act_dim]`` (row ``t`` is
+        the action of control step ``t``; the last row is held), all ``P`` stepped as one batch."""
+        schedules = np.asarray(schedules, dtype=np.float32)
+        n, T = schedules.shape[:2]
+        env = self.env(n)
+        env.reset(seed=[self.seed] * n, options=self.options)
+        peak = np.full(n, np.nan)
+        running = np.ones(n, dtype=bool)
+        for t in range(self.max_steps):
+            _, _, term, trunc, infos = env.step(schedules[:, min(t, T - 1)])
+            ended = (term | trunc) & running
+            if ended.any():
+                peak[ended] = infos["peak_decel_g"][ended]
+                running &= ~ended
+                if not running.any():
+                    break
+        self.batch_sizes.append(n)
+        self.evaluations += n
+        return peak
+
+    def rollout(self, controller: baselines.Controller | np.ndarray) -> dict[str, Any]:
+        """Run ``controller`` closed loop on the episode (one lane); its action sequence, peak,
+        the first step with the contact closed and the episode's length in steps."""
+        env = self.env(1)
+        obs, _ = env.reset(seed=[self.seed], options=self.options)
+        acts, contact_step = [], None
+        for t in range(self.max_steps):
+            a = controller(obs) if callable(controller) else np.asarray(controller, dtype=np.float32)[None]
+            a = np.asarray(a, dtype=np.float32).reshape(1, -1)
+            acts.append(a[0])
+            obs, _, term, trunc, infos = env.step(a)
+            if contact_step is None and self.contact is not None and env.core.state(0)["deflection"][self.contact] > 0:
+                contact_step = t
+            if term[0] or trunc[0]:
+                break
+        return {"actions": np.asarray(acts, dtype=np.float32), "peak": float(infos["peak_decel_g"][0]),
+                "contact_step": contact_step, "steps": len(acts)}
+
+
+# --------------------------------------------------------------------------------------------
+# Piecewise-linear schedules
+# --------------------------------------------------------------------------------------------
+def _basis(knots: np.ndarray, T: int) -> np.ndarray:
+    """``[T, K]``: row ``t`` holds the interpolation weights of the knots at step ``t`` (held outside)."""
+    eye = np.eye(len(knots))
+    t = np.arange(T, dtype=float)
+    return np.stack([np.interp(t, knots, eye[k]) for k in range(len(knots))], axis=1)
+
+
+class Schedule:
+    """Knot steps per action entry; maps knot values ``x [P, dim]`` to action schedules ``[P, T, A]``."""
+
+    def __init__(self, knots: list[np.ndarray], T: int):
+        self.knots = [np.asarray(k, dtype=float) for k in knots]
+        self.T = T
+        self.bases = [_basis(k, T) for k in self.knots]
+        self.sizes = [len(k) for k in self.knots]
+        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(int)
+        self.dim = int(self.offsets[-1])
+
+    def split(self, x: np.ndarray) -> list[np.ndarray]:
+        x = np.atleast_2d(x)
+        return [x[:, self.offsets[a]:self.offsets[a + 1]] for a in range(len(self.knots))]
+
+    def actions(self, x: np.ndarray) -> np.ndarray:
+        parts = self.split(np.clip(np.atleast_2d(x), -1.0, 1.0))
+        return np.stack([p @ b.T for p, b in zip(parts, self.bases, strict=True)], axis=2).astype(np.float32)
+
+    def project(self, seq: np.ndarray) -> np.ndarray:
+        """Least-squares knot values of an action sequence ``[T', A]`` (last row held), fitted over
+        each entry's knot span."""
+        seq = np.asarray(seq, dtype=float)
+        full = np.concatenate([seq, np.repeat(seq[-1:], max(self.T - len(seq), 0), axis=0)])[: self.T]
+        out = []
+        for a, (k, b) in enumerate(zip(self.knots, self.bases, strict=True)):
+            rows = slice(int(math.floor(k[0])), int(math.ceil(k[-1])) + 1)
+            sol, *_ = np.linalg.lstsq(b[rows], full[rows, a], rcond=None)
+            out.append(sol)
+        return np.clip(np.concatenate(out), -1.0, 1.0)
+
+    def doubled(self) -> Schedule:
+        """The same spans with a knot added between every two: every schedule of ``self`` is exactly
+        one of the result's (:meth:`embed`)."""
+        new = []
+        for k in self.knots:
+            mids = (k[:-1] + k[1:]) / 2
+            new.append(np.sort(np.concatenate([k, mids])))
+        return Schedule(new, self.T)
+
+    def embed(self, x: np.ndarray, finer: Schedule) -> np.ndarray:
+        parts = self.split(x)
+        return np.concatenate([np.interp(fk, k, p[0]) for k, fk, p in zip(self.knots, finer.knots, parts, strict=True)])
+
+
+def episode_schedule(ep: Episode, settings: OracleSettings, ref: dict[str, Any]) -> Schedule:
+    """Knots for this episode, placed from a reference rollout ``ref`` (its first contact and length)."""
+    T = ep.max_steps
+    c0 = ref["contact_step"] if ref["contact_step"] is not None else 0
+    start = max(c0 - 1, 0)
+    span = max(int(math.ceil(settings.window * (ref["steps"] - start))), settings.knots)
+    last = min(start + span, T - 1)
+    damp = np.linspace(start, last, settings.knots)
+    pre = np.linspace(0, start, settings.brake_knots_pre, endpoint=False) if start > 0 else np.zeros(0)
+    brake = np.concatenate([pre, np.linspace(start, last, settings.brake_knots_post)])
+    mode = ep.layout.action_mode
+    n_semi = len(ep.layout.semi) if mode in ("damping", "both") else 0
+    knots = [damp] * n_semi + [brake] * (ep.act_dim - n_semi)
+    return Schedule(knots, T)
+
+
+# --------------------------------------------------------------------------------------------
+# The search
+# --------------------------------------------------------------------------------------------
+class _Best:
+    def __init__(self):
+        self.peak, self.source, self.actions = math.inf, None, None
+
+    def offer(self, peaks: np.ndarray, actions: np.ndarray, source: str) -> None:
+        k = int(np.nanargmin(peaks))
+        if peaks[k] < self.peak:
+            self.peak, self.source, self.actions = float(peaks[k]), source, np.asarray(actions[k]).copy()
+
+
+def _warm_sequences(ep: Episode, settings: OracleSettings) -> dict[str, np.ndarray]:
+    """Open-loop warm-start sequences ``name -> [T', A]``: passive, constants, feedback law."""
+    L = ep.layout
+    mode = L.action_mode
+    seqs: dict[str, np.ndarray] = {"passive": np.asarray(L.passive, dtype=np.float32)[None]}
+    brakes = [-1.0] if mode == "damping" else [-1.0, 1.0]
+    if mode in ("damping", "both"):
+        lo = min(r[0] for r in L.c_range)
+        hi = max(r[1] for r in L.c_range)
+        for c in np.geomspace(lo, hi, settings.n_constants):
+            for b in brakes:
+                seqs[f"constant {c:.3g} N·s/m, brake {b:+g}"] = baselines.constant_damping(L, c, brake=b)[None]
+        for m in MARGINS:
+            for b in brakes:
+                seqs[f"feedback law {m:g}, brake {b:+g}"] = ep.rollout(baselines.feedback_law(L, m, brake=b))["actions"]
+    if mode == "braking":
+        for b in np.linspace(-1, 1, 9):
+            seqs[f"brake {b:+.2f}"] = np.full((1, ep.act_dim), b, dtype=np.float32)
+    if mode == "both":
+        seqs["full braking"] = baselines.emergency_braking(L)[None]
+    return seqs
+
+
+def _pad(seqs: list[np.ndarray], T: int) -> np.ndarray:
+    return np.stack([np.concatenate([s, np.repeat(s[-1:], T - len(s), axis=0)])[:T] for s in seqs])
+
+
+def _cma(ep: Episode, sched: Schedule, x0: np.ndarray, sigma: float, popsize: int, budget: int, seed: int,
+         best: _Best, source: str, history: list) -> np.ndarray:
+    """One CMA-ES run within ``budget`` evaluations; returns its best point (knot values)."""
+    import cma
+
+    x0 = np.clip(x0, -0.98, 0.98)
+    opts = {"bounds": [-1.0, 1.0], "popsize": popsize, "seed": seed, "verbose": -9, "maxfevals": budget,
+            "tolfun": 1e-7, "tolx": 1e-6}
+    es = cma.CMAEvolutionStrategy(x0, sigma, opts)
+    xbest, fbest = x0, math.inf
+    while not es.stop():
+        X = np.asarray(es.ask())
+        acts = sched.actions(X)
+        f = ep.peaks(acts)
+        es.tell(list(X), list(f))
+        best.offer(f, acts, source)
+        k = int(np.argmin(f))
+        if f[k] < fbest:
+            xbest, fbest = X[k].copy(), float(f[k])
+        history.append((ep.evaluations, best.peak))
+    return xbest
+
+
+def _pattern(ep: Episode, sched: Schedule, x: np.ndarray, fx: float, budget: int, best: _Best,
+             history: list, h: float = 0.05) -> np.ndarray:
+    """Batched coordinate pattern search: all ``x ± h·e_i`` in one batch; move to the best, else halve ``h``."""
+    used = 0
+    d = sched.dim
+    while used + 2 * d <= budget and h > 1e-3:
+        X = np.repeat(x[None], 2 * d, axis=0)
+        X[np.arange(d), np.arange(d)] += h
+        X[d + np.arange(d), np.arange(d)] -= h
+        X = np.clip(X, -1.0, 1.0)
+        acts = sched.actions(X)
+        f = ep.peaks(acts)
+        used += 2 * d
+        best.offer(f, acts, "pattern search")
+        k = int(np.argmin(f))
+        if f[k] < fx:
+            x, fx = X[k].copy(), float(f[k])
+        else:
+            h /= 2
+        history.append((ep.evaluations, best.peak))
+    return x
+
+
+def solve(ep: Episode, settings: OracleSettings = OracleSettings()) -> dict[str, Any]:
+    """The oracle on one episode: its best peak (g), where it came from, the evaluations used."""
+    t0 = time.perf_counter()
+    L = ep.layout
+    best = _Best()
+    history: list[tuple[int, float]] = []
+    # Knot placement from the run whose contact comes latest: passive (damping: the approach does
+    # not depend on the dampers) or full braking.
+    ref_ctrl = L.passive if L.action_mode == "damping" else baselines.emergency_braking(L)
+    ref = ep.rollout(ref_ctrl)
+    sched = episode_schedule(ep, settings, ref)
+    T = sched.T
+    # 1. Warm starts, at full resolution and projected onto the knots.
+    warm = _warm_sequences(ep, settings)
+    names = list(warm)
+    raw = _pad([warm[k] for k in names], T)
+    f_raw = ep.peaks(raw)
+    best.offer(f_raw, raw, "warm start (full resolution)")
+    warm_peaks = {k: float(v) for k, v in zip(names, f_raw, strict=True)}
+    Xp = np.stack([sched.project(warm[k]) for k in names])
+    f_proj = ep.peaks(sched.actions(Xp))
+    best.offer(f_proj, sched.actions(Xp), "warm start (projected)")
+    history.append((ep.evaluations, best.peak))
+    order = np.argsort(f_proj)
+    x = Xp[order[0]]
+    # 2. CMA-ES with IPOP restarts from the best point so far.
+    lam0 = 4 + int(3 * math.log(sched.dim))
+    runs = settings.restarts + 1
+    weights = np.array([2.0**r for r in range(runs)])
+    shares = np.floor(settings.budget * weights / weights.sum()).astype(int)
+    fx = float(f_proj[order[0]])
+    for r in range(runs):
+        if shares[r] < lam0 * 2**r * 3:
+            continue
+        xr = _cma(ep, sched, x, settings.sigma0, lam0 * 2**r, int(shares[r]), settings.seed + r, best,
+                  f"CMA-ES run {r + 1}", history)
+        fr = float(ep.peaks(sched.actions(xr))[0])
+        if fr < fx:
+            x, fx = xr, fr
+    # 3. Refinement on doubled knots: small-step CMA-ES, then pattern search.
+    if settings.refine_budget > 0:
+        fine = sched.doubled()
+        xf = sched.embed(x, fine)
+        half = settings.refine_budget // 2
+        lam = 4 + int(3 * math.log(fine.dim))
+        if half >= 3 * lam:
+            xc = _cma(ep, fine, xf, 0.05, lam, half, settings.seed + 100, best, "refinement CMA-ES", history)
+            fc = float(ep.peaks(fine.actions(xc))[0])
+            fxf = float(ep.peaks(fine.actions(xf))[0])
+            if fc < fxf:
+                xf, fxf = xc, fc
+        else:
+            fxf = float(ep.peaks(fine.actions(xf))[0])
+        _pattern(ep, fine, xf, fxf, settings.refine_budget - half, best, history)
+    return {
+        "peak_g": best.peak,
+        "source": best.source,
+        "evaluations": ep.evaluations,
+        "knots_per_entry": sched.sizes,
+        "warm_start_peaks_g": warm_peaks,
+        "history": history,
+        "actions": best.actions,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def oracle_peaks(task: Task, settings: OracleSettings = OracleSettings(), episodes: list[int] | None = None,
+                 layout: Layout | None = None, progress: bool = False) -> list[dict[str, Any]]:
+    """:func:`solve` on every evaluation episode of ``task`` (or the indices ``episodes`` of its
+    evaluation set); one result per episode, without the best action sequences."""
+    layout = layout or Layout(task.kwargs)
+    es = task.eval_set()
+    idx = range(len(es)) if episodes is None else episodes
+    out = []
+    for i in idx:
+        seed, speed = es[i]
+        res = solve(Episode(task, seed, speed, layout), settings)
+        res.pop("actions")
+        res.pop("history")
+        res["seed"], res["speed_kmh"] = seed, speed
+        out.append(res)
+        if progress:
+            print(f"  {task.name} episode {i} (seed {seed}, speed {speed}): {res['peak_g']:.4f} g "
+                  f"[{res['source']}, {res['evaluations']} evals, {res['wall_time_s']:.1f} s]", flush=True)
+    return out
+
+
+def settings_dict(settings: OracleSettings) -> dict[str, Any]:
+    return asdict(settings)

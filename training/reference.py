@@ -1,0 +1,202 @@
+"""Reference controllers of every task, on its evaluation set, and the normalised score.
+
+For each task of :mod:`crash_env.tasks`: the passive dampers, the best global fixed damping
+(one constant for the whole task, searched on a log grid), the feedback law of
+:mod:`training.baselines` (stroke margin tuned on the evaluation set), full emergency braking
+where braking is an action, full braking + the best fixed damping (``both`` tasks), the oracle
+(:mod:`training.oracle`) and the physical lower bound where one is derived (damping tasks:
+:mod:`training.bounds`, exact for the single interface). Episodes run through
+:func:`training.evaluation.run_episodes`.
+
+The **normalised score** of a policy is ``(passive − policy) / (passive − oracle)``: 0 for the
+passive dampers, 1 for the oracle (:func:`normalised_score`).
+
+Regenerate the versioned data file (merged per task into an existing file)::
+
+    python -m training.reference --tasks Damping1v1-v0 Damping2v2-v0 --out training/data/reference_scores.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from crash_env.tasks import TASKS, Task, task
+
+from . import baselines, bounds, oracle
+from .baselines import Layout
+from .evaluation import C_GRID_SIZE, MARGINS, peaks, run_episodes
+
+#: The shipped data file.
+REFERENCE_FILE = Path(__file__).resolve().parent / "data" / "reference_scores.json"
+#: Format version of the data file.
+VERSION = 1
+
+PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, ORACLE, BOUND = (
+    "passive", "best fixed (global)", "feedback law", "full braking", "full braking + best fixed (global)",
+    "oracle", "lower bound")
+
+
+def normalised_score(passive: Any, policy: Any, oracle_: Any) -> Any:
+    """``(passive − policy) / (passive − oracle)``: 0 at the passive dampers, 1 at the oracle
+    (scalars or arrays, e.g. task means or per-episode peaks)."""
+    passive, policy, oracle_ = (np.asarray(x, dtype=float) for x in (passive, policy, oracle_))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = (passive - policy) / (passive - oracle_)
+    return float(out) if out.ndim == 0 else out
+
+
+def eval_peaks(t: Task, controller: baselines.Controller | np.ndarray) -> tuple[np.ndarray, list[dict]]:
+    """Peaks (g) and final infos of ``controller`` on the task's evaluation set, in its order
+    (the speed grid, then the seeded random episodes), through ``run_episodes``."""
+    es = t.eval_set()
+    grid = [(s, v) for s, v in es if v is not None]
+    rand = [s for s, v in es if v is None]
+    infos: list[dict] = []
+    if grid:
+        infos += run_episodes(t.kwargs, controller, speeds_kmh=[v for _, v in grid], seeds=[s for s, _ in grid])
+    if rand:
+        infos += run_episodes(t.kwargs, controller, seeds=rand)
+    return peaks(infos), infos
+
+
+def _entry(p: np.ndarray, **extra: Any) -> dict[str, Any]:
+    p = np.asarray(p, dtype=float)
+    return {"mean_g": float(np.mean(p)), "peaks_g": [round(float(x), 6) for x in p], **extra}
+
+
+def _best_fixed(t: Task, layout: Layout, brake: float) -> tuple[float, np.ndarray]:
+    lo = min(r[0] for r in layout.c_range)
+    hi = max(r[1] for r in layout.c_range)
+    grid = np.geomspace(lo, hi, C_GRID_SIZE)
+    table = np.stack([eval_peaks(t, baselines.constant_damping(layout, c, brake=brake))[0] for c in grid])
+    k = int(np.argmin(table.mean(axis=1)))
+    return float(grid[k]), table[k]
+
+
+def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = True) -> dict[str, Any]:
+    """Every reference controller of task ``t`` on its evaluation set."""
+    t0 = time.perf_counter()
+    layout = Layout(t.kwargs)
+    mode = layout.action_mode
+    es = t.eval_set()
+    ctrl: dict[str, Any] = {}
+    p_passive, inf_passive = eval_peaks(t, layout.passive)
+    ctrl[PASSIVE] = _entry(p_passive)
+    if mode in ("damping", "both"):
+        c, p = _best_fixed(t, layout, -1.0)
+        ctrl[FIXED] = _entry(p, damping_N_s_per_m=c)
+        scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m))[0])) for m in MARGINS}
+        m_best = min(scores, key=scores.get)
+        ctrl[FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, m_best))[0], margin=m_best)
+    if mode in ("braking", "both"):
+        p_brake, inf_brake = eval_peaks(t, baselines.emergency_braking(layout))
+        ctrl[BRAKING] = _entry(p_brake)
+    if mode == "both":
+        c, p = _best_fixed(t, layout, 1.0)
+        ctrl[BRAKING_FIXED] = _entry(p, damping_N_s_per_m=c)
+    t_ref = time.perf_counter() - t0
+    res = oracle.oracle_peaks(t, settings, layout=layout, progress=progress)
+    p_oracle = np.array([r["peak_g"] for r in res])
+    ctrl[ORACLE] = _entry(p_oracle, evaluations=[r["evaluations"] for r in res],
+                          source=[r["source"] for r in res])
+    # Safety net: the oracle replays every warm start, so it is never above them per episode.
+    for label in (PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED):
+        if label in ctrl:
+            worse = p_oracle > np.asarray(ctrl[label]["peaks_g"]) + 1e-6
+            if worse.any():
+                print(f"warning: oracle above {label} on episodes {np.flatnonzero(worse).tolist()}", file=sys.stderr)
+    bound_note = None
+    if mode == "damping":
+        b = bounds.lower_bounds_g(t.kwargs["scenario"], [i["impact_speed_kmh"] for i in inf_passive])
+        if b is not None:
+            kind = "exact (single interface)" if bounds.is_exact(t.kwargs["scenario"]) else "loose (centre of mass)"
+            ctrl[BOUND] = _entry(b, kind=kind)
+    else:
+        bound_note = "not derived: braking acts on the trains during the impact, outside the bound's assumptions"
+    for label, e in ctrl.items():
+        e["normalised_score"] = normalised_score(ctrl[PASSIVE]["mean_g"], e["mean_g"], ctrl[ORACLE]["mean_g"])
+    return {
+        "status": "ok",
+        "task": t.id,
+        "kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in t.kwargs.items()},
+        "episodes": [{"seed": s, "speed_kmh": v} for s, v in es],
+        "controllers": ctrl,
+        "bound_note": bound_note,
+        "oracle_settings": oracle.settings_dict(settings),
+        "wall_time_s": {"baselines": round(t_ref, 1), "oracle": round(time.perf_counter() - t0 - t_ref, 1),
+                        "total": round(time.perf_counter() - t0, 1)},
+    }
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} vCPUs, {cpu}; {platform.system()} {platform.release()}; Python {platform.python_version()}"
+
+
+def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
+    """The reference data file (default: the shipped one)."""
+    return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m training.reference", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tasks", nargs="+", default=[t.split("/", 1)[1] for t in TASKS])
+    ap.add_argument("--out", default=str(REFERENCE_FILE))
+    ap.add_argument("--budget-factor", type=float, default=1.0, help="scale the oracle's search budgets")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    settings = oracle.OracleSettings().scaled(args.budget_factor)
+    out = Path(args.out)
+    data = load(out) if out.exists() else {}
+    data.setdefault("tasks", {})
+    for tid in TASKS:
+        data["tasks"].setdefault(tid, {"status": "missing", "task": tid})
+    for name in args.tasks:
+        t = task(name)
+        print(f"{t.id} ...", flush=True)
+        entry = task_references(t, settings, progress=not args.quiet)
+        entry["date"] = datetime.date.today().isoformat()
+        entry["machine"] = machine()
+        entry["command"] = ("python -m training.reference --tasks " + t.name
+                            + (f" --budget-factor {args.budget_factor:g}" if args.budget_factor != 1 else "")
+                            + " --out training/data/reference_scores.json")
+        data["tasks"][t.id] = entry
+        print(f"  {t.id}: " + ", ".join(f"{k} {v['mean_g']:.3f}" for k, v in entry["controllers"].items())
+              + f"  ({entry['wall_time_s']['total']:.0f} s)", flush=True)
+        _write(out, data)
+    return 0
+
+
+def _write(out: Path, data: dict[str, Any]) -> None:
+    done = [tid for tid, e in data["tasks"].items() if e.get("status") == "ok"]
+    data["version"] = VERSION
+    data["description"] = ("Reference controllers of every crash_env task on its evaluation set: per-episode peak "
+                           "decelerations (g) and their means; normalised score = (passive - policy) / "
+                           "(passive - oracle). Tasks with status 'missing' have not been generated.")
+    data["command"] = "python -m training.reference --tasks " + " ".join(t.split("/", 1)[1] for t in TASKS) \
+        + " --out training/data/reference_scores.json"
+    data["total_wall_time_s"] = round(sum(data["tasks"][t]["wall_time_s"]["total"] for t in done), 1)
+    data = {k: data[k] for k in ("version", "description", "command", "total_wall_time_s", "tasks")}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(data, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
