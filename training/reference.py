@@ -123,7 +123,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
             ctrl[BOUND] = _entry(b, kind=kind)
     else:
         bound_note = "not derived: braking acts on the trains during the impact, outside the bound's assumptions"
-    for label, e in ctrl.items():
+    for e in ctrl.values():
         e["normalised_score"] = normalised_score(ctrl[PASSIVE]["mean_g"], e["mean_g"], ctrl[ORACLE]["mean_g"])
     return {
         "status": "ok",
@@ -150,6 +150,27 @@ def machine() -> str:
     return f"{os.cpu_count()} vCPUs, {cpu}; {platform.system()} {platform.release()}; Python {platform.python_version()}"
 
 
+#: Columns of the reference table (docs/tasks.md).
+COLUMNS = (PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, ORACLE, BOUND)
+
+
+def markdown(data: dict[str, Any]) -> str:
+    """The reference table: mean peak (g) per task and controller, normalised score in brackets."""
+    head = "| task | " + " | ".join(COLUMNS) + " | generated in |"
+    lines = [head, "|---|" + "---:|" * (len(COLUMNS) + 1)]
+    for tid, e in data["tasks"].items():
+        name = tid.split("/", 1)[1]
+        if e.get("status") != "ok":
+            lines.append(f"| {name} | " + " | ".join(["missing"] * len(COLUMNS)) + " | – |")
+            continue
+        cells = []
+        for c in COLUMNS:
+            s = e["controllers"].get(c)
+            cells.append("–" if s is None else f"{s['mean_g']:.3f} ({s['normalised_score']:.2f})")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {e['wall_time_s']['total']:.0f} s |")
+    return "\n".join(lines) + "\n"
+
+
 def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
     """The reference data file (default: the shipped one)."""
     return json.loads(Path(path).read_text(encoding="utf-8"))
@@ -161,7 +182,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(REFERENCE_FILE))
     ap.add_argument("--budget-factor", type=float, default=1.0, help="scale the oracle's search budgets")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--table", action="store_true", help="print the reference table of --out and exit")
     args = ap.parse_args(argv)
+    if args.table:
+        print(markdown(load(args.out)), end="")
+        return 0
     settings = oracle.OracleSettings().scaled(args.budget_factor)
     out = Path(args.out)
     data = load(out) if out.exists() else {}

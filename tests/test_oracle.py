@@ -1,0 +1,112 @@
+"""The oracle (training.oracle), the normalised score and the reference data file
+(training.reference): fast checks with a tiny search budget."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cma")
+
+from crash_env.tasks import TASKS  # noqa: E402
+from training import baselines, bounds, oracle, reference  # noqa: E402
+from training.evaluation import peaks, run_episodes  # noqa: E402
+
+#: The env reports peaks of 10 ms means, which may dip a few % below the continuous-time bound
+#: (training/bounds.py); the allowance for the oracle on the single interface.
+BOUND_ALLOWANCE = 0.03
+
+TINY = oracle.OracleSettings(budget=240, refine_budget=120, n_constants=9, restarts=1)
+D1 = TASKS["crash_env/Damping1v1-v0"]
+
+
+def _episode_baselines(t, seed, speed):
+    """Passive and the best constant damping (log grid) of one episode, via run_episodes."""
+    layout = baselines.Layout(t.kwargs)
+    lo, hi = layout.c_range[0]
+    grid = np.geomspace(lo, hi, 41)
+    spec = {"seeds": [seed] * len(grid)}
+    if speed is not None:
+        spec["speeds_kmh"] = [speed] * len(grid)
+    fixed = peaks(run_episodes(t.kwargs, baselines.per_env_constant(layout, grid), **spec))
+    one = {"seeds": [seed]} | ({"speeds_kmh": [speed]} if speed is not None else {})
+    passive = peaks(run_episodes(t.kwargs, layout.passive, **one))[0]
+    return layout, passive, float(fixed.min()), run_episodes(t.kwargs, layout.passive, **one)[0]
+
+
+@pytest.mark.parametrize("task_id, k", [("crash_env/Damping1v1-v0", 8), ("crash_env/Damping2v2-v0", 30)])
+def test_oracle_beats_passive_and_best_fixed(task_id, k):
+    t = TASKS[task_id]
+    seed, speed = t.eval_set()[k]
+    layout, passive, fixed, _ = _episode_baselines(t, seed, speed)
+    res = oracle.solve(oracle.Episode(t, seed, speed, layout), TINY)
+    assert res["peak_g"] <= passive + 1e-9
+    assert res["peak_g"] <= fixed + 1e-9
+    # The best schedule replayed gives the peak reported.
+    ep = oracle.Episode(t, seed, speed, layout)
+    assert ep.peaks(res["actions"][None])[0] == pytest.approx(res["peak_g"], abs=1e-9)
+
+
+def test_oracle_respects_the_exact_bound_on_the_single_interface():
+    for k in (0, 16, 20):
+        seed, speed = D1.eval_set()[k]
+        layout, _, _, info = _episode_baselines(D1, seed, speed)
+        bound = bounds.lower_bound_g(D1.kwargs["scenario"], info["impact_speed_kmh"])
+        res = oracle.solve(oracle.Episode(D1, seed, speed, layout), TINY)
+        assert res["peak_g"] >= (1 - BOUND_ALLOWANCE) * bound, (k, res["peak_g"], bound)
+
+
+def test_candidates_are_evaluated_as_one_batch():
+    seed, speed = D1.eval_set()[4]
+    ep = oracle.Episode(D1, seed, speed)
+    settings = oracle.OracleSettings(budget=120, refine_budget=0, restarts=0, n_constants=5)
+    oracle.solve(ep, settings)
+    lam = 4 + int(3 * math.log(settings.knots))  # CMA-ES population of the 8-knot schedule
+    gens = [n for n in ep.batch_sizes if n == lam]
+    assert len(gens) >= 5
+    assert ep.env(lam).num_envs == lam
+    assert sum(gens) >= 0.8 * settings.budget
+    # Every lane of a batch replays the same episode: one schedule copied P times gives P equal peaks.
+    sched = np.repeat(np.asarray(ep.layout.passive, np.float32)[None, None], lam, axis=0)
+    p = ep.peaks(sched)
+    assert np.all(p == p[0])
+
+
+def test_normalised_score():
+    ns = reference.normalised_score
+    assert ns(10.0, 10.0, 4.0) == 0.0
+    assert ns(10.0, 4.0, 4.0) == 1.0
+    assert ns(10.0, 7.0, 4.0) == pytest.approx(0.5)
+    np.testing.assert_allclose(ns([10.0, 8.0], [10.0, 5.0], [4.0, 5.0]), [0.0, 1.0])
+
+
+def test_data_file():
+    data = reference.load()
+    assert data["version"] == reference.VERSION
+    assert "python -m training.reference" in data["command"]
+    assert set(data["tasks"]) == set(TASKS)
+    ok = [tid for tid, e in data["tasks"].items() if e["status"] == "ok"]
+    assert {"crash_env/Damping1v1-v0", "crash_env/Damping2v2-v0"} <= set(ok)
+    for tid, e in data["tasks"].items():
+        assert e["status"] in ("ok", "missing")
+        if e["status"] != "ok":
+            assert "controllers" not in e  # missing means no numbers, not placeholders
+            continue
+        n = len(TASKS[tid].eval_set())
+        assert [(x["seed"], x["speed_kmh"]) for x in e["episodes"]] == TASKS[tid].eval_set()
+        for c in ("date", "machine", "command", "wall_time_s"):
+            assert e[c]
+        ctrl = e["controllers"]
+        p_oracle = np.asarray(ctrl["oracle"]["peaks_g"])
+        for label, s in ctrl.items():
+            assert len(s["peaks_g"]) == n, (tid, label)
+            assert s["mean_g"] == pytest.approx(np.mean(s["peaks_g"]), abs=1e-5), (tid, label)
+            assert s["normalised_score"] == pytest.approx(
+                reference.normalised_score(ctrl["passive"]["mean_g"], s["mean_g"], ctrl["oracle"]["mean_g"]))
+            if label != "lower bound":
+                assert np.all(p_oracle <= np.asarray(s["peaks_g"]) + 1e-5), (tid, label)
+        assert ctrl["passive"]["normalised_score"] == 0.0 and ctrl["oracle"]["normalised_score"] == 1.0
+        if TASKS[tid].exact_bound:
+            assert np.all(p_oracle >= (1 - BOUND_ALLOWANCE) * np.asarray(ctrl["lower bound"]["peaks_g"]))
