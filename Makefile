@@ -17,7 +17,8 @@ $(BIN)/python:
 # Dependencies (torch with SB3 is the big one): installed once per venv.
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/pip install "maturin>=1.5,<2" "numpy>=1.24" "gymnasium>=1.0" "matplotlib>=3.7" "pyyaml>=6" \
-	  "stable-baselines3>=2.3" tqdm rich tensorboard imageio cma "pytest>=7" "hypothesis>=6" "ruff>=0.5"
+	  "stable-baselines3>=2.3" tqdm rich tensorboard imageio cma "pytest>=7" "hypothesis>=6" "ruff>=0.5" \
+	  "ray[rllib]==2.60.0"
 	touch $@
 
 # The extension: an editable install puts the release-built _core beside the sources.
