@@ -160,16 +160,23 @@ def passive_action(env_id: str, env_config: dict[str, Any]) -> np.ndarray:
 class ModulePolicy:
     """The deterministic policy of an RLlib RLModule as a batched ``obs -> action`` function:
     the Gaussian's mean, clipped to the action box [-1, 1] (what RLlib's module-to-env
-    connector sends to the env with ``explore=False``). Picklable (Ray tasks get a copy)."""
+    connector sends to the env with ``explore=False``). Picklable (Ray tasks get a copy).
+
+    The forward pass runs on a float64 copy of the module: float32 matrix products round
+    differently with the batch size, which would make an episode's actions (and so its peak)
+    depend, in the last bits, on which other episodes share its batch; in float64 the actions,
+    rounded to float32, do not."""
 
     def __init__(self, module):
-        self.module = module
+        import copy
+
+        self.module = copy.deepcopy(module).double().eval()
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         import torch
 
         with torch.no_grad():
-            out = self.module.forward_inference({"obs": torch.as_tensor(np.asarray(obs, dtype=np.float32))})
+            out = self.module.forward_inference({"obs": torch.as_tensor(np.asarray(obs, dtype=np.float64))})
             dist = self.module.get_inference_action_dist_cls().from_logits(out["action_dist_inputs"])
             a = dist.to_deterministic().sample().numpy()
         return np.clip(a, -1.0, 1.0).astype(np.float32)

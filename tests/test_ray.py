@@ -1,0 +1,138 @@
+"""RLlib and Ray Tune on the native vector env (``training.rllib``, ``training.sweep``): the env
+runners build ``crash_env.TrainCollisionVectorEnv`` in NEXT_STEP mode, a short PPO run learns the
+single-interface task (its grid mean peak falls well below the passive dampers' and the untrained
+policy's), the grid evaluation spread over Ray tasks gives the local numbers, and a sweep with a
+trial lost mid-run completes from the trial's checkpoint with ``--resume``.
+
+One local Ray instance (2 CPUs, no dashboard) for the module, shut down at the end. About 2 min on
+2 vCPUs."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ray.rllib")
+pytest.importorskip("stable_baselines3")
+
+from training import rllib as rl  # noqa: E402
+from training import sweep  # noqa: E402
+
+TASK = rl.DEFAULT_TASK
+SEED = 0
+ITERATIONS = 25  # x 4096 env steps; the grid mean peak is about 5 g after 25 (passive 12.5 g)
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def env_spec():
+    return rl.resolve_env(TASK if TASK in rl.registered_ids() else None)
+
+
+@pytest.fixture(scope="module")
+def trained(ray_local, env_spec):
+    """PPO with 2 remote env runners x 16 native envs, fixed seed: (algo results, runner envs,
+    the untrained policy's grid peaks, the trained policy, its grid evaluation)."""
+    import torch
+
+    torch.set_num_threads(1)
+    env_id, env_config = env_spec
+    algo = rl.build_config(env_id, env_config, num_env_runners=2, num_envs_per_runner=16, seed=SEED).build_algo()
+    try:
+        envs = rl.runner_env_types(algo)
+        speeds, seeds = rl.eval_grid(env_id)
+        untrained = rl.grid_peaks(rl.ModulePolicy(algo.get_module()), env_id, env_config, speeds, seeds)
+        history = rl.train(algo, iterations=ITERATIONS, log=None)
+        policy = rl.ModulePolicy(algo.get_module())
+        ev = rl.evaluate(policy, env_id, env_config)
+    finally:
+        algo.stop()
+    return {"history": history, "envs": envs, "untrained": untrained, "policy": policy, "eval": ev}
+
+
+def test_env_runners_step_the_native_vector_env_in_next_step_mode(trained):
+    envs = trained["envs"]
+    assert len(envs) == 2
+    for e in envs:
+        assert e["class"] == "crash_env.vector.TrainCollisionVectorEnv"  # not Sync/AsyncVectorEnv
+        assert e["num_envs"] == 16
+        assert e["autoreset_mode"] == "NEXT_STEP"
+        assert e["pid"] != os.getpid()  # remote env runners, separate processes
+    assert len({e["pid"] for e in envs}) == 2
+
+
+def test_worker_env_id_has_the_module_prefix():
+    assert rl.worker_env_id("Damping1v1-v0") == "crash_env:crash_env/Damping1v1-v0"
+    assert rl.worker_env_id("crash_env:crash_env/TrainCollision-v0") == "crash_env:crash_env/TrainCollision-v0"
+    assert rl.parse_env_config(["scenario=single-1v1", "speed_range_kmh=[20, 40]", "max_time=2"]) == {
+        "scenario": "single-1v1", "speed_range_kmh": (20, 40), "max_time": 2}
+    with pytest.raises(ValueError, match="unknown env id"):
+        rl.resolve_env("crash_env/NoSuchTask-v0")
+
+
+def test_ppo_learns_the_single_interface_task(trained):
+    h, ev = trained["history"], trained["eval"]
+    assert h[-1]["env_steps"] >= ITERATIONS * 4000
+    # Returns are minus the episode's peak (g): they rise as PPO learns.
+    first, last = h[0]["episode_return_mean"], h[-1]["episode_return_mean"]
+    assert first < 0 and last < 0 and last > first + 2.0
+    pol, pas = ev["policy_mean_peak_g"], ev["passive_mean_peak_g"]
+    assert pas == pytest.approx(12.53, abs=0.05)  # the passive dampers on the 17-speed grid
+    assert pol < 0.75 * pas, f"policy {pol:.2f} g vs passive {pas:.2f} g"
+    assert pol < trained["untrained"].mean() - 1.0, f"policy {pol:.2f} g vs untrained {trained['untrained'].mean():.2f} g"
+
+
+def test_grid_evaluation_is_the_same_spread_over_ray_tasks(trained, env_spec):
+    env_id, env_config = env_spec
+    speeds, seeds = rl.eval_grid(env_id)
+    local = rl.grid_peaks(trained["policy"], env_id, env_config, speeds, seeds)
+    np.testing.assert_array_equal(local, trained["eval"]["policy_peaks_g"])
+    for workers in (2, 5):
+        spread = sweep.distributed_grid_peaks(trained["policy"], env_id, env_config, speeds, seeds, workers)
+        np.testing.assert_array_equal(spread, local)
+    # And per episode: one-env batches give the same peaks as the whole grid.
+    singles = [rl.grid_peaks(trained["policy"], env_id, env_config, [v], [s])[0] for v, s in zip(speeds, seeds, strict=True)]
+    np.testing.assert_array_equal(singles, local)
+
+
+def test_sweep_survives_a_lost_trial_and_resumes_from_its_checkpoint(ray_local, tmp_path, env_spec):
+    flag = tmp_path / "fail-once"
+    flag.touch()
+    common = ["--tasks", env_spec[0], "--storage", str(tmp_path / "sweeps"), "--name", "lost", "--verbose", "0"]
+    args = sweep.parse_args(common + ["--seeds", "0", "1", "--trainer", "sb3", "--timesteps", "8192", "--chunks", "2",
+                                      "--fail-once", str(flag), "--eval-workers", "2"])
+    first = sweep.run(args)
+    assert not flag.exists()
+    errored = [r for r in first["trials"] if r["error"]]
+    assert len(errored) == 1 and "lost on purpose" in errored[0]["error"]
+    assert errored[0]["timesteps"] == 4096 and errored[0]["mean_peak_g"] is None
+    assert first["table"][0]["completed"] == 1
+
+    second = sweep.run(sweep.parse_args(common + ["--resume"]))
+    rows = {r["seed"]: r for r in second["trials"]}
+    assert sorted(rows) == [0, 1] and not any(r["error"] for r in rows.values())
+    lost = rows[errored[0]["seed"]]
+    assert lost["restored_from_chunk"] == 1  # continued from its checkpoint, not from scratch
+    assert all(r["timesteps"] == 8192 for r in rows.values())
+    row = second["table"][0]
+    assert row["completed"] == 2 and row["seeds"] == [0, 1]
+    peaks = [rows[s]["mean_peak_g"] for s in (0, 1)]
+    assert row["mean_peak_g_mean"] == pytest.approx(np.mean(peaks))
+    assert row["mean_peak_g_std"] == pytest.approx(np.std(peaks, ddof=1))
+    saved = json.loads((tmp_path / "sweeps" / "lost" / "sweep.json").read_text())
+    assert saved["table"] == json.loads(json.dumps(second["table"]))
+    md = (tmp_path / "sweeps" / "lost" / "sweep.md").read_text()
+    assert env_spec[0] in md and "±" in md
