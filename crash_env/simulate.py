@@ -18,7 +18,8 @@ class Simulation:
     ``t`` has shape ``(n,)``; ``x``, ``v``, ``a`` and ``brake`` ``(n, carriages)``; ``force``,
     ``deflection`` and ``damping`` ``(n, interfaces)``. ``a`` is the mean acceleration over the
     preceding sample interval (``Δv/Δt``). ``energy`` holds the ledger: ``kinetic``, ``spring``,
-    ``damper``, ``friction``, ``brake`` and ``balance_error`` series (J) and ``initial`` (J).
+    ``damper``, ``friction``, ``brake``, ``plastic`` (crush elements) and ``balance_error``
+    series (J) and ``initial`` (J).
     """
 
     scenario: _core.Scenario
@@ -30,6 +31,8 @@ class Simulation:
     deflection: np.ndarray
     damping: np.ndarray
     brake: np.ndarray
+    #: Permanent crush of each interface's crush element, m ``(n, interfaces)`` (0 without one).
+    crush: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     energy: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -77,7 +80,9 @@ class Simulation:
             names += [f"{q}{i}" for i in range(n_car)]
         for q in ("force", "deflection"):
             names += [f"{q}{j}" for j in range(n_if)]
-        for k in ("kinetic", "spring", "damper", "friction", "brake", "balance_error"):
+        # The plastic term only where crush elements dissipated something.
+        plastic = ("plastic",) if np.any(np.asarray(self.energy.get("plastic", 0.0)) != 0.0) else ()
+        for k in ("kinetic", "spring", "damper", "friction", "brake", *plastic, "balance_error"):
             cols.append(np.asarray(self.energy[k])[:, None])
             names.append(f"energy_{k}")
         np.savetxt(path, np.hstack(cols), delimiter=",", header=",".join(names), comments="")
@@ -92,13 +97,19 @@ class Simulation:
 def _schedule(values: Any, cols: int, name: str) -> np.ndarray | None:
     if values is None:
         return None
-    a = np.asarray(values, dtype=np.float64)
+    allowed = f"a number or an array of shape (steps, {cols}) or ({cols},)"
+    try:
+        a = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise _core.invalid("action", f"controls[{name!r}]", repr(values)[:60], allowed,
+                            f"controls[{name!r}] must be {allowed}: {e}") from None
     if a.ndim == 0:
         a = np.full((1, cols), float(a))
     elif a.ndim == 1:
         a = a.reshape(1, -1) if a.shape[0] == cols else a.reshape(-1, 1)
     if a.ndim != 2 or a.shape[1] != cols:
-        raise ValueError(f"controls[{name!r}] must have shape (steps, {cols}) or ({cols},); got {np.shape(values)}")
+        raise _core.invalid("action", f"controls[{name!r}]", str(np.shape(values)), allowed,
+                            f"controls[{name!r}] must have shape (steps, {cols}) or ({cols},); got {np.shape(values)}")
     return np.ascontiguousarray(a)
 
 
@@ -120,10 +131,14 @@ def simulate(
         sample_dt: sampling interval, s (a whole multiple of the scenario's substep).
     """
     sc = as_scenario(scenario)
+    if controls is not None and not isinstance(controls, dict):
+        raise _core.invalid("action", "controls", repr(controls)[:60], "a dict with keys 'damping', 'brake'")
     controls = dict(controls or {})
     unknown = set(controls) - {"damping", "brake"}
     if unknown:
-        raise ValueError(f"controls: unknown keys {sorted(unknown)}; allowed: 'damping', 'brake'")
+        keys = sorted(map(repr, unknown))
+        raise _core.invalid("action", "controls", ", ".join(keys), "keys 'damping', 'brake'",
+                            f"controls: unknown keys [{', '.join(keys)}]; allowed: 'damping', 'brake'")
     damping = _schedule(controls.get("damping"), len(sc.semi_active_interfaces), "damping")
     brake = _schedule(controls.get("brake"), sc.n_trains, "brake")
     d = _core.simulate(sc, duration, sample_dt, damping, brake)

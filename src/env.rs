@@ -468,6 +468,7 @@ pub const INFO_ENTRIES: &[(&str, InfoEntry)] = &[
     ("energy.damper", InfoEntry::Float(|i| i.ledger.damper)),
     ("energy.friction", InfoEntry::Float(|i| i.ledger.friction)),
     ("energy.brake", InfoEntry::Float(|i| i.ledger.brake)),
+    ("energy.plastic", InfoEntry::Float(|i| i.ledger.plastic)),
     ("energy.initial", InfoEntry::Float(|i| i.ledger.initial)),
     ("energy.balance_error", InfoEntry::Float(|i| i.ledger.balance_error())),
     ("energy.relative_error", InfoEntry::Float(|i| i.ledger.relative_error())),

@@ -23,7 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH};
+use crate::scenario::{Crush, Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH};
 
 /// Carriage-to-carriage index of "no right neighbour" (the fixed barrier).
 pub const BARRIER: usize = usize::MAX;
@@ -90,6 +90,9 @@ pub struct Model {
     pub contacts: Vec<usize>,
     /// Initial carriage centre positions for zero gap, m (the striking train's front at x = 0).
     pub x0: Vec<f64>,
+    /// Crush elements: the interface each sits at, its loading curve and unloading stiffness.
+    /// Empty for scenarios without them, which then step exactly as if the feature did not exist.
+    pub crush: Vec<CrushModel>,
 }
 
 fn lag_factor(h: f64, tau: f64) -> f64 {
@@ -137,6 +140,7 @@ impl Model {
             semi: vec![],
             contacts: vec![],
             x0: vec![],
+            crush: vec![],
         };
         for (ti, c) in sc.carriages() {
             let tonnes = c.mass / 1000.0;
@@ -174,6 +178,13 @@ impl Model {
                     m.c_alpha.push(1.0);
                 }
             }
+            if let Some(cr) = &s.crush {
+                m.crush.push(CrushModel {
+                    j,
+                    curve: cr.curve.clone(),
+                    k_u: cr.unloading_stiffness,
+                });
+            }
             if slot.kind == Kind::Contact {
                 m.contacts.push(j);
             }
@@ -196,6 +207,28 @@ impl Model {
     }
 }
 
+/// One crush element as the physics uses it (see [`crate::scenario::Crush`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CrushModel {
+    /// Its interface.
+    pub j: usize,
+    /// Loading curve, `[crush m, force N]`.
+    pub curve: Vec<[f64; 2]>,
+    /// Unloading and reloading stiffness, N/m.
+    pub k_u: f64,
+}
+
+impl CrushModel {
+    /// Elastic energy stored at deflection `d` with permanent crush `p`, J.
+    #[inline]
+    pub fn stored(&self, d: f64, p: f64) -> f64 {
+        let e = (d - p).max(0.0);
+        // Never more than the curve lets it hold at this crush.
+        let f = (self.k_u * e).min(Crush::force_at(&self.curve, d));
+        0.5 * f * f / self.k_u
+    }
+}
+
 /// Energy ledger of one lane, J.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Ledger {
@@ -209,14 +242,17 @@ pub struct Ledger {
     pub friction: f64,
     /// Dissipated by brakes.
     pub brake: f64,
+    /// Dissipated by crush elements as permanent crush (plastic work).
+    #[serde(default)]
+    pub plastic: f64,
     /// Energy at the start.
     pub initial: f64,
 }
 
 impl Ledger {
-    /// `kinetic + spring + damper + friction + brake − initial`.
+    /// `kinetic + spring + damper + friction + brake + plastic − initial`.
     pub fn balance_error(&self) -> f64 {
-        self.kinetic + self.spring + self.damper + self.friction + self.brake - self.initial
+        self.kinetic + self.spring + self.damper + self.friction + self.brake + self.plastic - self.initial
     }
     /// Balance error as a fraction of the initial energy (0 when there was none).
     pub fn relative_error(&self) -> f64 {
@@ -264,6 +300,15 @@ pub struct Chunk {
     pub e_initial: Vec<f64>,
     /// Any end stop engaged during the last [`Chunk::advance`] (at any of its substeps), `[lanes]`.
     pub end_stop_now: Vec<bool>,
+    /// Permanent crush of each crush element, m, `[n_crush × lanes]`.
+    #[serde(default)]
+    pub crush_p: Vec<f64>,
+    /// Force of each crush element in the last substep, N, `[n_crush × lanes]`.
+    #[serde(default)]
+    pub crush_f: Vec<f64>,
+    /// Work absorbed by crush elements (stored plus plastic), J, `[lanes]` (empty without them).
+    #[serde(default)]
+    pub e_crush: Vec<f64>,
 }
 
 /// `rows × lanes` values, each finite and within `[lo, hi]`; else why not.
@@ -324,6 +369,10 @@ impl Chunk {
         ] {
             check_rows(name, v, 1, n, -big, big)?;
         }
+        let nq = model.crush.len();
+        check_rows("phys.crush_p", &self.crush_p, nq, n, 0.0, MAX_STATE_LENGTH)?;
+        check_rows("phys.crush_f", &self.crush_f, nq, n, 0.0, big)?;
+        check_rows("phys.e_crush", &self.e_crush, usize::from(nq > 0), n, -big, big)?;
         if self.end_stop_now.len() != n {
             return Err(format!(
                 "phys.end_stop_now holds {} values, expected {n}",
@@ -354,6 +403,13 @@ impl Chunk {
             e_brake: vec![0.0; lanes],
             e_initial: vec![0.0; lanes],
             end_stop_now: vec![false; lanes],
+            crush_p: vec![0.0; model.crush.len() * lanes],
+            crush_f: vec![0.0; model.crush.len() * lanes],
+            e_crush: if model.crush.is_empty() {
+                vec![]
+            } else {
+                vec![0.0; lanes]
+            },
         };
         let speeds: Vec<f64> = model.scenario.trains.iter().map(|t| t.speed_kmh).collect();
         for l in 0..lanes {
@@ -391,6 +447,13 @@ impl Chunk {
         self.e_friction[l] = 0.0;
         self.e_brake[l] = 0.0;
         self.end_stop_now[l] = false;
+        for q in 0..model.crush.len() {
+            self.crush_p[q * nl + l] = 0.0;
+            self.crush_f[q * nl + l] = 0.0;
+        }
+        if !model.crush.is_empty() {
+            self.e_crush[l] = 0.0;
+        }
         self.e_initial[l] = self.kinetic(model, l) + self.spring(model, l);
     }
 
@@ -415,8 +478,23 @@ impl Chunk {
 
     /// Elastic energy of lane `l`, J.
     pub fn spring(&self, model: &Model, l: usize) -> f64 {
-        (0..model.n_if)
+        let springs: f64 = (0..model.n_if)
             .map(|j| elastic_energy(model, j, self.delta[j * self.lanes + l]))
+            .sum();
+        if model.crush.is_empty() {
+            return springs;
+        }
+        springs + self.crush_stored(model, l)
+    }
+
+    /// Elastic energy held by the crush elements of lane `l`, J.
+    fn crush_stored(&self, model: &Model, l: usize) -> f64 {
+        let nl = self.lanes;
+        model
+            .crush
+            .iter()
+            .enumerate()
+            .map(|(q, cr)| cr.stored(self.delta[cr.j * nl + l], self.crush_p[q * nl + l]))
             .sum()
     }
 
@@ -428,6 +506,12 @@ impl Chunk {
             damper: self.e_damper[l],
             friction: self.e_friction[l],
             brake: self.e_brake[l],
+            // What the crush elements absorbed and do not hold is dissipated for good.
+            plastic: if model.crush.is_empty() {
+                0.0
+            } else {
+                self.e_crush[l] - self.crush_stored(model, l)
+            },
             initial: self.e_initial[l],
         }
     }
@@ -509,6 +593,9 @@ impl Chunk {
             e_friction,
             e_brake,
             end_stop_now,
+            crush_p,
+            crush_f,
+            e_crush,
             ..
         } = self;
         let (n_car, n_if) = (model.n_car, model.n_if);
@@ -557,6 +644,24 @@ impl Chunk {
                 (false, true) => forces_row::<false, true>(k, s, ks, cs, rows, outs),
                 (true, false) => forces_row::<true, false>(k, s, ks, cs, rows, outs),
                 (true, true) => forces_row::<true, true>(k, s, ks, cs, rows, outs),
+            }
+        }
+
+        // Crush elements, in parallel with their interface's spring, damper and end stop.
+        for (q, cr) in model.crush.iter().enumerate() {
+            let (row, qr) = (cr.j * nl..(cr.j + 1) * nl, q * nl..(q + 1) * nl);
+            let lanes = delta[row.clone()]
+                .iter()
+                .zip(&mut force[row.clone()])
+                .zip(&mut force_el[row])
+                .zip(crush_p[qr.clone()].iter_mut().zip(&mut crush_f[qr]));
+            for (((&d, f), fel), (p, fc)) in lanes {
+                let (fq, pq) = crush_force(cr, d, *p);
+                *p = pq;
+                *fc = fq;
+                *f += fq;
+                // Counted as the element's own work below, not as damper work.
+                *fel += fq;
             }
         }
 
@@ -626,9 +731,36 @@ impl Chunk {
                 }
             }
         }
+        // Work on the crush elements, charged at the same velocities as the damper work.
+        for (q, cr) in model.crush.iter().enumerate() {
+            let j = cr.j;
+            let ml = &v_mid[j * nl..(j + 1) * nl];
+            let fq = &crush_f[q * nl..(q + 1) * nl];
+            for (l, (&f, &ml)) in fq.iter().zip(ml).enumerate() {
+                let mr = if model.is_barrier[j] {
+                    0.0
+                } else {
+                    v_mid[(j + 1) * nl + l]
+                };
+                e_crush[l] += f * (h * (ml - mr));
+            }
+        }
         for (x, &v) in x.iter_mut().zip(v_rows.iter()) {
             *x += h * v;
         }
+    }
+}
+
+/// Force (N) and new permanent crush (m) of a crush element at deflection `d` with permanent
+/// crush `p`: elastic at `k_u` below the loading curve, flowing along it above.
+#[inline(always)]
+pub fn crush_force(cr: &CrushModel, d: f64, p: f64) -> (f64, f64) {
+    let fc = Crush::force_at(&cr.curve, d);
+    let trial = cr.k_u * (d - p);
+    if trial > fc {
+        (fc, d - fc / cr.k_u)
+    } else {
+        (trial.max(0.0), p)
     }
 }
 

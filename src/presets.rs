@@ -90,6 +90,7 @@ pub fn default_2v2() -> Scenario {
         end_stop_stiffness: 1e8,
         end_stop_damping: 1e6,
         semi_active: semi(2e4, 3e6),
+        crush: None,
     };
     let contact = Interface {
         stiffness: 0.0,
@@ -98,6 +99,7 @@ pub fn default_2v2() -> Scenario {
         end_stop_stiffness: 1e8,
         end_stop_damping: 1e6,
         semi_active: semi(2e4, 3e6),
+        crush: None,
     };
     let train = |v| Train {
         carriages: vec![car.clone(); 2],
@@ -138,6 +140,7 @@ pub fn realistic() -> Scenario {
         end_stop_stiffness: 1e8,
         end_stop_damping: 1e6,
         semi_active: semi(2e4, 2e6),
+        crush: None,
     };
     let contact = Interface {
         stiffness: 0.0,
@@ -146,6 +149,7 @@ pub fn realistic() -> Scenario {
         end_stop_stiffness: 1e8,
         end_stop_damping: 1e6,
         semi_active: semi(2e4, 3e6),
+        crush: None,
     };
     // Striking train rear to front: coaches then the power car at its front; the struck train
     // has its power car at its rear (facing the impact).

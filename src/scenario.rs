@@ -109,6 +109,10 @@ pub struct Interface {
     /// Semi-active range; omitted: passive damper.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub semi_active: Option<SemiActive>,
+    /// A crush element (energy absorber) in parallel with the spring and damper; omitted: none.
+    /// Its maximum crush is the stroke: beyond it the end stop acts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crush: Option<Crush>,
 }
 
 impl Default for Interface {
@@ -120,7 +124,83 @@ impl Default for Interface {
             end_stop_stiffness: d_stop_k(),
             end_stop_damping: d_stop_c(),
             semi_active: None,
+            crush: None,
         }
+    }
+}
+
+/// A crush element: a plastic, irreversible force–crush law for crash energy absorbers
+/// (deformation tubes, crush zones, buffers), acting in compression only.
+///
+/// Loading follows the piecewise-linear `curve` of force against total crush `δ`; unloading and
+/// reloading are elastic at `unloading_stiffness` `k_u`; the permanent crush `p` never recovers.
+/// With `F_c(δ)` the curve, the force is `min(k_u·(δ − p), F_c(δ))` when positive, else 0; when
+/// `k_u·(δ − p)` would exceed the curve, the element flows: `p = δ − F_c(δ)/k_u`. The work it
+/// absorbs is stored (`F²/(2·k_u)`, given back on unloading) or plastic (dissipated for good).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Crush {
+    /// Loading curve, `[crush m, force N]` points (1 to 64), crush strictly increasing from 0,
+    /// forces >= 0; linear between points, the last force held beyond the last point.
+    pub curve: Vec<[f64; 2]>,
+    /// Slope of elastic unloading and reloading, N/m (> 0).
+    pub unloading_stiffness: f64,
+}
+
+/// Most points of a crush element's curve.
+pub const MAX_CURVE_POINTS: usize = 64;
+
+impl Crush {
+    fn validate(&self, field: &str) -> Result<()> {
+        let n = self.curve.len();
+        if n == 0 || n > MAX_CURVE_POINTS {
+            return Err(Error::scenario(
+                format!("{field}.curve"),
+                format!("{n} points"),
+                format!("must hold 1 to {MAX_CURVE_POINTS} [crush m, force N] points"),
+            ));
+        }
+        for (i, &[x, f]) in self.curve.iter().enumerate() {
+            let at = format!("{field}.curve[{i}]");
+            check_nonneg(&format!("{at}[0]"), x, MAX_LENGTH, "m")?;
+            check_nonneg(&format!("{at}[1]"), f, MAX_COEFF, "N")?;
+            if i == 0 && x != 0.0 {
+                return Err(Error::scenario(
+                    format!("{at}[0]"),
+                    num(x),
+                    "the curve starts at crush 0 (m)",
+                ));
+            }
+            if i > 0 && x <= self.curve[i - 1][0] {
+                return Err(Error::scenario(
+                    format!("{at}[0]"),
+                    num(x),
+                    format!(
+                        "crush must increase along the curve: > {} (m)",
+                        num(self.curve[i - 1][0])
+                    ),
+                ));
+            }
+        }
+        check_pos(
+            &format!("{field}.unloading_stiffness"),
+            self.unloading_stiffness,
+            MAX_COEFF,
+            "N/m",
+        )
+    }
+
+    /// The loading curve's force at total crush `d`, N (the first force below 0, the last beyond
+    /// the last point).
+    #[inline(always)]
+    pub fn force_at(curve: &[[f64; 2]], d: f64) -> f64 {
+        let mut f = curve[0][1];
+        for w in curve.windows(2) {
+            let ([x0, f0], [x1, f1]) = (w[0], w[1]);
+            let t = ((d - x0) / (x1 - x0)).clamp(0.0, 1.0);
+            f = if d > x0 { f0 + t * (f1 - f0) } else { f };
+        }
+        f
     }
 }
 
@@ -352,6 +432,9 @@ impl Interface {
             MAX_COEFF,
             "N*s/m",
         )?;
+        if let Some(cr) = &self.crush {
+            cr.validate(&format!("{field}.crush"))?;
+        }
         if let Some(sa) = &self.semi_active {
             check_pos(&format!("{field}.semi_active.c_min"), sa.c_min, MAX_COEFF, "N*s/m")?;
             check_pos(&format!("{field}.semi_active.c_max"), sa.c_max, MAX_COEFF, "N*s/m")?;
@@ -529,7 +612,8 @@ impl Scenario {
         for slot in self.interfaces() {
             let s = slot.spec;
             let stop = s.stroke.is_some();
-            let kk = s.stiffness + if stop { s.end_stop_stiffness } else { 0.0 };
+            let crush = s.crush.as_ref().map_or(0.0, |cr| cr.unloading_stiffness);
+            let kk = s.stiffness + crush + if stop { s.end_stop_stiffness } else { 0.0 };
             let c_hi = s.semi_active.as_ref().map_or(s.damping, |sa| sa.c_max.max(s.damping));
             let cc = c_hi + if stop { s.end_stop_damping } else { 0.0 };
             let (a, b) = (slot.left, slot.right);

@@ -48,6 +48,10 @@ pub struct Series {
     pub e_friction: Vec<f64>,
     /// Dissipated by brakes, J.
     pub e_brake: Vec<f64>,
+    /// Dissipated by crush elements as permanent crush, J.
+    pub e_plastic: Vec<f64>,
+    /// Permanent crush of each interface, m (0 without a crush element).
+    pub crush: Vec<f64>,
     /// `kinetic + spring + dissipated − initial`, J.
     pub balance_error: Vec<f64>,
     /// Initial energy, J.
@@ -93,7 +97,7 @@ pub fn simulate_with(
     let n = steps + 1;
     // Per sample: time, x, v, a, brake per carriage; force, deflection, damping per interface;
     // six ledger terms.
-    let per_sample = 8 * (1 + 4 * m.n_car + 3 * m.n_if + 6) as u64;
+    let per_sample = 8 * (1 + 4 * m.n_car + 4 * m.n_if + 7) as u64;
     limits::check_bytes(
         "duration",
         num(duration),
@@ -152,6 +156,12 @@ pub fn simulate_with(
         s.e_damper.push(led.damper);
         s.e_friction.push(led.friction);
         s.e_brake.push(led.brake);
+        s.e_plastic.push(led.plastic);
+        let base = s.crush.len();
+        s.crush.resize(base + m.n_if, 0.0);
+        for (q, cr) in m.crush.iter().enumerate() {
+            s.crush[base + cr.j] = ch.crush_p[q];
+        }
         s.balance_error.push(led.balance_error());
     };
     record(&mut s, &ch, 0.0);

@@ -74,6 +74,7 @@ fn interface(d: &mut Draw<'_>) -> Interface {
         end_stop_stiffness: d.log(1e6, 1e8),
         end_stop_damping: if d.chance(0.5) { d.log(1e3, 1e6) } else { 0.0 },
         semi_active: None,
+        crush: None,
     };
     if semi {
         let c_min = d.log(1e3, 1e5);

@@ -54,6 +54,7 @@ pub(crate) fn simulate<'py>(
     d.set_item("force", mat(s.force.clone(), s.n_if)?)?;
     d.set_item("deflection", mat(s.deflection.clone(), s.n_if)?)?;
     d.set_item("damping", mat(s.damping.clone(), s.n_if)?)?;
+    d.set_item("crush", mat(s.crush.clone(), s.n_if)?)?;
     d.set_item("brake", mat(s.brake.clone(), s.n_car)?)?;
     let e = PyDict::new(py);
     e.set_item("kinetic", PyArray1::from_vec(py, s.kinetic.clone()))?;
@@ -61,6 +62,7 @@ pub(crate) fn simulate<'py>(
     e.set_item("damper", PyArray1::from_vec(py, s.e_damper.clone()))?;
     e.set_item("friction", PyArray1::from_vec(py, s.e_friction.clone()))?;
     e.set_item("brake", PyArray1::from_vec(py, s.e_brake.clone()))?;
+    e.set_item("plastic", PyArray1::from_vec(py, s.e_plastic.clone()))?;
     e.set_item("balance_error", PyArray1::from_vec(py, s.balance_error.clone()))?;
     e.set_item("initial", s.initial_energy)?;
     d.set_item("energy", e)?;
