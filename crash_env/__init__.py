@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import gymnasium
 
+from . import tasks
 from ._core import (
     ActionError,
     EnvConfigError,
@@ -30,7 +31,6 @@ from .plotting import plot_episode, plot_simulation
 from .rollout import rollout
 from .scenarios import as_scenario
 from .simulate import Simulation, simulate
-from . import tasks
 from .tasks import TASKS, Task
 from .vector import TrainCollisionVectorEnv
 

@@ -46,7 +46,9 @@ class EnvView:
         """Reset just this env; returns its first observation."""
         seeds = None if seed is None else [seed if i == self.index else 0 for i in range(self._vec.num_envs)]
         mask = np.arange(self._vec.num_envs) == self.index
-        self._vec.core.reset(self._vec._obs, seed=seeds, options={**(options or {}), "reset_mask": mask},
+        # A non-dict `options` goes to the core as it is, which refuses it by name.
+        opts = {**options, "reset_mask": mask} if isinstance(options, dict) else options
+        self._vec.core.reset(self._vec._obs, seed=seeds, options={"reset_mask": mask} if opts is None else opts,
                              allow_mask=True)
         return self._vec._obs[self.index].copy()
 
@@ -79,7 +81,7 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
                     render_mode=render_mode)
         act, obs = self._spaces()
         n = self.core.num_envs
-        self._actions: np.ndarray | None = None
+        self._actions: Any = _NO_ACTIONS
         self._recycler = Recycler()
         self.observation_space = obs
         self.action_space = act
@@ -111,6 +113,9 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
     def set_options(self, options: list[dict] | dict | None = None) -> None:
         """Options for the next ``reset()`` (one dict for all envs or one per env), checked now."""
         per_env = options if isinstance(options, list) else [options] * self.num_envs
+        if len(per_env) != self.num_envs:
+            raise _core.invalid("config", "options", f"a list of {len(per_env)}",
+                                f"one dict for every env, or a list of one per env ({self.num_envs})")
         none = {"reset_mask": np.zeros(self.num_envs, bool)}
         for o in per_env:
             if o is not None and not isinstance(o, dict):
@@ -138,13 +143,13 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
         self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
-        if self._actions is None:
+        if self._actions is _NO_ACTIONS:
             raise RuntimeError("step_wait() called without step_async()")
         a = self._actions
         if np.ndim(a) == 1 and self.core.act_dim == 1 and np.shape(a)[0] == self.num_envs:
             a = np.reshape(a, (-1, 1))
+        self._actions = _NO_ACTIONS
         self._step_core(a)
-        self._actions = None
         dones = self._term | self._trunc
         # One fresh dict per env, as SB3 expects.
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
@@ -160,7 +165,15 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
         pass
 
     def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
-        return self._get_indices(indices)
+        """SB3's indices (None: all, an int, or an iterable of ints), each checked in range."""
+        allowed = f"None, an env index or an iterable of env indices in [0, {self.num_envs})"
+        try:
+            idx = list(self._get_indices(indices))
+        except TypeError:
+            idx = None
+        if idx is None or not all(isinstance(i, (int, np.integer)) and 0 <= i < self.num_envs for i in idx):
+            raise _core.invalid("config", "indices", repr(indices)[:60], f"must be {allowed}")
+        return [int(i) for i in idx]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         return [getattr(self.views[i], attr_name) for i in self._indices(indices)]
@@ -184,6 +197,11 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
         if self.render_mode != "rgb_array":
             return None
         return self._frame()
+
+
+#: What ``step_wait`` finds when ``step_async`` has not been called (``None`` is an action the
+#: core refuses by name).
+_NO_ACTIONS = object()
 
 
 def _full(seeds: list[int | None]) -> list[int]:

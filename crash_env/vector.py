@@ -183,8 +183,10 @@ def _autoreset_mode(mode: Any) -> AutoresetMode:
 
 
 def _step_limit(max_episode_steps: Any) -> int:
-    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
-        raise _core.invalid("config", "max_episode_steps", repr(max_episode_steps), "must be an integer >= 1")
+    ok = isinstance(max_episode_steps, (int, np.integer)) and not isinstance(max_episode_steps, (bool, np.bool_))
+    if not ok or not 1 <= max_episode_steps <= 2**31:
+        raise _core.invalid("config", "max_episode_steps", repr(max_episode_steps)[:60],
+                            "must be an integer >= 1 and <= 2**31")
     return int(max_episode_steps)
 
 

@@ -117,66 +117,13 @@ def entry_of(case: tuple) -> str:
     return f"{op}:{payload[0]}" if op in ("scenario", "env", "restore") else op
 
 
-def _binding_type_error(method: str, ops: tuple[str, ...], call: str, wants: str) -> Known:
-    return Known(
-        id=f"binding-type-{method}", ops=ops, exc=("TypeError",),
-        pattern=rf"is not an instance of '{wants}'|expected str, bytes or os.PathLike object",
-        reproducer=f"import crash_env\n{call}",
-        symptom=f"{call.splitlines()[-1]} raises pyo3's TypeError for an argument of the wrong type "
-                "(the argument extraction of the binding), not a ValueError naming the argument",
-    )
-
-
 _ENV = "import crash_env\nenv = crash_env.TrainCollisionEnv()\nenv.reset(seed=0)\n"
 _SB3 = "import crash_env\nfrom crash_env.sb3 import TrainCollisionVecEnv\nv = TrainCollisionVecEnv(num_envs=2)\n"
 
+# Fixed since they were found: wrong-typed arguments to the Scenario loaders, replace and restore;
+# simulate's controls; max_episode_steps beyond range; a seed list on the single env; SB3's
+# env_method('reset', options=<not a dict>) and step(None); SB3 indices out of range or not integers. Their cases stay in the strategies.
 KNOWN: list[Known] = [
-    _binding_type_error("preset", ("scenario:preset",), "crash_env.Scenario.preset(5)", "str"),
-    _binding_type_error("from_toml", ("scenario:from_toml",), "crash_env.Scenario.from_toml(b'x = 1')", "str"),
-    _binding_type_error("from_json", ("scenario:from_json",), "crash_env.Scenario.from_json(None)", "str"),
-    _binding_type_error("from_yaml", ("scenario:from_yaml",), "crash_env.Scenario.from_yaml(5)", "str"),
-    _binding_type_error("from_file", ("scenario:from_file",), "crash_env.Scenario.from_file(5)", "str"),
-    _binding_type_error("replace", ("scenario:replace",), "crash_env.Scenario.preset('seed-2v2').replace([])",
-                        "dict"),
-    _binding_type_error("restore", ("restore:env", "restore:vector", "restore:sb3"),
-                        _ENV + "env.core.restore('[]')", "bytes"),
-    Known("simulate-controls-not-a-dict", ("simulate",), ("TypeError",),
-          r"(?:object is not iterable|cannot convert dictionary update sequence|object is not a mapping|unhashable type)"
-          r".* @ simulate.py",
-          "import crash_env\ncrash_env.simulate('seed-2v2', 1.0, controls=5)",
-          "simulate(controls=<not a dict>) raises TypeError from dict(controls) (crash_env/simulate.py); a list of "
-          "pairs with unhashable keys too"),
-    Known("simulate-controls-mixed-keys", ("simulate",), ("TypeError",), r"not supported between instances.* @ simulate.py",
-          "import crash_env\ncrash_env.simulate('seed-2v2', 1.0, controls={1: 2, 'a': 3})",
-          "simulate(controls=) with unknown keys of mixed types raises TypeError from sorted(unknown) "
-          "(crash_env/simulate.py)"),
-    Known("simulate-controls-values", ("simulate",), ("TypeError", "OverflowError"), r"@ simulate.py:\d+ _schedule",
-          "import crash_env\ncrash_env.simulate('seed-2v2', 1.0, controls={'brake': 10**400})",
-          "simulate(controls={'brake': 10**400}) raises OverflowError, and {'brake': {'a': 1}} TypeError, from "
-          "np.asarray(values, dtype=float64) in crash_env/simulate.py _schedule"),
-    Known("vector-max-episode-steps-overflow", ("env:vector",), ("OverflowError",), r"@ vector.py",
-          "import crash_env\ncrash_env.TrainCollisionVectorEnv(max_episode_steps=10**400)",
-          "TrainCollisionVectorEnv(max_episode_steps=10**400) raises OverflowError: _step_limit accepts any int "
-          "and int * control_dt overflows (crash_env/vector.py)"),
-    Known("env-reset-seed-list", ("env:env", "env:make"), ("TypeError",), r"int\(\) argument must be.* @ envs.py",
-          _ENV + "env.reset(seed=[1])",
-          "TrainCollisionEnv.reset(seed=[1]) raises TypeError from int(seed) in crash_env/envs.py, after the core "
-          "accepted the one-element seed list and already reset the episode"),
-    Known("sb3-env-method-reset-options", ("env:sb3",), ("TypeError",), r"is not a mapping.* @ sb3.py",
-          _SB3 + "v.env_method('reset', options=[1])",
-          "TrainCollisionVecEnv.env_method('reset', options=[1]) raises TypeError from {**options} in "
-          "crash_env/sb3.py EnvView.reset"),
-    Known("sb3-indices", ("env:sb3",), ("IndexError", "TypeError"),
-          r"list index out of range|list indices must be|object cannot be interpreted as an integer|"
-          r"not supported between|object is not iterable|unhashable|@ (sb3|base_vec_env).py:\d+ (get_attr|set_attr|"
-          r"env_method|_get_indices|<listcomp>)",
-          _SB3 + "v.get_attr('index', indices=5)",
-          "TrainCollisionVecEnv.get_attr/set_attr/env_method with indices out of range or not integers raise "
-          "IndexError / TypeError (SB3's VecEnv._get_indices, as DummyVecEnv does)"),
-    Known("sb3-step-none", ("env:sb3",), ("RuntimeError",), r"step_wait\(\) called without step_async",
-          _SB3 + "v.reset()\nv.step(None)",
-          "TrainCollisionVecEnv.step(None) raises RuntimeError('step_wait() called without step_async()'): "
-          "step_async stores None, which step_wait reads as 'no actions' (crash_env/sb3.py)"),
 ]
 
 

@@ -275,7 +275,7 @@ impl PyBatch {
         allow_mask: bool,
     ) -> PyResult<()> {
         let mut b = self.lock()?;
-        let seeds = convert::seeds(seed, b.num_envs)?;
+        let seeds = convert::seeds(seed, b.num_envs, self.single)?;
         let (opt, only) = convert::reset_options(options, b.num_envs, allow_mask)?;
         let obs = obs.as_slice_mut().map_err(|_| contiguous("obs"))?;
         let b = &mut *b;
@@ -321,7 +321,17 @@ impl PyBatch {
 
     /// Restore a `snapshot()` of a batch built with the same arguments (any thread count);
     /// exact round trip. Everything is checked first: nothing changes when it does not fit.
-    fn restore(&self, state: &[u8]) -> PyResult<()> {
+    fn restore(&self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let state = state.cast::<PyBytes>().map_err(|_| {
+            Error::rejected(
+                Domain::State,
+                "state",
+                show(state),
+                "bytes from snapshot()",
+                format!("state = {}: must be the bytes snapshot() returned", show(state)),
+            )
+        })?;
+        let state = state.as_bytes();
         let mut b = self.lock()?;
         let b = &mut *b;
         guarded("restore", || b.restore(state))?;

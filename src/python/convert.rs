@@ -81,12 +81,15 @@ pub(crate) fn seed(obj: &Bound<'_, PyAny>, field: &str) -> Result<u64, Error> {
 }
 
 /// Seeds as `reset` takes them: None (none), one integer (env `i` gets `seed + i`), or a
-/// sequence of one integer per env.
-pub(crate) fn seeds(obj: Option<&Bound<'_, PyAny>>, num_envs: usize) -> Result<Vec<u64>, Error> {
+/// sequence of one integer per env (not for a `single` env's batch).
+pub(crate) fn seeds(obj: Option<&Bound<'_, PyAny>>, num_envs: usize, single: bool) -> Result<Vec<u64>, Error> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
         return Ok(vec![]);
     };
-    if !is_text_or_bool(obj) && obj.hasattr("__index__").unwrap_or(false) && !obj.is_instance_of::<PyFloat>() {
+    if single
+        || (!is_text_or_bool(obj) && obj.hasattr("__index__").unwrap_or(false) && !obj.is_instance_of::<PyFloat>())
+    {
+        // A single env takes one integer, nothing else.
         return Ok(vec![seed(obj, "seed")?]);
     }
     let allowed = format!("must be an integer in [0, 2**64), or a list of one such integer per env ({num_envs})");

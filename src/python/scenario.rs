@@ -52,6 +52,13 @@ impl PyScenario {
     }
 }
 
+/// A str argument, else a `ScenarioError` naming `field`.
+fn str_arg(obj: &Bound<'_, PyAny>, field: &str, allowed: &str) -> Result<String, Error> {
+    obj.cast::<PyString>()
+        .map(|s| s.to_string())
+        .map_err(|_| Error::scenario(field, show(obj), format!("must be {allowed}")))
+}
+
 /// Read and parse a scenario file by its extension, refusing one larger than [`MAX_FILE_BYTES`].
 fn load_file(path: &std::path::Path) -> Result<ValidScenario, Error> {
     let shown = path.display().to_string();
@@ -105,9 +112,9 @@ fn load_file(path: &std::path::Path) -> Result<ValidScenario, Error> {
 impl PyScenario {
     /// A built-in preset by name.
     #[staticmethod]
-    fn preset(name: &str) -> PyResult<Self> {
+    fn preset(name: &Bound<'_, PyAny>) -> PyResult<Self> {
         Ok(PyScenario {
-            inner: preset_lib::preset(name)?,
+            inner: preset_lib::preset(&str_arg(name, "preset", "a preset name (str)")?)?,
         })
     }
 
@@ -119,34 +126,35 @@ impl PyScenario {
 
     /// Parse a TOML document.
     #[staticmethod]
-    fn from_toml(text: &str) -> PyResult<Self> {
+    fn from_toml(text: &Bound<'_, PyAny>) -> PyResult<Self> {
         Ok(PyScenario {
-            inner: ValidScenario::from_toml_str(text)?,
+            inner: ValidScenario::from_toml_str(&str_arg(text, "text", "a TOML document (str)")?)?,
         })
     }
 
     /// Parse a JSON document.
     #[staticmethod]
-    fn from_json(text: &str) -> PyResult<Self> {
+    fn from_json(text: &Bound<'_, PyAny>) -> PyResult<Self> {
         Ok(PyScenario {
-            inner: ValidScenario::from_json_str(text)?,
+            inner: ValidScenario::from_json_str(&str_arg(text, "text", "a JSON document (str)")?)?,
         })
     }
 
     /// Parse a YAML document.
     #[staticmethod]
-    fn from_yaml(text: &str) -> PyResult<Self> {
+    fn from_yaml(text: &Bound<'_, PyAny>) -> PyResult<Self> {
         Ok(PyScenario {
-            inner: ValidScenario::from_yaml_str(text)?,
+            inner: ValidScenario::from_yaml_str(&str_arg(text, "text", "a YAML document (str)")?)?,
         })
     }
 
     /// Load a scenario file: `.toml`, `.json`, or `.yaml`/`.yml` (at most 1 MiB).
     #[staticmethod]
-    fn from_file(path: PathBuf) -> PyResult<Self> {
-        Ok(PyScenario {
-            inner: load_file(&path)?,
-        })
+    fn from_file(path: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let p: PathBuf = path
+            .extract()
+            .map_err(|_| Error::config("path", show(path), "a file path (str or os.PathLike)"))?;
+        Ok(PyScenario { inner: load_file(&p)? })
     }
 
     /// A `Scenario`, a preset name, a scenario file path or a dict as a `Scenario`.
@@ -173,7 +181,10 @@ impl PyScenario {
     }
 
     /// A copy with some top-level fields replaced (same rules as `from_dict`).
-    fn replace(&self, py: Python<'_>, changes: &Bound<'_, PyDict>) -> PyResult<Self> {
+    fn replace(&self, py: Python<'_>, changes: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let changes = changes
+            .cast::<PyDict>()
+            .map_err(|_| Error::config("changes", show(changes), "a dict of scenario fields"))?;
         let d = self.to_dict(py)?.cast_into::<PyDict>()?;
         for (k, v) in changes.iter() {
             d.set_item(k, v)?;
