@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -136,3 +139,19 @@ def test_sweep_survives_a_lost_trial_and_resumes_from_its_checkpoint(ray_local, 
     assert saved["table"] == json.loads(json.dumps(second["table"]))
     md = (tmp_path / "sweeps" / "lost" / "sweep.md").read_text()
     assert env_spec[0] in md and "±" in md
+
+
+def test_bench_rllib_quick_produces_every_row(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "bench_rllib.json"
+    proc = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_rllib.py"), "--quick", "--out", str(out)],
+                          cwd=root, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    data = json.loads(out.read_text())
+    rows = {(r["mode"], r["num_envs"]): r for r in data["sampling"]}
+    assert set(rows) == {("vector_entry_point", 8), ("sync", 8)}
+    assert rows[("vector_entry_point", 8)]["env_class"] == "TrainCollisionVectorEnv"
+    assert rows[("sync", 8)]["env_class"] == "SyncVectorEnv"
+    assert all(r["median_steps_per_s"] > 0 and 0 < r["median_env_step_share"] < 1 for r in rows.values())
+    assert [r["max_concurrent_trials"] for r in data["sweep"]] == [1, 2]
+    assert all(r["median_wall_s"] > 0 for r in data["sweep"])
