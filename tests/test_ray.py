@@ -82,6 +82,7 @@ def test_worker_env_id_has_the_module_prefix():
     assert rl.worker_env_id("crash_env:crash_env/TrainCollision-v0") == "crash_env:crash_env/TrainCollision-v0"
     assert rl.parse_env_config(["scenario=single-1v1", "speed_range_kmh=[20, 40]", "max_time=2"]) == {
         "scenario": "single-1v1", "speed_range_kmh": (20, 40), "max_time": 2}
+    assert sweep.parse_grid(["lr=3e-4,1e-3", "num_epochs=4,8"]) == {"lr": [3e-4, 1e-3], "num_epochs": [4, 8]}
     with pytest.raises(ValueError, match="unknown env id"):
         rl.resolve_env("crash_env/NoSuchTask-v0")
 

@@ -54,14 +54,26 @@ Policy = Callable[[np.ndarray], np.ndarray]
 # --------------------------------------------------------------------------------------------
 # Env ids and configs
 # --------------------------------------------------------------------------------------------
+def parse_value(text: str) -> Any:
+    """A command-line value: YAML (numbers, lists ``[20, 60]``, booleans, strings), with numbers
+    YAML 1.1 leaves as strings (``3e-4``, ``1e6``) read as numbers."""
+    v = yaml.safe_load(text)
+    if isinstance(v, str):
+        try:
+            return float(v)
+        except ValueError:
+            return v
+    return v
+
+
 def parse_env_config(items: Sequence[str] | None) -> dict[str, Any]:
-    """``key=value`` pairs (values parsed as YAML: numbers, lists ``[20, 60]``, strings)."""
+    """``key=value`` pairs (values parsed by :func:`parse_value`)."""
     out: dict[str, Any] = {}
     for item in items or ():
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise ValueError(f"--env-config {item!r}: expected key=value")
-        v = yaml.safe_load(value)
+        v = parse_value(value)
         out[key.strip()] = tuple(v) if isinstance(v, list) else v
     return out
 

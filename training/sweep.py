@@ -252,14 +252,12 @@ def trial(config: dict[str, Any]) -> None:
 # --------------------------------------------------------------------------------------------
 def parse_grid(items: Sequence[str] | None) -> dict[str, list[Any]]:
     """``key=v1,v2`` -> ``{key: [v1, v2]}`` (values parsed as YAML)."""
-    import yaml
-
     out: dict[str, list[Any]] = {}
     for item in items or ():
         key, sep, values = item.partition("=")
         if not sep or not key or not values:
             raise ValueError(f"--grid {item!r}: expected key=v1,v2,...")
-        out[key.strip()] = [yaml.safe_load(v) for v in values.split(",")]
+        out[key.strip()] = [rl.parse_value(v) for v in values.split(",")]
     return out
 
 
