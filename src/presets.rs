@@ -1,5 +1,6 @@
-//! Built-in scenarios: the founding report's stages (`seed-*`), the environment's default and a
-//! realistic 5+5 chain.
+//! Built-in scenarios: the founding report's stages (`seed-*`), the environment's default, a
+//! realistic 5+5 chain, and crashworthiness cases in the style of EN 15227 (`en15227-*`, and the
+//! peer simulator's passenger vehicle into a wall, `peer-c1-wall`).
 //!
 //! The report (an 80 t, 50 km/h rear-end collision modelled in Simulink) joins every pair of
 //! bodies through two dampers `b` in series, i.e. `c = b/2`; it does not print `b`, and
@@ -7,13 +8,13 @@
 //! μk = 0.05, g = 9.81.
 
 use crate::error::{Domain, Error, Result};
-use crate::scenario::{Carriage, Interface, Resistance, Scenario, SemiActive, Train, ValidScenario};
+use crate::scenario::{Carriage, Crush, Interface, Resistance, Scenario, SemiActive, Train, ValidScenario};
 
 /// The scenario an env uses when none is given.
 pub const DEFAULT: &str = "default-2v2";
 
 /// Names of the built-in presets.
-pub const NAMES: [&str; 8] = [
+pub const NAMES: [&str; 12] = [
     "seed-1v1-frictionless",
     "seed-1v1",
     "seed-extra-cart",
@@ -22,6 +23,10 @@ pub const NAMES: [&str; 8] = [
     "default-2v2",
     "single-1v1",
     "realistic",
+    "en15227-identical-36",
+    "en15227-wagon-36",
+    "en15227-obstacle-110",
+    "peer-c1-wall",
 ];
 
 /// The report's mass, kg.
@@ -186,6 +191,147 @@ pub fn realistic() -> Scenario {
     }
 }
 
+// --- Crashworthiness (EN 15227 style) -------------------------------------------------------
+//
+// Figures from the public peer simulator railway-impact-simulator (its `data/en15227/` files and
+// its case `configs/en15227/generic_passenger__EN15227_C1.yml`): the interface curves, the
+// partners' masses and its 7-mass passenger vehicle. Its Bouc-Wen springs between the masses
+// (yield force 17.8 MN at 80 mm) become crush elements with the same yield force and elastic
+// slope; they act in compression only.
+
+/// The peer's 7-mass generic passenger vehicle, 80 t: masses, kg.
+const PEER_UNIT_MASSES: [f64; 7] = [
+    80_000.0 / 9.0,
+    160_000.0 / 9.0,
+    80_000.0 / 9.0,
+    80_000.0 / 9.0,
+    80_000.0 / 9.0,
+    160_000.0 / 9.0,
+    80_000.0 / 9.0,
+];
+/// Yield force of the structure between two masses, N, reached at this deflection, m.
+const PEER_UNIT_YIELD: (f64, f64) = (160e6 / 9.0, 0.08);
+
+/// A curve as crush points.
+fn curve(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    points.to_vec()
+}
+
+/// A crush element of `points` with unloading slope `k_u`, stroke `stroke` (then the end stop).
+fn crush_interface(points: &[[f64; 2]], k_u: f64, stroke: Option<f64>) -> Interface {
+    Interface {
+        stroke,
+        crush: Some(Crush {
+            curve: curve(points),
+            unloading_stiffness: k_u,
+        }),
+        ..Interface::default()
+    }
+}
+
+/// The passenger unit at `speed_kmh`, its carriages listed rear to front.
+fn passenger_unit(speed_kmh: f64) -> Train {
+    let (fy, uy) = PEER_UNIT_YIELD;
+    Train {
+        carriages: PEER_UNIT_MASSES
+            .iter()
+            .map(|&m| Carriage {
+                mass: m,
+                length: 10.0 / 3.0,
+                brake_force: 0.0,
+                brake_lag: 1.0,
+            })
+            .collect(),
+        coupler: crush_interface(&[[0.0, 0.0], [uy, fy]], fy / uy, None),
+        speed_kmh,
+    }
+}
+
+/// A standing partner of `mass` kg.
+fn partner(mass: f64, length: f64) -> Train {
+    Train {
+        carriages: vec![Carriage {
+            mass,
+            length,
+            brake_force: 0.0,
+            brake_lag: 1.0,
+        }],
+        coupler: Interface::default(),
+        speed_kmh: 0.0,
+    }
+}
+
+/// The central coupler's energy-absorbing curve (EN 15227 scenario 1 and 2 couplers), crush m / N.
+const CENTRAL_COUPLER: [[f64; 2]; 4] = [[0.0, 0.0], [0.05, 5.0e5], [0.245, 1.05e6], [0.475, 1.35e6]];
+/// A pair of side buffers, crush m / N.
+const SIDE_BUFFERS: [[f64; 2]; 2] = [[0.0, 0.0], [0.105, 1.18e6]];
+/// The deformable obstacle's minimum curve, crush m / N.
+const OBSTACLE: [[f64; 2]; 3] = [[0.0, 0.0], [0.7, 4.5e6], [1.5, 3.0e6]];
+
+fn crash_scenario(name: &str, description: &str, trains: Vec<Train>, contact: Interface) -> Scenario {
+    Scenario {
+        name: name.into(),
+        description: description.into(),
+        trains,
+        contact,
+        barrier: None,
+        resistance: Resistance::default(),
+        adhesion: 0.15,
+        g: 9.81,
+        substep: 1e-4,
+        gap: 0.0,
+    }
+}
+
+fn en15227(name: &str) -> Option<Scenario> {
+    Some(match name {
+        "en15227-identical-36" => {
+            // Two couplers in series: the same force, twice the crush.
+            let doubled: Vec<[f64; 2]> = CENTRAL_COUPLER.iter().map(|&[x, f]| [2.0 * x, f]).collect();
+            let mut standing = passenger_unit(0.0);
+            standing.carriages.reverse();
+            crash_scenario(
+                name,
+                "EN 15227-style scenario 1: the 7-mass 80 t passenger unit into an identical standing unit at 36 km/h, central couplers",
+                vec![passenger_unit(36.0), standing],
+                crush_interface(&doubled, 1e8, Some(2.0 * 0.475)),
+            )
+        }
+        "en15227-wagon-36" => crash_scenario(
+            name,
+            "EN 15227-style scenario 2: the passenger unit into an 80 t wagon with side buffers at 36 km/h",
+            vec![passenger_unit(36.0), partner(80_000.0, 15.0)],
+            crush_interface(&SIDE_BUFFERS, 1e8, Some(0.105)),
+        ),
+        "en15227-obstacle-110" => crash_scenario(
+            name,
+            "EN 15227-style scenario 3: the passenger unit into a free 15 t deformable obstacle at 110 km/h",
+            vec![passenger_unit(110.0), partner(15_000.0, 3.0)],
+            crush_interface(&OBSTACLE, 1e8, Some(1.5)),
+        ),
+        "peer-c1-wall" => {
+            // The peer's EN 15227 C1 case: the unit at 36 km/h into a rigid wall through the side
+            // buffers' curve (held beyond its last point), its friction pair.
+            let mut s = crash_scenario(
+                name,
+                "the peer simulator's 7-mass 80 t passenger vehicle into a rigid wall at 36 km/h (its EN 15227 C1 case)",
+                vec![passenger_unit(36.0)],
+                Interface::default(),
+            );
+            s.barrier = Some(crush_interface(
+                &SIDE_BUFFERS,
+                SIDE_BUFFERS[1][1] / SIDE_BUFFERS[1][0],
+                None,
+            ));
+            s.resistance.mu_s = 0.35;
+            s.resistance.mu_k = 0.25;
+            s.gap = 0.01;
+            s
+        }
+        _ => return None,
+    })
+}
+
 /// A built-in scenario by name.
 pub fn preset(name: &str) -> Result<ValidScenario> {
     let s = match name {
@@ -232,16 +378,19 @@ pub fn preset(name: &str) -> Result<ValidScenario> {
             s
         }
         "realistic" => realistic(),
-        _ => {
-            let known = NAMES.join(", ");
-            return Err(Error::rejected(
-                Domain::Scenario,
-                "preset",
-                format!("{name:?}"),
-                format!("one of {known}"),
-                format!("unknown preset {name:?}; known presets: {known}"),
-            ));
-        }
+        other => match en15227(other) {
+            Some(s) => s,
+            None => {
+                let known = NAMES.join(", ");
+                return Err(Error::rejected(
+                    Domain::Scenario,
+                    "preset",
+                    format!("{name:?}"),
+                    format!("one of {known}"),
+                    format!("unknown preset {name:?}; known presets: {known}"),
+                ));
+            }
+        },
     };
     ValidScenario::new(s)
 }
