@@ -324,7 +324,8 @@ def markdown(result: dict[str, Any]) -> str:
         f"| policy | {ev['policy_mean_peak_g']:.2f} | {max(ev['policy_peaks_g']):.2f} |",
         f"| passive | {ev['passive_mean_peak_g']:.2f} | {max(ev['passive_peaks_g']):.2f} |",
         "",
-        f"The policy's mean peak is {ev['reduction_vs_passive_pct']:.1f} % below the passive dampers'.",
+        f"The policy's mean peak is {abs(ev['reduction_vs_passive_pct']):.1f} % "
+        f"{'below' if ev['reduction_vs_passive_pct'] >= 0 else 'above'} the passive dampers'.",
         "",
     ]
     return "\n".join(lines)
@@ -341,7 +342,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     algo = cfg.build_algo()
     try:
         envs = runner_env_types(algo)
-        print(f"PPO on {env_id} {env_config or ''}: {args.num_env_runners} env runner(s), env "
+        print(f"PPO on {env_id}{' ' + json.dumps(env_config) if env_config else ''}: {args.num_env_runners} env runner(s), env "
               f"{envs[0]['class']} x {envs[0]['num_envs']} (autoreset {envs[0]['autoreset_mode']})", flush=True)
         t0 = time.time()
         history = train(algo, args.iterations, args.timesteps)
@@ -361,8 +362,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
     (out / "result.json").write_text(json.dumps(result, indent=1))
     (out / "result.md").write_text(markdown(result))
+    pct = ev["reduction_vs_passive_pct"]
     print(f"grid mean peak: policy {ev['policy_mean_peak_g']:.2f} g, passive {ev['passive_mean_peak_g']:.2f} g "
-          f"({ev['reduction_vs_passive_pct']:.1f} % lower); wrote {out / 'result.json'} and result.md", flush=True)
+          f"({abs(pct):.1f} % {'below' if pct >= 0 else 'above'}); wrote {out / 'result.json'} and result.md", flush=True)
     return result
 
 
