@@ -156,3 +156,17 @@ def test_bench_rllib_quick_produces_every_row(tmp_path):
     assert all(r["median_steps_per_s"] > 0 and 0 < r["median_env_step_share"] < 1 for r in rows.values())
     assert [r["max_concurrent_trials"] for r in data["sweep"]] == [1, 2]
     assert all(r["median_wall_s"] > 0 for r in data["sweep"])
+
+
+@pytest.mark.parametrize("module, argv, message", [
+    (rl, ["--task", "crash_env/NoSuchTask-v0"], "unknown env id"),
+    (rl, ["--env-config", "scenario"], "expected key=value"),
+    (sweep, ["--tasks", "NoSuchTask-v0"], "unknown env id"),
+    (sweep, ["--grid", "lr"], "expected key=v1,v2"),
+])
+def test_command_line_errors_are_usage_errors(module, argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        module.parse_args(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"python -m {module.__name__}: error:" in err and message in err

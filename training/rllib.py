@@ -388,7 +388,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/rllib", help="folder of result.json / result.md")
     p.add_argument("--save", action="store_true", help="also save the algorithm checkpoint into OUT/checkpoint")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    try:
+        resolve_env(args.task, parse_env_config(args.env_config))
+        parse_env_config(args.hp)
+    except ValueError as e:
+        p.error(str(e))
+    return args
 
 
 def main(argv=None) -> None:

@@ -412,6 +412,12 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="(testing) a trial raises once after its first checkpoint while this file exists")
     p.add_argument("--verbose", type=int, default=1, help="Tune verbosity (0-3)")
     args = p.parse_args(argv)
+    try:
+        for t in args.tasks:
+            rl.resolve_env(t, rl.parse_env_config(args.env_config))
+        parse_grid(args.grid)
+    except ValueError as e:
+        p.error(str(e))
     return args
 
 
