@@ -1,0 +1,353 @@
+"""Crashworthiness report of a scenario: decelerations per carriage, crush and energy per element.
+
+``report(scenario_or_sim)`` runs a scenario (or takes a :class:`~crash_env.Simulation`) and
+returns a :class:`CrashReport`; ``python -m crash_env.crashworthiness PRESET`` prints it as
+Markdown. The definitions (also in ``docs/crashworthiness.md``):
+
+* **Impact window** ``[t0, t1]``. A sampled interface force is the force of the last substep
+  before its sample, so it acts over the preceding interval. ``t0`` is the sample just before the
+  first sample at which any contact force (between trains, or at the barrier) is positive: the
+  start of the interval in which the first contact began. ``t1`` is the last sample at which any
+  contact force is positive: after it every contact force is zero until the end of the run (the
+  impact has ended "for good" within the run). If a contact force is still positive at the last
+  sample the impact has not ended; ``t1`` is then the end of the run and ``impact_ended`` is False.
+* **Mean deceleration** of carriage ``i``: its speed change over the impact window divided by the
+  window, ``(v_i(t0) - v_i(t1)) / (t1 - t0)``, positive when the carriage slows in the direction
+  of travel (+x); a struck carriage pushed forward has a negative one. The 5 g criterion (EN 15227
+  judges the mean longitudinal deceleration in the survival spaces against 5 g) compares its
+  magnitude with ``limit_g``: pass iff ``|mean| <= limit_g * g``.
+* **Peak deceleration**: the largest ``|a|`` over the run, where ``a`` is the simulator's mean
+  acceleration over each sample interval (``Δv / sample_dt``); it therefore depends on
+  ``sample_dt`` (the default is the scenario's substep, the finest there is).
+* **Energy absorbed** by interface ``j``: ``∫ F_j dδ_j`` over the run, summed with the scheme's own
+  rule, ``Σ_k F_k (δ_k - δ_{k-2}) / 2`` (the force of a substep times the deflection rate at the
+  substep's mid velocities, as the ledger charges it); with ``sample_dt`` equal to the substep it
+  matches the energy ledger. With a coarser ``sample_dt`` the trapezoid rule is used instead (an
+  approximation). It counts everything the interface took: crush, springs, end stops, dampers.
+* **Plastic part** of a crush element: the work done on the crush element itself (its own force,
+  recomputed from the sampled deflection and permanent crush as the core computes it, with the
+  rule above) minus the elastic energy it still holds at the end, which is how the ledger defines
+  ``plastic``; summed over the elements it matches the ledger's ``plastic`` when ``sample_dt`` is
+  the substep. With a coarser ``sample_dt``: ``∫ F_curve(δ) dp`` over the permanent crush ``p``
+  (trapezoid rule). The rest, ``absorbed - plastic``, is elastic energy still held and end-stop,
+  spring or damper work.
+* **Crush used**: the final permanent crush and the largest deflection of each crush element,
+  against its interface's stroke (its maximum crush, beyond which the end stop acts; unlimited if
+  the interface has no stroke).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .scenarios import as_scenario
+from .simulate import Simulation, simulate
+
+#: EN 15227's limit on the mean longitudinal deceleration in the survival spaces, g.
+LIMIT_G = 5.0
+
+
+@dataclass
+class CarriageResult:
+    """One carriage (index as in the simulator: rear of the striking train first)."""
+
+    index: int
+    train: int
+    mass: float
+    #: Velocity at the start and at the end of the impact window, m/s.
+    v_start: float
+    v_end: float
+    #: Largest |a| over the run, g, and when, s.
+    peak_decel_g: float
+    peak_time: float
+    #: ``(v_start - v_end) / (t1 - t0) / g`` (signed: positive = slowing down), g.
+    mean_decel_g: float
+    #: Judged against the limit (False for partners such as wagons and obstacles).
+    assessed: bool
+    #: ``|mean_decel_g| <= limit_g`` (None when not assessed).
+    passes: bool | None
+
+
+@dataclass
+class ElementResult:
+    """One interface (between carriages ``interface`` and ``interface + 1``, or at the barrier)."""
+
+    interface: int
+    kind: str  # "coupler", "contact" or "barrier"
+    crush: bool
+    #: Stroke (the crush element's maximum crush), m; ``inf`` if unlimited.
+    stroke: float
+    final_crush: float
+    max_deflection: float
+    #: Largest deflection beyond the stroke (the end stop engaged).
+    end_stop: bool
+    peak_force: float
+    #: ``∫ F dδ`` over the run, J, and its plastic part (crush elements; 0 otherwise), J.
+    absorbed: float
+    plastic: float
+
+
+@dataclass
+class CrashReport:
+    scenario: str
+    duration: float
+    sample_dt: float
+    g: float
+    limit_g: float
+    #: Impact window, s, and whether every contact force was back at zero by the end of the run.
+    t0: float
+    t1: float
+    impact_ended: bool
+    carriages: list[CarriageResult] = field(default_factory=list)
+    elements: list[ElementResult] = field(default_factory=list)
+    #: Ledger at the end of the run, J: initial, kinetic, spring, damper, friction, brake, plastic.
+    energy: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def passes(self) -> bool:
+        """The 5 g mean-deceleration criterion over every assessed carriage."""
+        return all(c.passes for c in self.carriages if c.assessed)
+
+    @property
+    def worst_mean_decel_g(self) -> float:
+        assessed = [abs(c.mean_decel_g) for c in self.carriages if c.assessed]
+        return max(assessed) if assessed else 0.0
+
+    def energy_check(self) -> float:
+        """``(Σ absorbed + friction + brake + kinetic − initial) / initial`` (0 when it adds up)."""
+        e = self.energy
+        total = sum(el.absorbed for el in self.elements) + e["friction"] + e["brake"] + e["kinetic"]
+        return (total - e["initial"]) / e["initial"] if e["initial"] > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["passes"] = self.passes
+        return d
+
+    def to_markdown(self) -> str:
+        def mj(x: float) -> str:
+            return f"{x * 1e-6:.4f}" if abs(x) >= 5e-11 else "0.0000"
+
+        lines = [
+            f"**{self.scenario}** — impact from {self.t0 * 1e3:.1f} ms to {self.t1 * 1e3:.1f} ms"
+            + ("" if self.impact_ended else " (not ended by the end of the run)")
+            + f"; {self.duration:g} s simulated, sampled every {self.sample_dt * 1e3:g} ms",
+            "",
+            "| carriage | train | mass (t) | v at t0 → t1 (m/s) | peak decel. (g) | at (ms) "
+            f"| mean decel. (g) | ≤ {self.limit_g:g} g |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for c in self.carriages:
+            verdict = ("pass" if c.passes else "**FAIL**") if c.assessed else "not assessed"
+            lines.append(
+                f"| {c.index} | {c.train} | {c.mass / 1e3:.2f} | {c.v_start:.3f} → {c.v_end:.3f} "
+                f"| {c.peak_decel_g:.2f} | {c.peak_time * 1e3:.1f} | {c.mean_decel_g:.2f} | {verdict} |"
+            )
+        lines += [
+            "",
+            "| interface | kind | peak force (MN) | final crush (m) | largest deflection (m) | stroke (m) "
+            "| absorbed (MJ) | plastic (MJ) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for el in self.elements:
+            stroke = "unlimited" if math.isinf(el.stroke) else f"{el.stroke:.3f}"
+            crush = f"{el.final_crush:.4f}" if el.crush else "—"
+            plastic = mj(el.plastic) if el.crush else "—"
+            stop = " (end stop)" if el.end_stop else ""
+            lines.append(
+                f"| {el.interface} | {el.kind}{' (crush)' if el.crush else ''} | {el.peak_force / 1e6:.3f} "
+                f"| {crush} | {el.max_deflection:.4f}{stop} | {stroke} | {mj(el.absorbed)} | {plastic} |"
+            )
+        e = self.energy
+        absorbed = sum(el.absorbed for el in self.elements)
+        lines += [
+            "",
+            f"Energy at {self.duration:g} s: initial {mj(e['initial'])} MJ = absorbed by the elements "
+            f"{mj(absorbed)} (plastic {mj(sum(el.plastic for el in self.elements))}; ledger "
+            f"plastic {mj(e['plastic'])}, damper {mj(e['damper'])}, spring {mj(e['spring'])}) "
+            f"+ friction {mj(e['friction'])} + brakes {mj(e['brake'])} + kinetic "
+            f"{mj(e['kinetic'])} MJ (sum off by {self.energy_check():.1e} of initial).",
+            "",
+            f"Verdict: worst mean deceleration of an assessed carriage {self.worst_mean_decel_g:.2f} g — "
+            + (f"**pass** (≤ {self.limit_g:g} g)" if self.passes else f"**FAIL** (> {self.limit_g:g} g)"),
+        ]
+        return "\n".join(lines)
+
+
+def _interfaces(sc) -> list[tuple[str, dict | None]]:
+    """(kind, crush dict or None) per interface, from the scenario's own description."""
+    d = sc.to_dict()
+    train_of = sc.train_of
+    out: list[tuple[str, dict | None]] = []
+    for j in range(sc.n_interfaces):
+        if sc.has_barrier and j == sc.n_interfaces - 1:
+            out.append(("barrier", (d.get("barrier") or {}).get("crush")))
+        elif train_of[j] == train_of[j + 1]:
+            out.append(("coupler", (d["trains"][train_of[j]].get("coupler") or {}).get("crush")))
+        else:
+            out.append(("contact", (d.get("contact") or {}).get("crush")))
+    return out
+
+
+def _assessed_trains(sc) -> set[int]:
+    """The striking train and every train made of the same carriages (an identical unit)."""
+    d = sc.to_dict()
+
+    def key(t: dict) -> list[tuple[float, float]]:
+        return [(c["mass"], c.get("length", 25.0)) for c in t["carriages"]]
+
+    first = key(d["trains"][0])
+    return {i for i, t in enumerate(d["trains"]) if key(t) == first}
+
+
+def _absorbed(force: np.ndarray, delta: np.ndarray, scheme_rule: bool) -> np.ndarray:
+    """``∫ F dδ`` per column of ``(n, m)`` series (see the module docstring for the two rules)."""
+    if len(force) < 2:
+        return np.zeros(force.shape[1])
+    d = np.diff(delta, axis=0)
+    if scheme_rule:
+        prev = np.vstack([np.zeros((1, d.shape[1])), d[:-1]])
+        return np.sum(force[1:] * 0.5 * (d + prev), axis=0)
+    return np.sum(0.5 * (force[1:] + force[:-1]) * d, axis=0)
+
+
+def _plastic(cr: dict, delta: np.ndarray, crush: np.ndarray, scheme_rule: bool) -> float:
+    """Plastic work of one crush element, J (see the module docstring)."""
+    curve = np.asarray(cr["curve"], dtype=float)
+    k_u = float(cr["unloading_stiffness"])
+    if len(delta) < 2:
+        return 0.0
+    if not scheme_rule:
+        fc = np.interp(delta, curve[:, 0], curve[:, 1])
+        return float(np.sum(0.5 * (fc[1:] + fc[:-1]) * np.diff(crush)))
+    # The element's force in substep k from the state at its start (deflection and crush of
+    # sample k - 1), as the core computes it; its work at the mid velocities, minus what it holds.
+    d, p = delta[:-1], crush[:-1]
+    fc = np.interp(d, curve[:, 0], curve[:, 1])
+    trial = k_u * (d - p)
+    f = np.where(trial > fc, fc, np.maximum(trial, 0.0))
+    dd = np.diff(delta)
+    prev = np.concatenate([[0.0], dd[:-1]])
+    work = float(np.sum(f * 0.5 * (dd + prev)))
+    e = max(delta[-1] - crush[-1], 0.0)
+    held = min(k_u * e, float(np.interp(delta[-1], curve[:, 0], curve[:, 1])))
+    return work - 0.5 * held * held / k_u
+
+
+def report(
+    scenario_or_sim: Any,
+    duration: float | None = None,
+    sample_dt: float | None = None,
+    limit_g: float = LIMIT_G,
+    assess_trains: Any = None,
+) -> CrashReport:
+    """The crashworthiness report of a scenario (see the module docstring for every definition).
+
+    Args:
+        scenario_or_sim: a preset name, scenario file, dict or :class:`Scenario` (simulated here),
+            or a :class:`Simulation` (used as it is; ``duration`` and ``sample_dt`` are then ignored).
+        duration: simulated time, s. ``None``: 1 s, doubled (up to 16 s) until every contact force
+            is back at zero by the end of the run.
+        sample_dt: sampling interval, s; ``None``: the scenario's substep (energies then match the
+            ledger; see the docstring).
+        limit_g: the mean-deceleration limit, g (EN 15227: 5 g).
+        assess_trains: trains whose carriages are judged; ``None``: the striking train and every
+            identical unit (wagons and obstacles are listed but not judged).
+    """
+    if isinstance(scenario_or_sim, Simulation):
+        sim = scenario_or_sim
+    else:
+        sc = as_scenario(scenario_or_sim)
+        dt = sc.substep if sample_dt is None else float(sample_dt)
+        if duration is None:
+            dur = 1.0
+            while True:
+                sim = simulate(sc, duration=dur, sample_dt=dt)
+                if not np.any(sim.force[-1, sc.contact_interfaces] > 0.0) or dur >= 16.0:
+                    break
+                dur *= 2.0
+        else:
+            sim = simulate(sc, duration=float(duration), sample_dt=dt)
+    sc = sim.scenario
+    g = sc.g
+    t, v, force, delta = sim.t, sim.v, sim.force, sim.deflection
+    dt = float(t[1] - t[0]) if len(t) > 1 else sc.substep
+    scheme_rule = math.isclose(dt, sc.substep, rel_tol=1e-9)
+
+    # Impact window.
+    contacts = sc.contact_interfaces
+    touching = np.any(force[:, contacts] > 0.0, axis=1) if contacts else np.zeros(len(t), bool)
+    on = np.nonzero(touching)[0]
+    if len(on) == 0:
+        k0 = k1 = 0
+        ended = True
+    else:
+        k0, k1 = max(int(on[0]) - 1, 0), int(on[-1])
+        ended = not touching[-1]
+    t0, t1 = float(t[k0]), float(t[k1])
+    window = t1 - t0
+
+    assessed = _assessed_trains(sc) if assess_trains is None else {int(i) for i in assess_trains}
+    peak = np.max(np.abs(sim.a), axis=0)
+    peak_k = np.argmax(np.abs(sim.a), axis=0)
+    carriages = []
+    for i, (m, tr) in enumerate(zip(sc.masses, sc.train_of, strict=True)):
+        mean = float((v[k0, i] - v[k1, i]) / window / g) if window > 0 else 0.0
+        judged = tr in assessed
+        carriages.append(CarriageResult(
+            index=i, train=tr, mass=m, v_start=float(v[k0, i]), v_end=float(v[k1, i]),
+            peak_decel_g=float(peak[i] / g), peak_time=float(t[peak_k[i]]), mean_decel_g=float(mean),
+            assessed=judged, passes=bool(abs(mean) <= limit_g) if judged else None,
+        ))
+
+    absorbed = _absorbed(force, delta, scheme_rule)
+    crush = sim.crush if sim.crush.shape == force.shape else np.zeros_like(force)
+    elements = []
+    for j, (kind, cr) in enumerate(_interfaces(sc)):
+        stroke = float(sc.strokes[j])
+        plastic = 0.0
+        if cr is not None:
+            plastic = _plastic(cr, delta[:, j], crush[:, j], scheme_rule)
+        dmax = float(np.max(delta[:, j]))
+        elements.append(ElementResult(
+            interface=j, kind=kind, crush=cr is not None, stroke=stroke,
+            final_crush=float(crush[-1, j]), max_deflection=dmax, end_stop=dmax > stroke,
+            peak_force=float(np.max(force[:, j])), absorbed=float(absorbed[j]), plastic=plastic,
+        ))
+
+    e = sim.energy
+    energy = {k: float(np.asarray(e[k])[-1]) for k in ("kinetic", "spring", "damper", "friction", "brake")}
+    energy["plastic"] = float(np.asarray(e.get("plastic", np.zeros(1)))[-1])
+    energy["initial"] = float(e["initial"])
+    return CrashReport(
+        scenario=sc.name or "(unnamed)", duration=float(t[-1]), sample_dt=dt, g=g, limit_g=limit_g,
+        t0=t0, t1=t1, impact_ended=bool(ended), carriages=carriages, elements=elements, energy=energy,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m crash_env.crashworthiness",
+        description="Crashworthiness report of a scenario (Markdown): decelerations, crush, energies, 5 g.",
+    )
+    p.add_argument("scenario", help="preset name or scenario file")
+    p.add_argument("--duration", type=float, default=None, help="s (default: until the impact has ended)")
+    p.add_argument("--sample-dt", type=float, default=None, help="s (default: the scenario's substep)")
+    p.add_argument("--limit-g", type=float, default=LIMIT_G, help="mean-deceleration limit, g (5)")
+    args = p.parse_args(argv)
+    try:
+        r = report(args.scenario, duration=args.duration, sample_dt=args.sample_dt, limit_g=args.limit_g)
+    except ValueError as e:
+        p.error(str(e))
+    print(r.to_markdown())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
