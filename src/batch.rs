@@ -55,6 +55,8 @@ pub struct Batch {
     /// A step was interrupted part-way: some envs moved on and some did not, so every env must
     /// be reset before the next step.
     interrupted: bool,
+    /// The actions last given were accepted (a rejected set is never stepped with).
+    actions_ok: bool,
 }
 
 /// The physical state of one env, per carriage and per interface.
@@ -128,6 +130,7 @@ impl Batch {
             pool,
             num_threads: threads,
             interrupted: false,
+            actions_ok: true,
         })
     }
 
@@ -239,50 +242,82 @@ impl Batch {
     }
 
     /// Copy the next step's actions (`[num_envs × act_dim]`, row-major) into the batch and check
-    /// them there: a wrong count, NaN or inf is refused (and the previous actions stay); finite
-    /// values outside [-1, 1] are clipped. Values are taken as f64 so that a value too large for
-    /// f32 is clipped rather than turned into inf.
+    /// them there: a wrong count, NaN or inf is refused (the next step then refuses to run until
+    /// actions are accepted); finite values outside [-1, 1] are clipped. Values are taken as f64
+    /// so that a value too large for f32 is clipped rather than turned into inf.
     pub fn set_actions(&mut self, actions: impl ExactSizeIterator<Item = f64>) -> Result<()> {
-        let ad = self.spec.act_dim;
-        let n = self.num_envs * ad;
-        if actions.len() != n {
-            return Err(Error::rejected(
-                Domain::Action,
-                "action",
-                format!("{} values", actions.len()),
-                format!("{n} values"),
-                format!(
-                    "action has {} values, expected {n} (num_envs {} x action dimension {ad})",
-                    actions.len(),
-                    self.num_envs
-                ),
-            ));
-        }
-        let mut bad = None;
-        for (k, (dst, a)) in self.actions.iter_mut().zip(actions).enumerate() {
-            if !a.is_finite() && bad.is_none() {
-                bad = Some((k, a));
-            }
+        self.check_action_count(actions.len())?;
+        let mut finite = true;
+        for (dst, a) in self.actions.iter_mut().zip(actions) {
+            finite &= a.is_finite();
             *dst = a.clamp(-1.0, 1.0) as f32;
         }
-        if let Some((k, a)) = bad {
+        self.accept_actions(finite)
+    }
+
+    /// [`Batch::set_actions`] from f32 values (the same results: clipping an f32 in f32 or in
+    /// f64 gives the same value), in one loop that vectorises.
+    pub fn set_actions_f32(&mut self, actions: &[f32]) -> Result<()> {
+        self.check_action_count(actions.len())?;
+        let mut finite = true;
+        for (dst, &a) in self.actions.iter_mut().zip(actions) {
+            finite &= a.is_finite();
+            *dst = a.clamp(-1.0, 1.0);
+        }
+        self.accept_actions(finite)
+    }
+
+    fn check_action_count(&self, got: usize) -> Result<()> {
+        let ad = self.spec.act_dim;
+        let n = self.num_envs * ad;
+        if got != n {
             return Err(Error::rejected(
                 Domain::Action,
                 "action",
-                a,
-                "finite numbers",
+                format!("{got} values"),
+                format!("{n} values"),
                 format!(
-                    "action contains NaN or inf ({a}) at env {}, entry {}; every entry must be finite (values outside [-1, 1] are clipped)",
-                    k / ad.max(1),
-                    k % ad.max(1)
+                    "action has {got} values, expected {n} (num_envs {} x action dimension {ad})",
+                    self.num_envs
                 ),
             ));
         }
         Ok(())
     }
 
+    /// After the copy: accept the actions, or refuse them naming the first non-finite entry.
+    fn accept_actions(&mut self, finite: bool) -> Result<()> {
+        self.actions_ok = finite;
+        if finite {
+            return Ok(());
+        }
+        let ad = self.spec.act_dim.max(1);
+        let k = self.actions.iter().position(|a| !a.is_finite()).unwrap_or(0);
+        let a = self.actions[k];
+        Err(Error::rejected(
+            Domain::Action,
+            "action",
+            a,
+            "finite numbers",
+            format!(
+                "action contains NaN or inf ({a}) at env {}, entry {}; every entry must be finite (values outside [-1, 1] are clipped)",
+                k / ad,
+                k % ad
+            ),
+        ))
+    }
+
     /// Check that every env may step now.
     fn check_steppable(&self) -> Result<()> {
+        if !self.actions_ok {
+            return Err(Error::rejected(
+                Domain::Action,
+                "action",
+                "refused",
+                "finite numbers",
+                "the last actions given were refused; give accepted actions before stepping",
+            ));
+        }
         let state_error = |e: Option<usize>, msg: String| {
             Error::rejected(
                 Domain::State,
@@ -326,7 +361,7 @@ impl Batch {
         truncated: &mut [bool],
         final_obs: &mut [f32],
     ) -> Result<()> {
-        self.set_actions(actions.iter().map(|&a| a as f64))?;
+        self.set_actions_f32(actions)?;
         self.step_set(obs, reward, terminated, truncated, final_obs, &mut || false)
     }
 

@@ -597,7 +597,9 @@ fn put_column(obs: &mut [f32], od: usize, k: usize, vals: impl Iterator<Item = f
     let mut col = [0.0f32; MAX_LANES];
     let rows = obs.len() / od;
     for (c, x) in col[..rows].iter_mut().zip(vals) {
-        *c = x.clamp(-OBS_BOUND, OBS_BOUND) as f32;
+        // Selects rather than `clamp`, so that the loop stays a compare and a blend per entry.
+        let x = if x > OBS_BOUND { OBS_BOUND } else { x };
+        *c = (if x < -OBS_BOUND { -OBS_BOUND } else { x }) as f32;
     }
     for (o, &c) in obs.chunks_exact_mut(od).zip(&col[..rows]) {
         o[k] = c;

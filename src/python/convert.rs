@@ -217,8 +217,10 @@ pub(crate) fn load_actions(b: &mut Batch, obj: &Bound<'_, PyAny>, single: bool) 
         if aligned {
             let ro = a.try_readonly().map_err(|e| not_numeric(e.to_string()))?;
             b.check_action_shape(ro.shape(), single)?;
-            let view = ro.as_array();
-            b.set_actions(view.iter().map(|&x| x as f64))?;
+            match ro.as_slice() {
+                Ok(contiguous) => b.set_actions_f32(contiguous)?,
+                Err(_) => b.set_actions(ro.as_array().iter().map(|&x| x as f64))?,
+            }
             return Ok(());
         }
     }
