@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import gymnasium
 
-from . import tasks
+from . import crashworthiness, tasks
 from ._core import (
     ActionError,
     EnvConfigError,

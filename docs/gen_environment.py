@@ -50,12 +50,18 @@ with the GIL released.
 
 * `crash_env.TrainCollisionVectorEnv` (Gymnasium `VectorEnv`, also
   `gymnasium.make_vec("crash_env/TrainCollision-v0", num_envs=..., num_threads=...)`):
-  `autoreset_mode = SAME_STEP` (finished envs reset in the same step: the returned observation
-  is the new episode's first), `infos["final_obs"]` / `infos["final_info"]` for ended episodes
-  (`infos["_final_obs"]` is the mask; the `final_info` rows are written by the core in one call),
-  the running `infos["peak_decel_g"]` of every env every step, and the reset options `speed_kmh`,
-  `gap_m` and `reset_mask` (a boolean array: reset only those envs). `max_episode_steps` adds a
-  step limit on top of `max_time`.
+  Gymnasium's three autoreset modes, chosen with `autoreset_mode=` and declared in
+  `metadata["autoreset_mode"]`, implemented once in the core: `NEXT_STEP` (the default, as in
+  Gymnasium, and what RLlib, CleanRL-style loops and Gymnasium's vector wrappers expect: the
+  ending step returns the episode's last observation, the next step ignores that env's action,
+  resets it and returns reward 0 and both flags false), `SAME_STEP` (the ending step returns the
+  new episode's first observation; `infos["final_obs"]` / `infos["final_info"]` hold the ended
+  episode's, with `infos["_final_obs"]` / `infos["_final_info"]` as masks) and `DISABLED` (reset
+  ended envs with `reset(options={"reset_mask": mask})`). Every `infos` entry has its `_key`
+  mask; `infos["peak_decel_g"]` is every env's running peak, and in `NEXT_STEP`/`DISABLED`
+  modes the step where episodes end also carries their summaries. Trajectories are
+  bit-identical across modes apart from when resets happen. Reset options: `speed_kmh`, `gap_m`
+  and `reset_mask`. `max_episode_steps` adds a step limit on top of `max_time`.
 * `crash_env.sb3.TrainCollisionVecEnv` (Stable-Baselines3 `VecEnv`): same-step reset,
   `terminal_observation` and `TimeLimit.truncated` in the infos of ended episodes, `seed`,
   `set_options`, `get_attr`, `set_attr`, `env_method` (`info`, `state`, `reset`),
