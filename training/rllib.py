@@ -215,8 +215,9 @@ def evaluate(policy: Policy, env_id: str, env_config: dict[str, Any]) -> dict[st
 # --------------------------------------------------------------------------------------------
 def init_ray(address: str | None = None, num_cpus: int | None = None, **kwargs):
     """Connect to the cluster at ``address`` (``ray://host:10001`` or ``host:6379``), or start a
-    local Ray instance with ``num_cpus`` (default: every core of the machine). Reuses a running
-    connection."""
+    new local Ray instance with ``num_cpus`` (default: every core of the machine): ``address=
+    "local"``, so that a cluster already running on the machine (or a stale
+    ``/tmp/ray/ray_current_cluster`` left by one) is not joined. Reuses a running connection."""
     import ray
 
     if ray.is_initialized():
@@ -224,7 +225,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, **kwargs):
     if address:
         ray.init(address=address, **kwargs)
     else:
-        ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False, **kwargs)
+        ray.init(address="local", num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False, **kwargs)
     return ray
 
 
