@@ -188,6 +188,8 @@ COMMANDS = [
     ["crash-env-train", "--help"],
     ["crash-env-evaluate", "--help"],
     ["crash-env-enjoy", "--help"],
+    ["crash-env-rllib", "--help"],
+    ["crash-env-sweep", "--help"],
     ["python", "-m", "training.train", "--help"],
 ]
 
