@@ -55,6 +55,7 @@ __all__ = [
     "TrainCollisionVectorEnv",
     "ValidationError",
     "as_scenario",
+    "crashworthiness",
     "env_defaults",
     "memory_limit",
     "plot_episode",
@@ -63,6 +64,7 @@ __all__ = [
     "rollout",
     "set_memory_limit",
     "simulate",
+    "tasks",
 ]
 
 if ENV_ID not in gymnasium.registry:
