@@ -148,3 +148,12 @@ def test_gif_frames_and_durations(run: Path, tmp_path: Path, capsys):
         frame = np.asarray(im.convert("RGB"))
     assert durations[:-1] == [40] * (reported - 1) and durations[-1] == 40 + enjoy.HOLD_MS
     assert frame.shape[0] > 200  # the env's 200-pixel frame plus the text panel
+
+
+def test_usage_line_names_the_command_run(monkeypatch):
+    import training
+
+    monkeypatch.setattr("sys.argv", ["/usr/bin/crash-env-train", "--help"])
+    assert training.prog("training.train") == "crash-env-train"
+    monkeypatch.setattr("sys.argv", ["/x/training/train.py"])
+    assert training.prog("training.train") == "python -m training.train"

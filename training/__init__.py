@@ -14,3 +14,13 @@ statistics), :mod:`~training.agent` (SB3 env stacks, model, callbacks),
 :mod:`~training.baselines` (hand-written controllers), :mod:`~training.bounds` (the physical
 lower bound), :mod:`~training.evaluation` (batched episodes, summaries, reports).
 """
+
+import os as _os
+import sys as _sys
+
+
+def prog(module: str) -> str:
+    """The name a command was run by, for its usage line: the console script's name
+    (``crash-env-train``) when run as one, else ``python -m <module>``."""
+    name = _os.path.basename(_sys.argv[0]) if _sys.argv and _sys.argv[0] else ""
+    return name if name.startswith("crash-env-") else f"python -m {module}"

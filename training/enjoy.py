@@ -12,6 +12,7 @@ import numpy as np
 
 import crash_env
 
+from . import prog
 from .config import env_kwargs_of, scenario_name
 from .runs import load_run, policy_fn
 
@@ -85,7 +86,7 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m training.enjoy", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=prog("training.enjoy"), description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder (runs/<algo>/latest works) or a model file in one")
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (then +1 per episode)")

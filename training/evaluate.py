@@ -31,11 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from . import prog
 from .evaluation import C_GRID_SIZE, evaluate
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=prog("training.evaluate"), description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder (runs/<algo>/latest works) or a model file in one")
     p.add_argument("--episodes", type=int, default=100, help="random-speed episodes")
     p.add_argument("--seed", type=int, default=10_000, help="first env seed of the random-speed set")

@@ -32,7 +32,7 @@ import numpy as np
 
 from crash_env.tasks import TASKS, Task, task
 
-from . import baselines, bounds, oracle
+from . import baselines, bounds, oracle, prog
 from .baselines import Layout
 from .evaluation import C_GRID_SIZE, MARGINS, peaks, run_episodes
 
@@ -177,7 +177,7 @@ def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m training.reference", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("training.reference"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=[t.split("/", 1)[1] for t in TASKS])
     ap.add_argument("--out", default=str(REFERENCE_FILE))
     ap.add_argument("--budget-factor", type=float, default=1.0, help="scale the oracle's search budgets")

@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from . import prog
+
 #: Used until a task is named: the configurable env on the single-interface damping case.
 DEFAULT_TASK = "crash_env/Damping1v1-v0"
 FALLBACK_ENV_CONFIG = {"scenario": "single-1v1", "action_mode": "damping"}
@@ -370,7 +372,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m training.rllib", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog=prog("training.rllib"), description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--task", default=None,
                    help=f"any registered crash_env id (default {DEFAULT_TASK}, or crash_env/TrainCollision-v0 "

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from . import prog
 from . import rllib as rl
 
 METRIC = "mean_peak_g"
@@ -388,7 +389,7 @@ def _json_default(o: Any) -> Any:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m training.sweep", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog=prog("training.sweep"), description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--tasks", nargs="+", default=[rl.DEFAULT_TASK], help="crash_env ids (or task names)")

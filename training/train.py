@@ -32,11 +32,11 @@ import yaml
 
 import crash_env
 
-from . import agent, config, runs
+from . import agent, config, prog, runs
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m training.train", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog=prog("training.train"), description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", choices=config.ALGOS, default="ppo")
     p.add_argument("--scenario", default="default-2v2",
