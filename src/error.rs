@@ -86,6 +86,21 @@ impl Error {
         Self::invalid(Domain::Config, field, value, allowed)
     }
 
+    /// The same error with `context: ` before its message (fields, value and range kept).
+    pub fn context(self, context: &str) -> Self {
+        let message = format!("{context}: {self}");
+        match self {
+            Error::Invalid {
+                domain,
+                field,
+                value,
+                allowed,
+                ..
+            } => Error::rejected(domain, field, value, allowed, message),
+            e => e,
+        }
+    }
+
     /// The domain, for an [`Error::Invalid`].
     pub fn domain(&self) -> Option<Domain> {
         match self {

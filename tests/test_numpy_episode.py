@@ -21,12 +21,9 @@ episode ends drops out of the comparison; before that, any disagreement fails.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from twin import nm
 
 import crash_env
 
@@ -43,18 +40,6 @@ NUM_ENVS = 16
 SEED = 7
 
 
-def load_twin():
-    """``benchmarks/numpy_model.py`` (outside the package), imported by file path, once."""
-    if "numpy_model" not in sys.modules:
-        path = Path(__file__).resolve().parents[1] / "benchmarks" / "numpy_model.py"
-        spec = importlib.util.spec_from_file_location("numpy_model", path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["numpy_model"] = module
-        spec.loader.exec_module(module)
-    return sys.modules["numpy_model"]
-
-
-nm = load_twin()
 
 # (preset, action mode, actions: "random" (uniform in [−1.2, 1.2], so clipping is exercised) or a
 # constant command, env arguments)

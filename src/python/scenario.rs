@@ -93,19 +93,7 @@ fn load_file(path: &std::path::Path) -> Result<ValidScenario, Error> {
         "json" => ValidScenario::from_json_str(&text),
         _ => ValidScenario::from_yaml_str(&text),
     };
-    parsed.map_err(|e| {
-        let message = format!("scenario file {shown}: {e}");
-        match e {
-            Error::Invalid {
-                domain,
-                field,
-                value,
-                allowed,
-                ..
-            } => Error::rejected(domain, field, value, allowed, message),
-            e => e,
-        }
-    })
+    parsed.map_err(|e| e.context(&format!("scenario file {shown}")))
 }
 
 #[pymethods]
