@@ -56,6 +56,8 @@ class Task:
 
 #: 17 speeds from 20 to 60 km/h.
 GRID_20_60 = tuple(float(v) for v in np.linspace(20.0, 60.0, 17))
+#: 17 speeds from 25 to 45 km/h, around EN 15227's 36 km/h.
+GRID_25_45 = tuple(float(v) for v in np.linspace(25.0, 45.0, 17))
 
 TASKS: dict[str, Task] = {
     t.id: t
@@ -102,6 +104,15 @@ TASKS: dict[str, Task] = {
             {"scenario": "realistic", "action_mode": "both", "speed_range_kmh": (20.0, 60.0)},
             GRID_20_60,
             tags=("damping", "braking"),
+        ),
+        Task(
+            "crash_env/DampingEN15227-v0",
+            "EN 15227-style scenario 1 (7-mass 80 t units, crush absorbers) at 25-45 km/h; command the "
+            "semi-active damper in parallel with the front crush absorbers",
+            {"scenario": "en15227-semiactive-36", "action_mode": "damping", "speed_range_kmh": (25.0, 45.0),
+             "max_time": 0.8},
+            GRID_25_45,
+            tags=("damping", "crashworthiness"),
         ),
     )
 }

@@ -14,7 +14,7 @@ use crate::scenario::{Carriage, Crush, Interface, Resistance, Scenario, SemiActi
 pub const DEFAULT: &str = "default-2v2";
 
 /// Names of the built-in presets.
-pub const NAMES: [&str; 12] = [
+pub const NAMES: [&str; 13] = [
     "seed-1v1-frictionless",
     "seed-1v1",
     "seed-extra-cart",
@@ -26,6 +26,7 @@ pub const NAMES: [&str; 12] = [
     "en15227-identical-36",
     "en15227-wagon-36",
     "en15227-obstacle-110",
+    "en15227-semiactive-36",
     "peer-c1-wall",
 ];
 
@@ -283,19 +284,31 @@ fn crash_scenario(name: &str, description: &str, trains: Vec<Train>, contact: In
     }
 }
 
+/// EN 15227-style scenario 1: the passenger unit at 36 km/h into an identical standing unit.
+fn identical_units(name: &str) -> Scenario {
+    // Two couplers in series: the same force, twice the crush.
+    let doubled: Vec<[f64; 2]> = CENTRAL_COUPLER.iter().map(|&[x, f]| [2.0 * x, f]).collect();
+    let mut standing = passenger_unit(0.0);
+    standing.carriages.reverse();
+    crash_scenario(
+        name,
+        "EN 15227-style scenario 1: the 7-mass 80 t passenger unit into an identical standing unit at 36 km/h, central couplers",
+        vec![passenger_unit(36.0), standing],
+        crush_interface(&doubled, 1e8, Some(2.0 * 0.475)),
+    )
+}
+
 fn en15227(name: &str) -> Option<Scenario> {
     Some(match name {
-        "en15227-identical-36" => {
-            // Two couplers in series: the same force, twice the crush.
-            let doubled: Vec<[f64; 2]> = CENTRAL_COUPLER.iter().map(|&[x, f]| [2.0 * x, f]).collect();
-            let mut standing = passenger_unit(0.0);
-            standing.carriages.reverse();
-            crash_scenario(
-                name,
-                "EN 15227-style scenario 1: the 7-mass 80 t passenger unit into an identical standing unit at 36 km/h, central couplers",
-                vec![passenger_unit(36.0), standing],
-                crush_interface(&doubled, 1e8, Some(2.0 * 0.475)),
-            )
+        "en15227-identical-36" => identical_units(name),
+        "en15227-semiactive-36" => {
+            // The same collision with a semi-active damper in parallel with the front crush
+            // absorbers, starting (and passive) at its lowest setting.
+            let mut s = identical_units(name);
+            s.description = "EN 15227-style scenario 1 with a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag) in parallel with the front crush absorbers".into();
+            s.contact.damping = 2e4;
+            s.contact.semi_active = semi(2e4, 3e6);
+            s
         }
         "en15227-wagon-36" => crash_scenario(
             name,

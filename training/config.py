@@ -88,20 +88,36 @@ def resolve_config(args: Any) -> dict[str, Any]:
     """The run config from parsed ``train`` arguments: the hyperparameter entry, its overrides,
     the run keys split off. ``env_kwargs`` holds only the env arguments this run sets; the env's
     resolved configuration (defaults included, as the core reports it) is ``env_config``."""
-    hp = load_hyperparams(args.algo, ENV_ID, args.action_mode, args.scenario, args.hyperparams)
+    t = task_of(args)
+    if t is not None:
+        # A task fixes the env; its hyperparameters are under its id (the configurable env's
+        # entry for its action mode where the file has none).
+        args.scenario, args.action_mode = t.kwargs["scenario"], t.action_mode
+        table = yaml.safe_load((Path(args.hyperparams) if args.hyperparams else hyperparams_file(args.algo))
+                               .read_text()) or {}
+        env_id = t.id if t.id in table else ENV_ID
+    else:
+        env_id = ENV_ID
+    hp = load_hyperparams(args.algo, env_id, args.action_mode, args.scenario, args.hyperparams)
     apply_overrides(hp, args.hp)
     run = {k: hp.pop(k) for k in list(hp) if k in RUN_KEYS}
     for key in ("n_envs", "n_timesteps", "eval_freq"):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)
     env_kwargs: dict[str, Any] = {}
+    if t is not None:
+        if args.speed_range is not None or args.max_time is not None:
+            raise SystemExit("--task fixes the speed range and the time limit; drop --speed-range / --max-time")
+        env_kwargs = {k: list(v) if isinstance(v, tuple) else v for k, v in t.kwargs.items()
+                      if k not in ("scenario", "action_mode")}
     if args.speed_range is not None:
         env_kwargs["speed_range_kmh"] = [float(v) for v in args.speed_range]
     if args.max_time is not None:
         env_kwargs["max_time"] = float(args.max_time)
     cfg: dict[str, Any] = {
         "algo": args.algo,
-        "env_id": ENV_ID,
+        "env_id": t.id if t is not None else ENV_ID,
+        "task": t.id if t is not None else None,
         "scenario": args.scenario,
         "action_mode": args.action_mode,
         "env_kwargs": env_kwargs,
@@ -119,7 +135,8 @@ def resolve_config(args: Any) -> dict[str, Any]:
         "policy": run.get("policy", "MlpPolicy"),
         "normalize": run.get("normalize", {"norm_obs": True, "norm_reward": False}),
         "early_end": bool(run.get("early_end", True)),
-        "eval_speeds_kmh": [float(v) for v in run.get("eval_speeds_kmh", np.linspace(speed_lo, speed_hi, 9))],
+        "eval_speeds_kmh": [float(v) for v in run.get("eval_speeds_kmh", np.linspace(speed_lo, speed_hi, 9))]
+        if t is None else [float(v) for v in run.get("eval_speeds_kmh", training_grid(t))],
         "eval_freq": int(run.get("eval_freq", 20_000)),
         "checkpoint_freq": int(run.get("checkpoint_freq", 100_000)),
         "noise_type": run.get("noise_type"),
@@ -129,6 +146,26 @@ def resolve_config(args: Any) -> dict[str, Any]:
     if isinstance(cfg["normalize"], bool):
         cfg["normalize"] = {"norm_obs": cfg["normalize"], "norm_reward": False}
     return cfg
+
+
+def task_of(args: Any):
+    """The task a run's arguments name (``--task``), or ``None``."""
+    name = getattr(args, "task", None)
+    if name is None:
+        return None
+    from crash_env.tasks import task
+
+    try:
+        return task(name)
+    except ValueError as e:
+        raise SystemExit(f"--task: {e}") from None
+
+
+def training_grid(t: Any) -> list[float]:
+    """The speeds a run on task ``t`` selects its best model on: the midpoints of the task's
+    evaluation grid, so model selection never sees an evaluation episode."""
+    g = np.asarray(t.eval_speeds_kmh, dtype=float)
+    return [float(v) for v in (g[1:] + g[:-1]) / 2]
 
 
 def env_kwargs_of(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -162,4 +199,6 @@ def scenario_name(name: Any) -> str:
 
 
 def env_label(cfg: dict) -> str:
+    if cfg.get("task"):
+        return cfg["task"].split("/", 1)[1]
     return f"{ENV_SHORT}-{scenario_name(cfg['scenario'])}-{cfg['action_mode']}"

@@ -22,6 +22,12 @@ never uses these seeds' sequence) and on a fixed speed grid, beside
 
 Writes ``report.json``, ``report.md`` and the plots ``peak_vs_speed.png`` and ``episode.png``
 into the run folder (or ``--out``) and prints the table.
+
+A run trained on a task (``train --task``) is evaluated on that task's evaluation set instead,
+against the task's reference controllers and oracle (:mod:`training.scores`): the controller
+table with normalised scores and ratios to the oracle (``task_report.md`` / ``.json``) and the
+peak-vs-speed plot with the oracle's curve (``task_peak_vs_speed.png``). ``--task`` evaluates any
+run on a task whose spaces match its policy's.
 """
 
 from __future__ import annotations
@@ -46,11 +52,21 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--threads", type=int, default=1, help="native threads per batch")
     p.add_argument("--out", default=None, help="output folder (default: the run folder)")
     p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--task", default=None,
+                   help="evaluate on this task's evaluation set against its reference scores (default for runs "
+                        "trained on a task: their own)")
     return p.parse_args(argv)
 
 
 def main(argv=None) -> None:
     a = parse_args(argv)
+    from .runs import model_path_of, read_config
+
+    if a.task or read_config(model_path_of(a.run, a.which)[0]).get("task"):
+        from .scores import task_report
+
+        task_report(a.run, a.task, a.which, Path(a.out) if a.out else None, plots=not a.no_plots)
+        return
     evaluate(a.run, a.episodes, a.seed, None if a.grid is None else np.asarray(a.grid), a.which,
              Path(a.out) if a.out else None, a.c_grid_size, not a.no_plots, a.threads)
 

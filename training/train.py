@@ -16,6 +16,7 @@ where symlinks are unavailable).
 
     python -m training.train --algo ppo --action-mode damping
     python -m training.train --algo sac --scenario single-1v1 --n-timesteps 100000
+    python -m training.train --algo ppo --task Braking2v2-v0 --seed 1
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog=prog("training.train"), description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", choices=config.ALGOS, default="ppo")
+    p.add_argument("--task", default=None,
+                   help="a task of the suite (e.g. Damping2v2-v0): fixes the scenario, action mode, speed range and "
+                        "time limit; hyperparameters come from its entry")
     p.add_argument("--scenario", default="default-2v2",
                    help="crash_env preset (e.g. default-2v2, single-1v1) or a scenario file")
     p.add_argument("--action-mode", choices=config.ACTION_MODES, default="damping")

@@ -1,8 +1,9 @@
-# PPO hyperparameters, keyed by env id, then action mode; `scenarios:` holds per-scenario
+# PPO hyperparameters, keyed by env id (the configurable env or a task of the suite), then action
+# mode; `scenarios:` holds per-scenario
 # overrides (RL-Zoo style). Keys other than the run keys (n_envs, n_timesteps, policy, normalize,
 # early_end, eval_speeds_kmh, eval_freq, checkpoint_freq, torch_threads) go to the PPO constructor.
 crash_env/TrainCollision-v0:
-  damping:
+  damping: &damping
     n_envs: 64
     n_timesteps: 1000000
     torch_threads: 1
@@ -56,3 +57,12 @@ crash_env/TrainCollision-v0:
       activation_fn: tanh
       log_std_init: -1.0
   both: *braking
+
+# The task suite (train --task NAME): each task's entry, here the configurable env's for its mode.
+crash_env/Damping1v1-v0: {damping: *damping}
+crash_env/Damping2v2-v0: {damping: *damping}
+crash_env/DampingRealistic-v0: {damping: *damping}
+crash_env/DampingEN15227-v0: {damping: *damping}
+crash_env/Braking2v2-v0: {braking: *braking}
+crash_env/Both2v2-v0: {both: *braking}
+crash_env/BothRealistic-v0: {both: *braking}

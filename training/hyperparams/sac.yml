@@ -24,3 +24,9 @@ crash_env/TrainCollision-v0:
       log_std_init: -2.0
   braking: *damping
   both: *damping
+
+# The task suite (train --task NAME).
+crash_env/Damping1v1-v0: {damping: *damping}
+crash_env/Damping2v2-v0: {damping: *damping}
+crash_env/DampingRealistic-v0: {damping: *damping}
+crash_env/DampingEN15227-v0: {damping: *damping}

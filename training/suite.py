@@ -1,0 +1,258 @@
+"""The benchmark suite: train every task's baselines over several seeds, evaluate each run on its
+task's evaluation set against the reference controllers (:mod:`training.scores`), and write one
+leaderboard in Markdown and JSON.
+
+    python -m training.suite --out runs/suite            # everything in hyperparams/suite.yml
+    python -m training.suite --tasks Damping1v1-v0 --algos ppo --seeds 0 1 2 --jobs 2
+    python -m training.suite --out runs/suite --leaderboard-only   # rewrite from finished runs
+
+Runs are ordinary run folders (``OUT/runs/<algo>_<task>_seed<s>/<algo>/<task>_<n>``), trained by
+``training.train`` in ``--jobs`` parallel processes (one core each); a finished run (one with its
+task report) of the same algorithm, task and seed is reused. Per task and algorithm the leaderboard gives the
+mean and spread (sample standard deviation) over seeds of the mean peak, the normalised score
+and the ratio to the oracle, and states the task's target as met or missed:
+
+* damping tasks: mean policy/oracle ≤ 1.03 and no grid speed above 1.08;
+* braking-only tasks: mean policy/oracle ≤ 1.02;
+* ``both`` tasks: the policy's mean below the better of full braking and full braking + the
+  best fixed damping, and below the damping-only policy (same scenario and algorithm) at every
+  grid speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from crash_env.tasks import TASKS, Task, task
+
+from . import prog, reference
+from .scores import task_report
+
+#: Targets (mean ratio to the oracle; worst grid ratio) by task kind.
+DAMPING_TARGET = (1.03, 1.08)
+BRAKING_TARGET = 1.02
+
+
+def suite_file() -> Any:
+    return resources.files("training") / "hyperparams" / "suite.yml"
+
+
+def load_suite(path: str | Path | None = None) -> dict[str, Any]:
+    src = Path(path) if path else suite_file()
+    return yaml.safe_load(src.read_text())
+
+
+def kind(t: Task) -> str:
+    return t.action_mode
+
+
+def damping_twin(t: Task) -> Task | None:
+    """The damping-only task on the same scenario as ``both`` task ``t``."""
+    for u in TASKS.values():
+        if u.action_mode == "damping" and u.kwargs["scenario"] == t.kwargs["scenario"]:
+            return u
+    return None
+
+
+def _slot(root: Path, algo: str, t: Task, seed: int) -> Path:
+    """The runs root of one (algorithm, task, seed): its own, so parallel runs never race for a
+    run folder's name."""
+    return root / f"{algo}_{t.name}_seed{seed}"
+
+
+def find_run(root: Path, algo: str, t: Task, seed: int) -> Path | None:
+    """The finished (evaluated) run of this algorithm, task and seed under ``root``, if any."""
+    for d in sorted((_slot(root, algo, t, seed) / algo).glob(f"{t.name}_*")):
+        cfg_file, rep = d / "config.yml", d / "task_report.json"
+        if cfg_file.exists() and rep.exists():
+            cfg = yaml.safe_load(cfg_file.read_text())
+            if cfg.get("algo") == algo and cfg.get("task") == t.id and cfg.get("seed") == seed:
+                return d
+    return None
+
+
+def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str]) -> Path:
+    """Train (in a subprocess, so runs are isolated and parallel) and evaluate one run."""
+    done = find_run(root, algo, t, seed)
+    if done is not None:
+        return done
+    slot = _slot(root, algo, t, seed)
+    slot.mkdir(parents=True, exist_ok=True)
+    before = set((slot / algo).glob(f"{t.name}_*"))
+    cmd = [sys.executable, "-m", "training.train", "--algo", algo, "--task", t.name, "--seed", str(seed),
+           "--runs", str(slot), "--no-progress", *extra]
+    log = slot / "train.log"
+    with open(log, "w") as f:
+        r = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed (exit {r.returncode}); see {log}")
+    (run_dir,) = set((slot / algo).glob(f"{t.name}_*")) - before
+    task_report(run_dir, quiet=True)
+    return run_dir
+
+
+def _stats(xs: list[float]) -> dict[str, float]:
+    a = np.asarray(xs, dtype=float)
+    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
+            "min": float(a.min()), "max": float(a.max())}
+
+
+def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = reference.REFERENCE_FILE) -> dict[str, Any]:
+    """The leaderboard of the finished runs under ``root``."""
+    refs = reference.load(ref_file)["tasks"]
+    seeds = [int(s) for s in suite["seeds"]]
+    board: dict[str, Any] = {"date": datetime.date.today().isoformat(), "machine": reference.machine(),
+                             "seeds": seeds, "tasks": {}}
+    per_grid: dict[tuple[str, str], np.ndarray] = {}
+    for name, algos in suite["tasks"].items():
+        t = task(name)
+        ref = refs.get(t.id, {})
+        entry: dict[str, Any] = {"kind": kind(t), "reference_status": ref.get("status", "missing"), "algos": {}}
+        if ref.get("status") == "ok":
+            entry["reference"] = {k: {"mean_g": v["mean_g"], "normalised_score": v["normalised_score"]}
+                                  for k, v in ref["controllers"].items()}
+        for algo in algos:
+            reps = []
+            for s in seeds:
+                d = find_run(root, algo, t, s)
+                if d is not None:
+                    rep = json.loads((d / "task_report.json").read_text())
+                    rep["train_wall_time_s"] = json.loads((d / "train_summary.json").read_text())["wall_time_s"]
+                    reps.append(rep)
+            if not reps:
+                continue
+            pol = [r["policy"] for r in reps]
+            a: dict[str, Any] = {"runs": [r["run"] for r in reps], "seeds": [r["seed"] for r in reps],
+                                 "mean_peak_g": _stats([p["mean_g"] for p in pol]),
+                                 "train_wall_time_s": _stats([r["train_wall_time_s"] for r in reps])}
+            grid = np.mean([np.asarray(p["peaks_g"])[: len(t.eval_speeds_kmh)] for p in pol], axis=0)
+            per_grid[(t.name, algo)] = grid
+            if "normalised_score" in pol[0]:
+                a["normalised_score"] = _stats([p["normalised_score"] for p in pol])
+                a["ratio_to_oracle_mean"] = _stats([p["ratio_to_oracle_mean"] for p in pol])
+                a["ratio_to_oracle_grid_worst"] = _stats([p["ratio_to_oracle_grid_worst"] for p in pol])
+            entry["algos"][algo] = a
+        board["tasks"][t.name] = entry
+    # Targets, once every policy is in.
+    for name, entry in board["tasks"].items():
+        t = task(name)
+        for algo, a in entry["algos"].items():
+            if "ratio_to_oracle_mean" not in a:
+                a["target"] = {"status": "no reference data"}
+                continue
+            m, w = a["ratio_to_oracle_mean"]["mean"], a["ratio_to_oracle_grid_worst"]["mean"]
+            if kind(t) == "damping":
+                ok = m <= DAMPING_TARGET[0] and w <= DAMPING_TARGET[1]
+                a["target"] = {"rule": f"mean ratio <= {DAMPING_TARGET[0]}, worst grid ratio <= {DAMPING_TARGET[1]}",
+                               "met": bool(ok)}
+            elif kind(t) == "braking":
+                a["target"] = {"rule": f"mean ratio <= {BRAKING_TARGET}", "met": bool(m <= BRAKING_TARGET)}
+            else:
+                ref = entry["reference"]
+                better = min(ref[reference.BRAKING]["mean_g"], ref[reference.BRAKING_FIXED]["mean_g"])
+                beats_fixed = a["mean_peak_g"]["mean"] < better
+                twin = damping_twin(t)
+                g = per_grid.get((twin.name, algo)) if twin else None
+                lower = None if g is None else int(np.sum(per_grid[(name, algo)] < g))
+                a["target"] = {"rule": "mean below min(full braking, full braking + best fixed); below the damping-only "
+                                       "policy at every grid speed",
+                               "beats_braking_and_fixed": bool(beats_fixed),
+                               "grid_speeds_below_damping_policy": lower, "grid_speeds": len(t.eval_speeds_kmh),
+                               "met": bool(beats_fixed and lower == len(t.eval_speeds_kmh))}
+    return board
+
+
+def _pm(s: dict[str, float] | None, fmt: str = ".3f") -> str:
+    return "–" if s is None else f"{s['mean']:{fmt}} ± {s['std']:{fmt}}"
+
+
+def markdown(board: dict[str, Any]) -> str:
+    lines = [f"Leaderboard of {board['date']} on {board['machine']}; training seeds {board['seeds']}; "
+             "figures are mean ± standard deviation over the seeds.", "",
+             "| task | controller | mean peak (g) | normalised score | policy / oracle (mean) | worst grid ratio | "
+             "target | train time (s) |",
+             "|---|---|---:|---:|---:|---:|---|---:|"]
+    for name, e in board["tasks"].items():
+        ref = e.get("reference") or {}
+        for label in (reference.PASSIVE, reference.FIXED, reference.FEEDBACK, reference.BRAKING,
+                      reference.BRAKING_FIXED, reference.ORACLE, reference.BOUND):
+            if label in ref:
+                lines.append(f"| {name} | {label} | {ref[label]['mean_g']:.3f} | {ref[label]['normalised_score']:.3f} "
+                             f"| | | | |")
+        for algo, a in e["algos"].items():
+            tg = a.get("target", {})
+            if "met" not in tg:
+                verdict = tg.get("status", "–")
+            elif "grid_speeds_below_damping_policy" in tg:
+                below = tg["grid_speeds_below_damping_policy"]
+                verdict = (f"{'met' if tg['met'] else 'missed'} (beats braking + fixed: "
+                           f"{'yes' if tg['beats_braking_and_fixed'] else 'no'}; below damping policy at "
+                           f"{'–' if below is None else below}/{tg['grid_speeds']} speeds)")
+            else:
+                verdict = "met" if tg["met"] else "missed"
+            lines.append(f"| {name} | **{algo.upper()}** ({len(a['seeds'])} seeds) | {_pm(a['mean_peak_g'])} | "
+                         f"{_pm(a.get('normalised_score'))} | {_pm(a.get('ratio_to_oracle_mean'))} | "
+                         f"{_pm(a.get('ratio_to_oracle_grid_worst'))} | {verdict} | "
+                         f"{a['train_wall_time_s']['mean']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=prog("training.suite"), description=__doc__.split("\n\n")[0])
+    ap.add_argument("--suite", default=None, help="suite file (default: the packaged hyperparams/suite.yml)")
+    ap.add_argument("--tasks", nargs="+", default=None, help="only these tasks of the suite")
+    ap.add_argument("--algos", nargs="+", default=None, help="only these algorithms")
+    ap.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the suite's)")
+    ap.add_argument("--jobs", type=int, default=2, help="runs trained at once (one core each)")
+    ap.add_argument("--out", default="runs/suite", help="output folder: runs/ and the leaderboard files")
+    ap.add_argument("--reference", default=str(reference.REFERENCE_FILE), help="reference data file")
+    ap.add_argument("--leaderboard-only", action="store_true", help="only rewrite the leaderboard from finished runs")
+    ap.add_argument("--train-arg", action="append", default=[], metavar="ARG",
+                    help="extra argument passed to every training run (repeatable, e.g. --train-arg=--n-timesteps=50000)")
+    args = ap.parse_args(argv)
+    suite = load_suite(args.suite)
+    if args.tasks:
+        missing = [n for n in args.tasks if n not in suite["tasks"]]
+        if missing:
+            raise SystemExit(f"--tasks: not in the suite: {missing} (have {list(suite['tasks'])})")
+        suite["tasks"] = {n: suite["tasks"][n] for n in args.tasks}
+    if args.algos:
+        suite["tasks"] = {n: [a for a in al if a in args.algos] for n, al in suite["tasks"].items()}
+    if args.seeds:
+        suite["seeds"] = args.seeds
+    out = Path(args.out)
+    root = out / "runs"
+    if not args.leaderboard_only:
+        jobs = [(algo, task(n), int(s)) for n, al in suite["tasks"].items() for algo in al for s in suite["seeds"]]
+        t0 = time.time()
+        print(f"{len(jobs)} runs, {args.jobs} at a time -> {root}", flush=True)
+        with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+            futs = {pool.submit(train_one, root, a, t, s, args.train_arg): (a, t.name, s) for a, t, s in jobs}
+            for f in futs:
+                a, n, s = futs[f]
+                d = f.result()
+                print(f"  {a} {n} seed {s}: {d}  [{time.time() - t0:.0f} s]", flush=True)
+    board = leaderboard(root, suite, args.reference)
+    board["command"] = "python -m training.suite " + " ".join(argv if argv is not None else sys.argv[1:])
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "leaderboard.json").write_text(json.dumps(board, indent=1) + "\n")
+    md = markdown(board)
+    (out / "leaderboard.md").write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
