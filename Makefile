@@ -6,7 +6,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 NATIVE  := $(wildcard src/*.rs src/python/*.rs) Cargo.toml pyproject.toml
 
-.PHONY: all install build train test test-rust test-python lint fmt bench bench-quick bench-rust bench-training soak figures clean
+.PHONY: all install build train test test-rust test-python lint fmt bench bench-quick bench-rust bench-training benchmark-suite soak figures clean
 
 all: test
 
@@ -70,6 +70,11 @@ bench-rust:
 
 bench-training: $(VENV)/.built
 	$(BIN)/python benchmarks/bench_training.py
+
+# Every task's baselines over three seeds, evaluated against the reference scores: one
+# leaderboard, runs/suite/leaderboard.md and .json (see docs/tasks.md).
+benchmark-suite: $(VENV)/.built
+	$(BIN)/python -m training.suite --out runs/suite --jobs 2
 
 soak: $(VENV)/.built
 	$(BIN)/python benchmarks/soak.py
