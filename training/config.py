@@ -99,6 +99,10 @@ def resolve_config(args: Any) -> dict[str, Any]:
     else:
         env_id = ENV_ID
     hp = load_hyperparams(args.algo, env_id, args.action_mode, args.scenario, args.hyperparams)
+    if t is not None:
+        # The file's speeds (the configurable env's, on the task's grid) would select the model on
+        # evaluation episodes: a task selects on training_grid(t) unless --hp says otherwise.
+        hp.pop("eval_speeds_kmh", None)
     apply_overrides(hp, args.hp)
     run = {k: hp.pop(k) for k in list(hp) if k in RUN_KEYS}
     for key in ("n_envs", "n_timesteps", "eval_freq"):

@@ -38,7 +38,7 @@ import yaml
 from crash_env.tasks import TASKS, Task, task
 
 from . import prog, reference
-from .scores import task_report
+from .scores import compare, task_report
 
 #: Targets (mean ratio to the oracle; worst grid ratio) by task kind.
 DAMPING_TARGET = (1.03, 1.08)
@@ -83,7 +83,8 @@ def find_run(root: Path, algo: str, t: Task, seed: int) -> Path | None:
     return None
 
 
-def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str]) -> Path:
+def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
+              ref_file: str | Path = reference.REFERENCE_FILE) -> Path:
     """Train (in a subprocess, so runs are isolated and parallel) and evaluate one run."""
     done = find_run(root, algo, t, seed)
     if done is not None:
@@ -99,7 +100,7 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str]) -> Pa
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed (exit {r.returncode}); see {log}")
     (run_dir,) = set((slot / algo).glob(f"{t.name}_*")) - before
-    task_report(run_dir, quiet=True)
+    task_report(run_dir, ref_file=ref_file, quiet=True)
     return run_dir
 
 
@@ -129,6 +130,8 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
                 d = find_run(root, algo, t, s)
                 if d is not None:
                     rep = json.loads((d / "task_report.json").read_text())
+                    # Scored against this leaderboard's reference data, whichever the run's report used.
+                    rep["policy"] = compare(t, np.asarray(rep["policy"]["peaks_g"], dtype=float), ref)["policy"]
                     rep["train_wall_time_s"] = json.loads((d / "train_summary.json").read_text())["wall_time_s"]
                     reps.append(rep)
             if not reps:
@@ -239,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.time()
         print(f"{len(jobs)} runs, {args.jobs} at a time -> {root}", flush=True)
         with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            futs = {pool.submit(train_one, root, a, t, s, args.train_arg): (a, t.name, s) for a, t, s in jobs}
+            futs = {pool.submit(train_one, root, a, t, s, args.train_arg, args.reference): (a, t.name, s)
+                    for a, t, s in jobs}
             for f in futs:
                 a, n, s = futs[f]
                 d = f.result()
