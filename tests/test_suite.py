@@ -354,3 +354,47 @@ def test_hyperparams_and_suite_cover_every_task():
         if t.action_mode == "damping":
             assert "damping" in sac.get(tid, {}), f"sac.yml: no damping entry for {tid}"
     assert [int(s) for s in spec["seeds"]] and len(set(spec["seeds"])) == len(spec["seeds"])
+
+
+# --- generalisation -----------------------------------------------------------------------------
+
+
+def test_variants_change_one_thing():
+    """A speed variant changes only the speed range and grid; a mass variant scales every mass and nothing else."""
+    from training import generalise
+
+    t = task("Damping2v2-v0")
+    v = generalise.speed_variant(t, 60.0, 80.0, n_grid=5, n_random=2)
+    assert v.kwargs == t.kwargs | {"speed_range_kmh": (60.0, 80.0)}
+    assert v.eval_speeds_kmh == (60.0, 65.0, 70.0, 75.0, 80.0) and len(v.eval_set()) == 7
+    m = generalise.mass_variant(t, 1.25)
+    import crash_env
+
+    a, b = crash_env.as_scenario(t.kwargs["scenario"]).to_dict(), m.kwargs["scenario"]
+    for ta, tb in zip(a["trains"], b["trains"], strict=True):
+        for ca, cb in zip(ta["carriages"], tb["carriages"], strict=True):
+            assert cb["mass"] == pytest.approx(1.25 * ca["mass"])
+            assert {k: x for k, x in cb.items() if k != "mass"} == {k: x for k, x in ca.items() if k != "mass"}
+    assert b["contact"] == a["contact"] and m.kwargs["speed_range_kmh"] == t.kwargs["speed_range_kmh"]
+    assert [g.id for g in generalise.default_variants(t)][1].endswith("@ 60-80 km/h")
+
+
+def test_generalise_scores_a_run_on_a_variant(task_run: Path, tmp_path: Path):
+    """generalise() scores the policy against the variant's own references and oracle, which is never above them."""
+    from training import generalise
+
+    v = generalise.speed_variant(T1, 60.0, 70.0, n_grid=3, n_random=1)
+    res = generalise.generalise(task_run, budget_factor=0.01, out=tmp_path, variants=[v], quiet=True)
+    (row,) = res["variants"]
+    ref = row["reference"]
+    assert row["episodes"] == 4 and len(row["policy"]["peaks_g"]) == 4
+    assert ref[reference.ORACLE]["mean_g"] <= min(e["mean_g"] for k, e in ref.items() if k != reference.BOUND) + 1e-9
+    assert ref[reference.PASSIVE]["normalised_score"] == 0.0
+    assert (tmp_path / "generalisation.md").read_text().count("| Damping1v1-v0 @ 60-70 km/h |") == 1
+    assert json.loads((tmp_path / "generalisation.json").read_text())["variants"][0]["variant"] == v.id
+
+
+def test_evaluate_unknown_task_exits(task_run: Path):
+    """evaluate --task with an unknown task exits with the list of tasks, not a traceback."""
+    with pytest.raises(SystemExit, match="Damping1v1-v0"):
+        evaluate.main(["--run", str(task_run), "--task", "Nope-v0", "--no-plots"])

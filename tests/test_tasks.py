@@ -33,7 +33,8 @@ def test_eval_set_is_fixed(task_id):
     es = t.eval_set()
     assert len(es) == len(t.eval_speeds_kmh) + t.eval_random_episodes
     assert [s for s, _ in es] == list(range(EVAL_SEED, EVAL_SEED + len(es)))
-    assert all(20.0 <= v <= 60.0 for _, v in es if v is not None)
+    lo, hi = t.kwargs["speed_range_kmh"]
+    assert all(lo <= v <= hi for _, v in es if v is not None)
     assert t.eval_set() == es
 
 

@@ -134,7 +134,11 @@ def task_report(run: str | Path, task_id: str | None = None, which: str = "best"
     ``task_report.json``, ``task_report.md`` and ``task_peak_vs_speed.png`` into ``out`` (default:
     the run folder, files suffixed with the task's name when it is not the run's own)."""
     run_dir, _ = model_path_of(run, which)
-    t, p, cfg = policy_peaks(run, task(task_id) if task_id else None, which)
+    try:
+        named = task(task_id) if task_id else None
+    except ValueError as e:
+        raise SystemExit(f"--task: {e}") from None
+    t, p, cfg = policy_peaks(run, named, which)
     own = cfg.get("task") == t.id
     ref = reference.load(ref_file)["tasks"].get(t.id)
     rep = compare(t, p, ref) | {"run": str(run_dir), "algo": cfg["algo"], "trained_on": cfg.get("task") or cfg["scenario"],
