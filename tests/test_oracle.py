@@ -110,3 +110,15 @@ def test_data_file():
         assert ctrl["passive"]["normalised_score"] == 0.0 and ctrl["oracle"]["normalised_score"] == 1.0
         if TASKS[tid].exact_bound:
             assert np.all(p_oracle >= (1 - BOUND_ALLOWANCE) * np.asarray(ctrl["lower bound"]["peaks_g"]))
+
+
+def test_convergence_check_against_the_data_file():
+    """--convergence reruns the oracle on chosen episodes and compares with the stored peaks there."""
+    t = TASKS["crash_env/Damping1v1-v0"]
+    entry = reference.load()["tasks"][t.id]
+    conv = reference.convergence(t, entry, 0.02, [0, 16])
+    stored = np.asarray(entry["controllers"]["oracle"]["peaks_g"])[[0, 16]]
+    assert conv["episodes"] == [0, 16] and conv["mean_at_budget_g"] == pytest.approx(stored.mean())
+    assert conv["mean_at_factor_g"] == pytest.approx(np.mean(conv["peaks_at_factor_g"]), abs=1e-5)
+    assert conv["relative_change"] == pytest.approx(conv["mean_at_factor_g"] / conv["mean_at_budget_g"] - 1)
+    assert conv["mean_of_best_g"] <= min(conv["mean_at_budget_g"], conv["mean_at_factor_g"]) + 1e-9

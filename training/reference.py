@@ -138,6 +138,24 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     }
 
 
+def convergence(t: Task, entry: dict[str, Any], factor: float, episodes: list[int] | None = None) -> dict[str, Any]:
+    """The oracle at ``factor`` × the budget of ``entry`` on ``episodes`` of the evaluation set
+    (default all), against the entry's oracle peaks there: the means and their relative change
+    (the better of the two runs per episode is what a larger budget would keep)."""
+    settings = oracle.OracleSettings(**entry["oracle_settings"])
+    idx = list(range(len(t.eval_set()))) if episodes is None else [int(i) for i in episodes]
+    t0 = time.perf_counter()
+    res = oracle.oracle_peaks(t, settings.scaled(factor), episodes=idx)
+    at_b = np.asarray(entry["controllers"][ORACLE]["peaks_g"])[idx]
+    at_f = np.array([r["peak_g"] for r in res])
+    best = np.minimum(at_b, at_f)
+    return {"factor": factor, "episodes": idx, "mean_at_budget_g": float(at_b.mean()),
+            "mean_at_factor_g": float(at_f.mean()), "relative_change": float(at_f.mean() / at_b.mean() - 1),
+            "largest_episode_change": float(np.max(np.abs(at_f / at_b - 1))),
+            "mean_of_best_g": float(best.mean()), "peaks_at_factor_g": [round(float(x), 6) for x in at_f],
+            "wall_time_s": round(time.perf_counter() - t0, 1), "date": datetime.date.today().isoformat()}
+
+
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -183,9 +201,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget-factor", type=float, default=1.0, help="scale the oracle's search budgets")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--table", action="store_true", help="print the reference table of --out and exit")
+    ap.add_argument("--convergence", type=float, default=None, metavar="FACTOR",
+                    help="instead: rerun the oracle at FACTOR x the budget on --episodes of each task and store the "
+                         "change of its mean against the file's oracle (in the task's 'convergence' entry)")
+    ap.add_argument("--episodes", type=int, nargs="+", default=None,
+                    help="with --convergence: indices into the evaluation set (default: all)")
     args = ap.parse_args(argv)
     if args.table:
         print(markdown(load(args.out)), end="")
+        return 0
+    if args.convergence is not None:
+        out = Path(args.out)
+        data = load(out)
+        for name in args.tasks:
+            t = task(name)
+            entry = data["tasks"][t.id]
+            if entry.get("status") != "ok":
+                raise SystemExit(f"{t.id}: no oracle in {out} to compare with")
+            conv = convergence(t, entry, args.convergence, args.episodes)
+            conv["command"] = (f"python -m training.reference --convergence {args.convergence:g} --tasks {t.name}"
+                               + ("" if args.episodes is None else " --episodes " + " ".join(map(str, args.episodes)))
+                               + " --out training/data/reference_scores.json")
+            entry["convergence"] = conv
+            print(f"  {t.id}: mean {conv['mean_at_budget_g']:.4f} -> {conv['mean_at_factor_g']:.4f} g "
+                  f"({100 * conv['relative_change']:+.2f} %), {conv['wall_time_s']:.0f} s", flush=True)
+            _write(out, data)
         return 0
     settings = oracle.OracleSettings().scaled(args.budget_factor)
     out = Path(args.out)
