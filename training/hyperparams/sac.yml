@@ -25,8 +25,17 @@ crash_env/TrainCollision-v0:
   braking: *damping
   both: *damping
 
-# The task suite (train --task NAME).
-crash_env/Damping1v1-v0: {damping: *damping}
-crash_env/Damping2v2-v0: {damping: *damping}
-crash_env/DampingRealistic-v0: {damping: *damping}
-crash_env/DampingEN15227-v0: {damping: *damping}
+# The task suite (train --task NAME): smaller networks and half the gradient steps, so that
+# three seeds of every damping task fit the suite's budget on two cores.
+crash_env/Damping1v1-v0:
+  damping: &task
+    <<: *damping
+    n_timesteps: 80000
+    gradient_steps: 2
+    eval_freq: 10000
+    policy_kwargs:
+      net_arch: [64, 64]
+      log_std_init: -2.0
+crash_env/Damping2v2-v0: {damping: *task}
+crash_env/DampingRealistic-v0: {damping: *task}
+crash_env/DampingEN15227-v0: {damping: *task}
