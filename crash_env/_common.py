@@ -23,6 +23,7 @@ ENV_KWARGS = (
     "max_time",
     "reward_runout",
     "reward_jerk",
+    "observe_accel",
 )
 RENDER_MODES = ["rgb_array"]
 

@@ -110,6 +110,7 @@ class BatchEnv:
         max_time: float | None = None,
         reward_runout: float | None = None,
         reward_jerk: float | None = None,
+        observe_accel: bool | None = None,
         num_envs: int | None = None,
         num_threads: int | None = None,
         autoreset: str = "disabled",

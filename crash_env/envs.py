@@ -56,6 +56,7 @@ class TrainCollisionEnv(NativeFace, gym.Env):
     | C        | open gap before impact             | ÷ max(top of ``gap_range_m``, 1 m)            |
     | 1        | running peak deceleration          | ÷ 10 g                                        |
     | 1        | time                               | ÷ ``max_time``                                |
+    | N        | acceleration (``observe_accel``)   | ÷ 10 g, signed, mean over the last step       |
 
     ``env.unwrapped.obs_names`` lists every entry.
 
@@ -101,6 +102,7 @@ class TrainCollisionEnv(NativeFace, gym.Env):
     | ``max_time``      | mode-dependent  | time limit, s                                         |
     | ``reward_runout`` | ``0``           | weight of the run-out term, per m                     |
     | ``reward_jerk``   | ``0``           | weight of the jerk term, per g                        |
+    | ``observe_accel`` | ``False``       | append each carriage's acceleration to the observation |
     | ``render_mode``   | ``None``        | ``"rgb_array"`` for display-free frames (no ``"human"``) |
     | ``num_threads``   | ``None``        | no effect: an integer >= 0, accepted so that the vector keywords pass through ``make_vec`` |
 
@@ -128,6 +130,7 @@ class TrainCollisionEnv(NativeFace, gym.Env):
         max_time: float | None = None,
         reward_runout: float | None = None,
         reward_jerk: float | None = None,
+        observe_accel: bool | None = None,
         render_mode: str | None = None,
         num_threads: int | None = None,
     ):
@@ -146,6 +149,7 @@ class TrainCollisionEnv(NativeFace, gym.Env):
             max_time=max_time,
             reward_runout=reward_runout,
             reward_jerk=reward_jerk,
+            observe_accel=observe_accel,
         )
         self._build(kwargs, autoreset="disabled", single=True, render_mode=render_mode)
         self.action_space, self.observation_space = self._spaces()

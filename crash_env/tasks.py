@@ -25,7 +25,9 @@ class Task:
     id: str
     #: One line on what is asked.
     description: str
-    #: The env keyword arguments the task fixes.
+    #: The env keyword arguments the task fixes. Where braking is an action the agent's own brakes
+    #: decelerate the train long before any contact, so those tasks observe every carriage's
+    #: acceleration (``observe_accel``).
     kwargs: dict[str, Any]
     #: The evaluation speed grid, km/h: one episode per speed (seeded ``EVAL_SEED + k``, which
     #: also draws the gap where the task draws one).
@@ -80,14 +82,16 @@ TASKS: dict[str, Task] = {
         Task(
             "crash_env/Braking2v2-v0",
             "two trains of two carriages 5-30 m apart; command the striking train's brakes",
-            {"scenario": "default-2v2", "action_mode": "braking", "speed_range_kmh": (20.0, 60.0)},
+            {"scenario": "default-2v2", "action_mode": "braking", "speed_range_kmh": (20.0, 60.0),
+             "observe_accel": True},
             GRID_20_60,
             tags=("braking",),
         ),
         Task(
             "crash_env/Both2v2-v0",
             "two trains of two carriages 5-30 m apart; command brakes and damping together",
-            {"scenario": "default-2v2", "action_mode": "both", "speed_range_kmh": (20.0, 60.0)},
+            {"scenario": "default-2v2", "action_mode": "both", "speed_range_kmh": (20.0, 60.0),
+             "observe_accel": True},
             GRID_20_60,
             tags=("damping", "braking"),
         ),
@@ -101,7 +105,8 @@ TASKS: dict[str, Task] = {
         Task(
             "crash_env/BothRealistic-v0",
             "the realistic preset; command brakes and damping together",
-            {"scenario": "realistic", "action_mode": "both", "speed_range_kmh": (20.0, 60.0)},
+            {"scenario": "realistic", "action_mode": "both", "speed_range_kmh": (20.0, 60.0),
+             "observe_accel": True},
             GRID_20_60,
             tags=("damping", "braking"),
         ),

@@ -73,6 +73,9 @@ pub struct EnvConfig {
     /// Weight of the jerk term: −w per g of change in any carriage's acceleration between
     /// control steps. Default 0.
     pub w_jerk: f64,
+    /// Append each carriage's mean acceleration over the last control step to the observation
+    /// (`accel[i]`, over [`PEAK_SCALE_G`] g, after `time`). Default false.
+    pub observe_accel: bool,
 }
 
 impl EnvConfig {
@@ -87,6 +90,7 @@ impl EnvConfig {
             max_time: if braking { 8.0 } else { 3.0 },
             w_runout: 0.0,
             w_jerk: 0.0,
+            observe_accel: false,
         }
     }
 }
@@ -214,7 +218,13 @@ impl EnvSpec {
         }
         let act_dim =
             if mode.damping() { model.semi.len() } else { 0 } + if mode.braking() { model.n_trains } else { 0 };
-        let obs_dim = model.n_car + 2 * model.n_if + model.semi.len() + model.n_trains + model.contacts.len() + 2;
+        let obs_dim = model.n_car
+            + 2 * model.n_if
+            + model.semi.len()
+            + model.n_trains
+            + model.contacts.len()
+            + 2
+            + if cfg.observe_accel { model.n_car } else { 0 };
         let stroke_scale = model
             .stroke
             .iter()
@@ -245,6 +255,9 @@ impl EnvSpec {
         n.extend(m.contacts.iter().map(|j| format!("gap[{j}]")));
         n.push("peak_decel".into());
         n.push("time".into());
+        if self.cfg.observe_accel {
+            n.extend((0..m.n_car).map(|i| format!("accel[{i}]")));
+        }
         n
     }
 
@@ -262,7 +275,7 @@ impl EnvSpec {
 
     /// What each observation entry is divided by, in the entry's physical unit (m/s for
     /// velocities and closing rates, m for deflections and gaps, m/s² for the peak, s for the
-    /// time, 1 for brake applications); NaN for the damping entries, which are log-normalised
+    /// time, 1 for brake applications, m/s² for accelerations); NaN for the damping entries, which are log-normalised
     /// (see [`Self::action_of_damping`]). In [`Self::obs_names`] order.
     pub fn obs_scales(&self) -> Vec<f64> {
         let m = &self.model;
@@ -275,6 +288,9 @@ impl EnvSpec {
         s.extend(m.contacts.iter().map(|_| self.gap_scale));
         s.push(self.peak_scale());
         s.push(self.max_steps as f64 * self.cfg.control_dt);
+        if self.cfg.observe_accel {
+            s.extend((0..m.n_car).map(|_| self.peak_scale()));
+        }
         s
     }
 
@@ -797,7 +813,14 @@ impl EnvChunk {
             k + 1,
             st.steps[lanes.clone()].iter().map(|&s| s as f64 / max_steps),
         );
-        debug_assert_eq!(k + 2, od);
+        k += 2;
+        if spec.cfg.observe_accel {
+            for i in 0..m.n_car {
+                put_column(obs, od, k, self.accel[row(i)].iter().map(|&a| a / peak_scale));
+                k += 1;
+            }
+        }
+        debug_assert_eq!(k, od);
     }
 
     /// Apply one lane's action row (already checked finite); out-of-range values are clipped.

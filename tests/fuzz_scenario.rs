@@ -426,6 +426,7 @@ fn env_steps_finite(
         max_time,
         w_runout: w.0,
         w_jerk: w.1,
+        observe_accel: w.0 > w.1,
     };
     let Ok(spec) = EnvSpec::new(&sc, cfg) else {
         return Ok(());

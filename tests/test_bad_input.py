@@ -323,6 +323,8 @@ for v in (0.0, -1.0, NAN, INF, 0.005, "x"):
 for name in ("reward_runout", "reward_jerk"):
     for v in (-1.0, NAN, INF, "x"):
         arow({name: v}, name, ">= 0")
+for v in (1, 0.0, "yes", [True]):
+    arow({"observe_accel": v}, "observe_accel", "True or False")
 for v in (0, -1, 2.5, True, "4"):
     arow({"num_envs": v}, "num_envs", ">= 1", only=("vector", "make_vec", "sb3"))
 for v in (-1, 1.5, "2"):

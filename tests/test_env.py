@@ -113,6 +113,34 @@ def test_optional_reward_terms():
     assert info["runout_m"] > 0
 
 
+def test_observe_accel_appends_each_carriages_acceleration():
+    """observe_accel adds accel[i] = the carriage's velocity change over the step / dt / 10 g after
+    `time`, and leaves every other entry's bits as they are without it."""
+    plain, extra = TrainCollisionEnv(action_mode="braking"), TrainCollisionEnv(action_mode="braking", observe_accel=True)
+    n = extra.scenario.n_carriages
+    assert extra.core.obs_names == plain.core.obs_names + [f"accel[{i}]" for i in range(n)]
+    assert extra.observation_space.shape == (plain.observation_space.shape[0] + n,)
+    a, _ = plain.reset(seed=3)
+    b, _ = extra.reset(seed=3)
+    assert np.array_equal(a, b[:-n]) and np.all(b[-n:] == 0)
+    scale = crash_env._core.PEAK_SCALE_G * extra.scenario.compiled()["g"]
+    v_idx = [extra.core.obs_names.index(f"v[{i}]") for i in range(n)]
+    v_scale = extra.core.obs_scales[v_idx[0]]
+    seen = 0.0
+    for _ in range(400):
+        act = np.array([1.0, -1.0], np.float32)
+        a2, *_ = plain.step(act)
+        b2, _, te, tr, _ = extra.step(act)
+        assert np.array_equal(a2, b2[:-n])
+        dv = (b2[v_idx].astype(float) - b[v_idx].astype(float)) * v_scale
+        np.testing.assert_allclose(b2[-n:], dv / extra.core.control_dt / scale, atol=2e-4)
+        seen = max(seen, float(np.abs(b2[-n:]).max()))
+        b = b2
+        if te or tr:
+            break
+    assert seen > 0.01  # braking and the impact show up
+
+
 def test_make_vec_returns_native_vector_env():
     venv = gym.make_vec(ENV_ID, num_envs=4, autoreset_mode="same_step")
     assert isinstance(venv.unwrapped, TrainCollisionVectorEnv)

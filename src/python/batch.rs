@@ -42,6 +42,7 @@ fn config(
     max_time: Option<&Bound<'_, PyAny>>,
     reward_runout: Option<&Bound<'_, PyAny>>,
     reward_jerk: Option<&Bound<'_, PyAny>>,
+    observe_accel: Option<&Bound<'_, PyAny>>,
 ) -> Result<EnvConfig, Error> {
     let mode = match given(action_mode) {
         None => ActionMode::Damping,
@@ -74,13 +75,18 @@ fn config(
     if let Some(w) = given(reward_jerk) {
         cfg.w_jerk = num(w, "reward_jerk", "must be a finite number >= 0")?;
     }
+    if let Some(b) = given(observe_accel) {
+        cfg.observe_accel = b
+            .extract::<bool>()
+            .map_err(|_| Error::config("observe_accel", show(&b), "must be True or False"))?;
+    }
     Ok(cfg)
 }
 
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (scenario=None, action_mode=None, speed_range_kmh=None, gap_range_m=None, control_dt=None, max_time=None, reward_runout=None, reward_jerk=None, num_envs=None, num_threads=None, autoreset="disabled", single=false))]
+    #[pyo3(signature = (scenario=None, action_mode=None, speed_range_kmh=None, gap_range_m=None, control_dt=None, max_time=None, reward_runout=None, reward_jerk=None, observe_accel=None, num_envs=None, num_threads=None, autoreset="disabled", single=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         scenario: Option<&Bound<'_, PyAny>>,
@@ -91,6 +97,7 @@ impl PyBatch {
         max_time: Option<&Bound<'_, PyAny>>,
         reward_runout: Option<&Bound<'_, PyAny>>,
         reward_jerk: Option<&Bound<'_, PyAny>>,
+        observe_accel: Option<&Bound<'_, PyAny>>,
         num_envs: Option<&Bound<'_, PyAny>>,
         num_threads: Option<&Bound<'_, PyAny>>,
         autoreset: &str,
@@ -105,6 +112,7 @@ impl PyBatch {
             max_time,
             reward_runout,
             reward_jerk,
+            observe_accel,
         )?;
         let n = match given(num_envs) {
             None => 1,
@@ -518,6 +526,7 @@ pub(crate) fn config_dict<'py>(py: Python<'py>, c: &EnvConfig) -> PyResult<Bound
     d.set_item("max_time", c.max_time)?;
     d.set_item("reward_runout", c.w_runout)?;
     d.set_item("reward_jerk", c.w_jerk)?;
+    d.set_item("observe_accel", c.observe_accel)?;
     Ok(d)
 }
 
