@@ -398,3 +398,22 @@ def test_evaluate_unknown_task_exits(task_run: Path):
     """evaluate --task with an unknown task exits with the list of tasks, not a traceback."""
     with pytest.raises(SystemExit, match="Damping1v1-v0"):
         evaluate.main(["--run", str(task_run), "--task", "Nope-v0", "--no-plots"])
+
+
+# --- the crashworthiness task judged by EN 15227 --------------------------------------------------
+
+
+def test_en15227_judges_replayed_episodes():
+    """Each controller's episode replayed by simulate() has the env's peak, and the verdict follows the mean deceleration."""
+    from training import en15227
+
+    res = en15227.en15227(None, speeds=[30.0], budget_factor=0.005, quiet=True)
+    rows = {r["controller"]: r for r in res["rows"]}
+    assert {reference.PASSIVE, reference.ORACLE} <= set(rows)
+    for r in rows.values():
+        assert r["speed_kmh"] == 30.0 and r["impact_window_s"][1] > r["impact_window_s"][0]
+        assert r["passes"] == all(abs(m) <= res["limit_g"] for m in r["mean_decel_g"])
+        assert r["worst_mean_decel_g"] == pytest.approx(max(abs(m) for m in r["mean_decel_g"]))
+    # The oracle replays every constant damping, passive included, so it is never above it.
+    assert rows[reference.ORACLE]["peak_decel_g"] <= rows[reference.PASSIVE]["peak_decel_g"] + 1e-9
+    assert "| 30 | oracle |" in en15227.markdown(res)

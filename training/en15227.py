@@ -1,0 +1,153 @@
+"""The crashworthiness task judged as EN 15227 judges a collision: for a controller on
+``crash_env/DampingEN15227-v0`` at the standard's 36 km/h (or other speeds), the peak
+deceleration the task scores and the **mean deceleration** of every carriage over the impact
+(:mod:`crash_env.crashworthiness`: the speed change over the impact window divided by the
+window), against the 5 g criterion.
+
+    python -m training.en15227 [--run RUN] [--speeds 36]
+
+Each controller runs closed loop in the task's env (seeded like the evaluation set); its damping
+commands are then replayed open loop by :func:`crash_env.simulate` from the same initial state
+(the env's gap and speed), sampled at the control step, and the crashworthiness report is taken
+of that simulation. The replay reproduces the episode: its peak equals the env's (checked). The
+controllers: passive, the best global fixed damping and the feedback law (as in the task's
+reference data), the oracle of that episode (:func:`training.oracle.solve`) and, with ``--run``, a
+trained policy. Writes ``en15227.md`` and ``en15227.json`` into the run folder (or ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import crash_env
+from crash_env.crashworthiness import LIMIT_G, report
+from crash_env.tasks import EVAL_SEED, Task, task
+
+from . import baselines, oracle, prog, reference
+from .baselines import Layout
+
+TASK = "DampingEN15227-v0"
+
+
+def rollout(t: Task, controller: Any, speed_kmh: float, seed: int = EVAL_SEED) -> tuple[np.ndarray, dict]:
+    """The action sequence and final info of ``controller`` (a callable on a batch of one
+    observation, one constant action row, or an action sequence ``[T, act_dim]`` replayed, its
+    last row held) on one episode of ``t``."""
+    env = crash_env.TrainCollisionEnv(**t.kwargs)
+    obs, _ = env.reset(seed=seed, options={"speed_kmh": float(speed_kmh)})
+    seq = None if callable(controller) else np.atleast_2d(np.asarray(controller, dtype=np.float32))
+    acts = []
+    for k in range(env.core.max_steps):
+        if seq is None:
+            a = np.asarray(controller(obs[None]), dtype=np.float32).reshape(-1)
+        else:
+            a = seq[min(k, len(seq) - 1)]
+        acts.append(a)
+        obs, _, te, tr, info = env.step(a)
+        if te or tr:
+            break
+    return np.asarray(acts), info
+
+
+def judge(t: Task, acts: np.ndarray, info: dict, limit_g: float = LIMIT_G) -> dict[str, Any]:
+    """The crashworthiness report of an episode's damping commands, replayed from its initial state."""
+    layout = Layout(t.kwargs)
+    sc = crash_env.as_scenario(t.kwargs["scenario"]).to_dict()
+    sc["gap"] = float(info["gap_m"])
+    sc["trains"][0]["speed_kmh"] = float(info["speed_kmh"])
+    c = np.stack([layout.core.damping_of_action(j, acts[:, k]) for k, j in enumerate(layout.semi)], axis=1)
+    dt = layout.core.control_dt
+    sim = crash_env.simulate(sc, duration=len(acts) * dt, controls={"damping": c}, sample_dt=dt)
+    rep = report(sim, limit_g=limit_g)
+    judged = [r for r in rep.carriages if r.assessed]
+    peak = max(r.peak_decel_g for r in rep.carriages)
+    if not np.isclose(peak, info["peak_decel_g"], rtol=1e-9, atol=1e-9):
+        raise RuntimeError(f"replay peak {peak} != episode peak {info['peak_decel_g']}")
+    worst = max(judged, key=lambda r: abs(r.mean_decel_g))
+    contact = next(e for e in rep.elements if e.kind == "contact")
+    return {"speed_kmh": float(info["speed_kmh"]), "peak_decel_g": float(info["peak_decel_g"]),
+            "mean_decel_g": [r.mean_decel_g for r in judged], "worst_mean_decel_g": abs(worst.mean_decel_g),
+            "worst_carriage": worst.index, "passes": all(r.passes for r in judged),
+            "impact_window_s": [rep.t0, rep.t1], "front_crush_m": contact.max_deflection,
+            "front_stroke_m": contact.stroke, "end_stop": contact.end_stop}
+
+
+def controllers(t: Task, speed_kmh: float, settings: oracle.OracleSettings,
+                ref: dict[str, Any] | None) -> dict[str, np.ndarray | Any]:
+    """The reference controllers of the task at one speed (the oracle solved for that episode)."""
+    layout = Layout(t.kwargs)
+    ctrl = ref["controllers"] if ref and ref.get("status") == "ok" else {}
+    out: dict[str, Any] = {reference.PASSIVE: layout.passive}
+    if reference.FIXED in ctrl:
+        out[reference.FIXED] = baselines.constant_damping(layout, ctrl[reference.FIXED]["damping_N_s_per_m"])
+    if reference.FEEDBACK in ctrl:
+        out[reference.FEEDBACK] = baselines.feedback_law(layout, ctrl[reference.FEEDBACK]["margin"])
+    res = oracle.solve(oracle.Episode(t, EVAL_SEED, speed_kmh, layout), settings)
+    out[reference.ORACLE] = np.asarray(res["actions"])
+    return out
+
+
+def en15227(run: str | Path | None = None, speeds: list[float] = (36.0,), budget_factor: float = 1.0,
+            out: Path | None = None, quiet: bool = False) -> dict[str, Any]:
+    t = task(TASK)
+    ref = reference.load()["tasks"].get(t.id)
+    settings = oracle.OracleSettings().scaled(budget_factor)
+    policy = None
+    if run is not None:
+        from .runs import load_run, model_path_of, policy_fn
+
+        model, cfg, norm, _ = load_run(run)
+        if cfg.get("task") != t.id:
+            raise SystemExit(f"{run}: trained on {cfg.get('task')}, not {t.id}")
+        policy = policy_fn(model, norm)
+        out = out or model_path_of(run)[0]
+    rows = []
+    for v in speeds:
+        ctrl = controllers(t, v, settings, ref)
+        if policy is not None:
+            ctrl["policy"] = policy
+        for label, c in ctrl.items():
+            acts, info = rollout(t, c, v)
+            rows.append({"controller": label} | judge(t, acts, info))
+    result = {"task": t.id, "limit_g": LIMIT_G, "run": None if run is None else str(run),
+              "oracle_budget_factor": budget_factor, "rows": rows}
+    md = markdown(result)
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "en15227.json").write_text(json.dumps(result, indent=1))
+        (out / "en15227.md").write_text(md)
+    if not quiet:
+        print(md)
+    return result
+
+
+def markdown(result: dict[str, Any]) -> str:
+    lines = [f"### {result['task'].split('/', 1)[1]} judged by EN 15227's mean deceleration ({result['limit_g']:g} g)", "",
+             "| speed (km/h) | controller | peak (g) | worst mean deceleration (g) | 5 g criterion | front crush / stroke (m) "
+             "| end stop |", "|---:|---|---:|---:|---|---:|---|"]
+    for r in result["rows"]:
+        lines.append(f"| {r['speed_kmh']:g} | {r['controller']} | {r['peak_decel_g']:.2f} | {r['worst_mean_decel_g']:.2f} | "
+                     f"{'pass' if r['passes'] else 'fail'} | {r['front_crush_m']:.3f} / {r['front_stroke_m']:.3f} | "
+                     f"{'yes' if r['end_stop'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=prog("training.en15227"), description=__doc__.split("\n\n")[0])
+    ap.add_argument("--run", default=None, help="a run trained on DampingEN15227-v0 (its policy is added)")
+    ap.add_argument("--speeds", type=float, nargs="+", default=[36.0])
+    ap.add_argument("--budget-factor", type=float, default=1.0, help="the oracle's budget")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args(argv)
+    en15227(a.run, a.speeds, a.budget_factor, Path(a.out) if a.out else None)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
