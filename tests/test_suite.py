@@ -60,6 +60,7 @@ def test_compare_normalised_score_ratios_and_episodes_below_oracle():
     assert p["mean_g"] == pytest.approx(pol.mean())
     assert p["normalised_score"] == pytest.approx((3 * oracle.mean() - pol.mean()) / (2 * oracle.mean()))
     assert p["ratio_to_oracle_mean"] == pytest.approx(np.mean(pol / oracle))
+    assert p["over_oracle"] == pytest.approx(pol.mean() / oracle.mean()) != pytest.approx(p["ratio_to_oracle_mean"])
     assert p["ratio_to_oracle_grid_worst"] == pytest.approx(1.5)
     assert p["ratio_to_oracle_grid_worst_kmh"] == T1.eval_speeds_kmh[5] == 32.5
     assert p["episodes_below_oracle"] == 3

@@ -61,6 +61,10 @@ def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[s
     ratio = p_policy / oracle
     out["policy"] |= {
         "normalised_score": reference.normalised_score(passive.mean(), p_policy.mean(), oracle.mean()),
+        # The task's mean over the oracle's (the targets' measure: episodes the oracle ends with
+        # almost no deceleration, e.g. a train braked to a stop before the contact, would dominate
+        # a mean of per-episode ratios), and the mean of the per-episode ratios.
+        "over_oracle": float(p_policy.mean() / oracle.mean()),
         "ratio_to_oracle_mean": float(np.mean(ratio)),
         "ratio_to_oracle_grid_worst": float(np.max(ratio[:n_grid])),
         "ratio_to_oracle_grid_worst_kmh": float(t.eval_speeds_kmh[int(np.argmax(ratio[:n_grid]))]),
@@ -72,7 +76,7 @@ def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[s
         pk = np.asarray(e["peaks_g"])
         r = pk / oracle
         rows[label] = {"mean_g": float(pk.mean()), "normalised_score": e["normalised_score"],
-                       "ratio_to_oracle_mean": float(np.mean(r)), "ratio_to_oracle_grid_worst": float(np.max(r[:n_grid]))}
+                       "over_oracle": float(pk.mean() / oracle.mean()), "ratio_to_oracle_mean": float(np.mean(r)), "ratio_to_oracle_grid_worst": float(np.max(r[:n_grid]))}
     out["reference"] = rows
     out["reference_date"] = ref.get("date")
     return out
@@ -80,17 +84,20 @@ def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[s
 
 def markdown(rep: dict[str, Any], title: str) -> str:
     lines = [f"### {title}", "",
-             "| controller | mean peak (g) | normalised score | mean ratio to oracle | worst grid ratio |",
-             "|---|---:|---:|---:|---:|"]
+             "| controller | mean peak (g) | normalised score | mean / oracle's mean | mean ratio to oracle | "
+             "worst grid ratio |",
+             "|---|---:|---:|---:|---:|---:|"]
     if rep["reference"] is None:
-        lines.append(f"| {POLICY} | {rep['policy']['mean_g']:.3f} | – | – | – |")
+        lines.append(f"| {POLICY} | {rep['policy']['mean_g']:.3f} | – | – | – | – |")
         return "\n".join(lines) + "\n\n(no reference data for this task)\n"
     for label, s in list(rep["reference"].items()) + [(POLICY, rep["policy"])]:
         name = f"**{label}**" if label == POLICY else label
-        lines.append(f"| {name} | {s['mean_g']:.3f} | {s['normalised_score']:.3f} | {s['ratio_to_oracle_mean']:.3f} | "
+        lines.append(f"| {name} | {s['mean_g']:.3f} | {s['normalised_score']:.3f} | {s['over_oracle']:.3f} | "
+                     f"{s['ratio_to_oracle_mean']:.3f} | "
                      f"{s['ratio_to_oracle_grid_worst']:.3f} |")
     p = rep["policy"]
-    lines += ["", f"- policy / oracle: {p['ratio_to_oracle_mean']:.3f} on average per episode, worst on the grid "
+    lines += ["", f"- policy / oracle: {p['over_oracle']:.3f} (means); {p['ratio_to_oracle_mean']:.3f} on average per "
+              f"episode, worst on the grid "
               f"{p['ratio_to_oracle_grid_worst']:.3f} at {p['ratio_to_oracle_grid_worst_kmh']:g} km/h",
               f"- episodes where the policy is below the oracle (the oracle not converged there): "
               f"{p['episodes_below_oracle']} of {rep['episodes']}"]

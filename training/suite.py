@@ -12,8 +12,9 @@ task report) of the same algorithm, task and seed is reused. Per task and algori
 mean and spread (sample standard deviation) over seeds of the mean peak, the normalised score
 and the ratio to the oracle, and states the task's target as met or missed:
 
-* damping tasks: mean policy/oracle ≤ 1.03 and no grid speed above 1.08;
-* braking-only tasks: mean policy/oracle ≤ 1.02;
+* damping tasks: the policy's mean over the oracle's ≤ 1.03, and no grid speed above 1.08
+  (the per-speed ratio, averaged over seeds);
+* braking-only tasks: the policy's mean over the oracle's ≤ 1.02;
 * ``both`` tasks: the policy's mean below the better of full braking and full braking + the
   best fixed damping, and below the damping-only policy (same scenario and algorithm) at every
   grid speed.
@@ -144,6 +145,7 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
             per_grid[(t.name, algo)] = grid
             if "normalised_score" in pol[0]:
                 a["normalised_score"] = _stats([p["normalised_score"] for p in pol])
+                a["over_oracle"] = _stats([p["over_oracle"] for p in pol])
                 a["ratio_to_oracle_mean"] = _stats([p["ratio_to_oracle_mean"] for p in pol])
                 a["ratio_to_oracle_grid_worst"] = _stats([p["ratio_to_oracle_grid_worst"] for p in pol])
             entry["algos"][algo] = a
@@ -155,13 +157,14 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
             if "ratio_to_oracle_mean" not in a:
                 a["target"] = {"status": "no reference data"}
                 continue
-            m, w = a["ratio_to_oracle_mean"]["mean"], a["ratio_to_oracle_grid_worst"]["mean"]
+            m, w = a["over_oracle"]["mean"], a["ratio_to_oracle_grid_worst"]["mean"]
             if kind(t) == "damping":
                 ok = m <= DAMPING_TARGET[0] and w <= DAMPING_TARGET[1]
-                a["target"] = {"rule": f"mean ratio <= {DAMPING_TARGET[0]}, worst grid ratio <= {DAMPING_TARGET[1]}",
+                a["target"] = {"rule": f"mean / oracle's mean <= {DAMPING_TARGET[0]}, worst grid ratio <= "
+                                       f"{DAMPING_TARGET[1]}",
                                "met": bool(ok)}
             elif kind(t) == "braking":
-                a["target"] = {"rule": f"mean ratio <= {BRAKING_TARGET}", "met": bool(m <= BRAKING_TARGET)}
+                a["target"] = {"rule": f"mean / oracle's mean <= {BRAKING_TARGET}", "met": bool(m <= BRAKING_TARGET)}
             else:
                 ref = entry["reference"]
                 better = min(ref[reference.BRAKING]["mean_g"], ref[reference.BRAKING_FIXED]["mean_g"])
@@ -184,7 +187,7 @@ def _pm(s: dict[str, float] | None, fmt: str = ".3f") -> str:
 def markdown(board: dict[str, Any]) -> str:
     lines = [f"Leaderboard of {board['date']} on {board['machine']}; training seeds {board['seeds']}; "
              "figures are mean ± standard deviation over the seeds.", "",
-             "| task | controller | mean peak (g) | normalised score | policy / oracle (mean) | worst grid ratio | "
+             "| task | controller | mean peak (g) | normalised score | mean / oracle's mean | worst grid ratio | "
              "target | train time (s) |",
              "|---|---|---:|---:|---:|---:|---|---:|"]
     for name, e in board["tasks"].items():
@@ -206,7 +209,7 @@ def markdown(board: dict[str, Any]) -> str:
             else:
                 verdict = "met" if tg["met"] else "missed"
             lines.append(f"| {name} | **{algo.upper()}** ({len(a['seeds'])} seeds) | {_pm(a['mean_peak_g'])} | "
-                         f"{_pm(a.get('normalised_score'))} | {_pm(a.get('ratio_to_oracle_mean'))} | "
+                         f"{_pm(a.get('normalised_score'))} | {_pm(a.get('over_oracle'))} | "
                          f"{_pm(a.get('ratio_to_oracle_grid_worst'))} | {verdict} | "
                          f"{a['train_wall_time_s']['mean']:.0f} |")
     return "\n".join(lines) + "\n"
