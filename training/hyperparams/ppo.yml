@@ -30,11 +30,12 @@ crash_env/TrainCollision-v0:
     scenarios:
       single-1v1:
         n_timesteps: 600000
-  # Braking modes: longer episodes (5-30 m approach, 8 s limit) and delayed effect of the brakes
-  # (1 s build-up), so a longer horizon. Not tuned as carefully as damping.
+  # Braking modes: longer episodes (5-30 m approach, 8 s limit) and a delayed effect of the brakes
+  # (1 s build-up): braking costs deceleration at once and pays off at the impact hundreds of
+  # steps later, so a near-undiscounted horizon (gamma 0.999, lambda 0.98) and more steps.
   braking: &braking
     n_envs: 64
-    n_timesteps: 1000000
+    n_timesteps: 1200000
     torch_threads: 1
     policy: MlpPolicy
     normalize: {norm_obs: true, norm_reward: true}
@@ -45,8 +46,8 @@ crash_env/TrainCollision-v0:
     n_steps: 128
     batch_size: 2048
     n_epochs: 10
-    gamma: 0.995
-    gae_lambda: 0.95
+    gamma: 0.999
+    gae_lambda: 0.98
     learning_rate: 3.0e-4
     clip_range: 0.2
     ent_coef: 0.0
