@@ -189,6 +189,23 @@ def markdown(data: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def convergence_markdown(data: dict[str, Any]) -> str:
+    """The convergence table: the oracle's mean at its budget and at the larger one, per task
+    with a ``convergence`` entry."""
+    lines = ["| task | episodes | budget factor | mean at B (g) | mean at factor × B (g) | change | "
+             "largest change on one episode | wall time |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for tid, e in data["tasks"].items():
+        c = e.get("convergence")
+        if not c:
+            continue
+        n = len(e.get("episodes", []))
+        eps = "all" if len(c["episodes"]) == n else f"{len(c['episodes'])} of {n} ({', '.join(map(str, c['episodes']))})"
+        lines.append(f"| {tid.split('/', 1)[1]} | {eps} | {c['factor']:g} | {c['mean_at_budget_g']:.4f} | "
+                     f"{c['mean_at_factor_g']:.4f} | {100 * c['relative_change']:+.2f} % | "
+                     f"{100 * c['largest_episode_change']:.2f} % | {c['wall_time_s']:.0f} s |")
+    return "\n".join(lines) + "\n"
+
+
 def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
     """The reference data file (default: the shipped one)."""
     return json.loads(Path(path).read_text(encoding="utf-8"))
@@ -200,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(REFERENCE_FILE))
     ap.add_argument("--budget-factor", type=float, default=1.0, help="scale the oracle's search budgets")
     ap.add_argument("--quiet", action="store_true")
-    ap.add_argument("--table", action="store_true", help="print the reference table of --out and exit")
+    ap.add_argument("--table", action="store_true",
+                    help="print the reference and convergence tables of --out and exit")
     ap.add_argument("--convergence", type=float, default=None, metavar="FACTOR",
                     help="instead: rerun the oracle at FACTOR x the budget on --episodes of each task and store the "
                          "change of its mean against the file's oracle (in the task's 'convergence' entry)")
@@ -208,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --convergence: indices into the evaluation set (default: all)")
     args = ap.parse_args(argv)
     if args.table:
-        print(markdown(load(args.out)), end="")
+        data = load(args.out)
+        print(markdown(data) + "\n" + convergence_markdown(data), end="")
         return 0
     if args.convergence is not None:
         out = Path(args.out)
