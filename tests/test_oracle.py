@@ -122,3 +122,42 @@ def test_convergence_check_against_the_data_file():
     assert conv["mean_at_factor_g"] == pytest.approx(np.mean(conv["peaks_at_factor_g"]), abs=1e-5)
     assert conv["relative_change"] == pytest.approx(conv["mean_at_factor_g"] / conv["mean_at_budget_g"] - 1)
     assert conv["mean_of_best_g"] <= min(conv["mean_at_budget_g"], conv["mean_at_factor_g"]) + 1e-9
+
+
+def test_improve_searches_around_given_sequences():
+    """improve() starts from the best given sequence exactly (a zero change is the sequence itself)
+    and never ends above it."""
+    t = TASKS["crash_env/Damping2v2-v0"]
+    ep = oracle.Episode(t, *t.eval_set()[6])
+    fb = ep.rollout(baselines.feedback_law(ep.layout, 0.9))
+    passive = np.repeat(np.asarray(ep.layout.passive, np.float32)[None], ep.max_steps, axis=0)
+    sched = oracle.episode_schedule(ep, TINY, ep.rollout(ep.layout.passive)).doubled()
+    full = oracle._pad([fb["actions"]], ep.max_steps)[0]
+    base = oracle.Residual(full, sched).actions(np.zeros((1, sched.dim)))[0]
+    assert np.array_equal(base, np.clip(full, -1, 1))
+    out = oracle.improve(ep, {"feedback": fb["actions"], "passive": passive}, TINY, budget=200)
+    assert out["peak_g"] <= fb["peak"] + 1e-12 and out["evaluations"] > 100
+    assert float(ep.peaks(out["actions"][None])[0]) == pytest.approx(out["peak_g"], abs=1e-12)
+
+
+def test_improve_from_a_run_only_lowers_the_oracle(tmp_path):
+    """--improve-from keeps the file consistent: oracle peaks never rise, scores are recomputed."""
+    from training import train
+
+    run = train.train(train.parse_args(["--task", "Damping1v1-v0", "--runs", str(tmp_path), "--no-progress",
+                                        "--n-envs", "8", "--n-timesteps", "1024", "--eval-freq", "1024",
+                                        "--hp", "n_steps=128", "--hp", "batch_size=256"]))
+    data = reference.load()
+    entry = data["tasks"][D1.id]
+    before = np.asarray(entry["controllers"]["oracle"]["peaks_g"])
+    # Pretend the oracle were poor on two episodes: there the tiny policy beats it and improve() runs.
+    entry["controllers"]["oracle"]["peaks_g"] = list(before * np.where(np.arange(len(before)) < 2, 10.0, 1.0))
+    imp = reference.improve_from(entry, [run], budget_factor=0.01)
+    after = np.asarray(entry["controllers"]["oracle"]["peaks_g"])
+    assert [e["episode"] for e in imp["episodes"]] == [0, 1]
+    assert np.all(after[:2] < 10 * before[:2]) and np.array_equal(after[2:], before[2:])
+    # The policy's own sequence replayed open loop (its batched closed-loop inference can differ
+    # in the last bits of an action) is the search's start, so it ends at or below the policy.
+    assert all(e["after_g"] <= e["best_policy_g"] * (1 + 1e-6) for e in imp["episodes"])
+    assert entry["controllers"]["oracle"]["mean_g"] == pytest.approx(after.mean())
+    assert entry["controllers"]["oracle"]["normalised_score"] == 1.0

@@ -379,6 +379,53 @@ def solve(ep: Episode, settings: OracleSettings = OracleSettings()) -> dict[str,
     }
 
 
+class Residual:
+    """A schedule of changes to a fixed full-resolution sequence ``base [T, A]``: the knot values
+    ``x`` are added to it (clipped to the action space), so ``x = 0`` is the base exactly."""
+
+    def __init__(self, base: np.ndarray, sched: Schedule):
+        self.base = np.asarray(base, dtype=np.float32)
+        self.sched = sched
+        self.dim = sched.dim
+
+    def actions(self, x: np.ndarray) -> np.ndarray:
+        return np.clip(self.base[None] + self.sched.actions(x), -1.0, 1.0).astype(np.float32)
+
+
+def improve(ep: Episode, sequences: dict[str, np.ndarray], settings: OracleSettings = OracleSettings(),
+            budget: int | None = None) -> dict[str, Any]:
+    """Search around given action sequences of this episode (e.g. a trained policy's, replayed
+    open loop): the best of them at full resolution, then a small-step CMA-ES and a pattern search
+    over changes to it on the doubled knot schedule (:class:`Residual`), within ``budget``
+    evaluations (default the refinement's). Never above the best given sequence."""
+    t0 = time.perf_counter()
+    best = _Best()
+    history: list[tuple[int, float]] = []
+    T = ep.max_steps
+    names = list(sequences)
+    raw = _pad([np.asarray(sequences[k], dtype=np.float32) for k in names], T)
+    f = ep.peaks(raw)
+    k = int(np.nanargmin(f))
+    best.offer(f[k:k + 1], raw[k:k + 1], f"warm start: {names[k]}")
+    ref_ctrl = ep.layout.passive if ep.layout.action_mode == "damping" else baselines.emergency_braking(ep.layout)
+    fine = episode_schedule(ep, settings, ep.rollout(ref_ctrl)).doubled()
+    res = Residual(raw[k], fine)
+    budget = settings.refine_budget if budget is None else int(budget)
+    half = budget // 2
+    x = np.zeros(fine.dim)
+    fx = float(f[k])
+    lam = 4 + int(3 * math.log(fine.dim))
+    if half >= 3 * lam:
+        xc = _cma(ep, res, x, 0.05, lam, half, settings.seed + 200, best, "CMA-ES around the warm start",
+                  history)
+        fc = float(ep.peaks(res.actions(xc))[0])
+        if fc < fx:
+            x, fx = xc, fc
+    _pattern(ep, res, x, fx, budget - half, best, history)
+    return {"peak_g": best.peak, "source": best.source, "evaluations": ep.evaluations, "actions": best.actions,
+            "wall_time_s": time.perf_counter() - t0}
+
+
 def oracle_peaks(task: Task, settings: OracleSettings = OracleSettings(), episodes: list[int] | None = None,
                  layout: Layout | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """:func:`solve` on every evaluation episode of ``task`` (or the indices ``episodes`` of its

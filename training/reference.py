@@ -156,6 +156,51 @@ def convergence(t: Task, entry: dict[str, Any], factor: float, episodes: list[in
             "wall_time_s": round(time.perf_counter() - t0, 1), "date": datetime.date.today().isoformat()}
 
 
+def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: float = 1.0) -> dict[str, Any]:
+    """Improve the oracle of one task's ``entry`` where trained policies beat it: on every
+    evaluation episode where a run's policy is below the oracle, :func:`training.oracle.improve`
+    searches around the policy's action sequences (replayed open loop); a lower peak replaces the
+    oracle's there. Every controller's normalised score is then recomputed. Returns what changed."""
+    from .runs import load_run, policy_fn
+
+    t = task(entry["task"])
+    settings = oracle.OracleSettings(**entry["oracle_settings"]).scaled(budget_factor)
+    layout = Layout(t.kwargs)
+    pols = {}
+    for r in runs:
+        model, cfg, norm, _ = load_run(r)
+        if cfg.get("task") != t.id:
+            raise SystemExit(f"{r}: trained on {cfg.get('task')}, not {t.id}")
+        pols[str(r)] = policy_fn(model, norm)
+    peaks = {name: eval_peaks(t, pol)[0] for name, pol in pols.items()}
+    o = entry["controllers"][ORACLE]
+    p_oracle = np.asarray(o["peaks_g"], dtype=float)
+    t0 = time.perf_counter()
+    changed = []
+    for i, (seed, speed) in enumerate(t.eval_set()):
+        below = [n for n, p in peaks.items() if p[i] < p_oracle[i] - 1e-9]
+        if not below:
+            continue
+        ep = oracle.Episode(t, seed, speed, layout)
+        seqs = {n: ep.rollout(pols[n])["actions"] for n in below}
+        res = oracle.improve(ep, seqs, settings)
+        if res["peak_g"] < p_oracle[i]:
+            changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": res["peak_g"],
+                            "best_policy_g": float(min(peaks[n][i] for n in below))})
+            p_oracle[i] = res["peak_g"]
+            o["source"][i] = f"around a policy's actions ({res['source']})"
+        o["evaluations"][i] += res["evaluations"]
+    o["peaks_g"] = [round(float(x), 6) for x in p_oracle]
+    o["mean_g"] = float(np.mean(p_oracle))
+    for e in entry["controllers"].values():
+        e["normalised_score"] = normalised_score(entry["controllers"][PASSIVE]["mean_g"], e["mean_g"], o["mean_g"])
+    wall = round(time.perf_counter() - t0, 1)
+    entry["wall_time_s"]["oracle_improvement"] = wall
+    entry["wall_time_s"]["total"] = round(entry["wall_time_s"]["total"] + wall, 1)
+    return {"runs": [str(r) for r in runs], "budget_factor": budget_factor, "episodes": changed,
+            "wall_time_s": wall, "date": datetime.date.today().isoformat()}
+
+
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -222,12 +267,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--convergence", type=float, default=None, metavar="FACTOR",
                     help="instead: rerun the oracle at FACTOR x the budget on --episodes of each task and store the "
                          "change of its mean against the file's oracle (in the task's 'convergence' entry)")
+    ap.add_argument("--improve-from", nargs="+", default=None, metavar="RUN",
+                    help="instead: improve the oracle of each run's task where the run's policy beats it "
+                         "(a search around the policy's own actions); the file's entries are updated")
     ap.add_argument("--episodes", type=int, nargs="+", default=None,
                     help="with --convergence: indices into the evaluation set (default: all)")
     args = ap.parse_args(argv)
     if args.table:
         data = load(args.out)
         print(markdown(data) + "\n" + convergence_markdown(data), end="")
+        return 0
+    if args.improve_from:
+        from .runs import model_path_of, read_config
+
+        out = Path(args.out)
+        data = load(out)
+        by_task: dict[str, list[str]] = {}
+        for r in args.improve_from:
+            by_task.setdefault(read_config(model_path_of(r)[0])["task"], []).append(r)
+        for tid, rs in by_task.items():
+            entry = data["tasks"][tid]
+            if entry.get("status") != "ok":
+                raise SystemExit(f"{tid}: no oracle in {out} to improve")
+            imp = improve_from(entry, rs, args.budget_factor)
+            imp["command"] = ("python -m training.reference --improve-from " + " ".join(rs)
+                              + " --out training/data/reference_scores.json")
+            entry.setdefault("oracle_improvements", []).append(imp)
+            print(f"  {tid}: {len(imp['episodes'])} episodes improved, oracle mean now "
+                  f"{entry['controllers'][ORACLE]['mean_g']:.4f} g ({imp['wall_time_s']:.0f} s)", flush=True)
+            _write(out, data)
         return 0
     if args.convergence is not None:
         out = Path(args.out)
