@@ -93,13 +93,13 @@ def markdown(result: dict[str, Any]) -> str:
     lines = [f"### {result['algo'].upper()} (seed {result['seed']}) trained on {result['task'].split('/', 1)[1]}, "
              f"evaluated off its training distribution (oracle at {result['oracle_budget_factor']:g} × budget)", "",
              "| evaluated on | episodes | passive (g) | feedback law (g) | oracle (g) | policy (g) | normalised score | "
-             "policy / oracle |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "mean / oracle's mean | mean ratio to oracle |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in result["variants"]:
         ref, p = r["reference"], r["policy"]
         fb = ref.get(reference.FEEDBACK, {}).get("mean_g")
         lines.append(f"| {r['variant'].split('/', 1)[1]} | {r['episodes']} | {ref[reference.PASSIVE]['mean_g']:.3f} | "
                      f"{'–' if fb is None else f'{fb:.3f}'} | {ref[reference.ORACLE]['mean_g']:.3f} | {p['mean_g']:.3f} | "
-                     f"{p['normalised_score']:.3f} | {p['ratio_to_oracle_mean']:.3f} |")
+                     f"{p['normalised_score']:.3f} | {p['over_oracle']:.3f} | {p['ratio_to_oracle_mean']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
