@@ -29,7 +29,7 @@ def _python(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120)
 
 
-@pytest.mark.parametrize("module", ["train", "evaluate", "enjoy"])
+@pytest.mark.parametrize("module", ["train", "evaluate", "enjoy", "suite", "generalise", "en15227", "reference"])
 def test_entry_point_help_from_elsewhere(module: str, tmp_path: Path):
     r = _python(["-m", f"training.{module}", "--help"], tmp_path)
     assert r.returncode == 0, r.stderr
