@@ -400,6 +400,8 @@ class NumpyVecEnv:
         self.model = m = NumpyModel(core.scenario, num_envs)
         p = m.p
         cfg = core.config
+        if cfg["observe_accel"]:
+            raise ValueError("observe_accel: the numpy twin writes the default observation only")
         self.num_envs = n = int(num_envs)
         self.speed_range = cfg["speed_range_kmh"]
         self.gap_range = cfg["gap_range_m"]
