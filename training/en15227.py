@@ -11,8 +11,8 @@ commands are then replayed open loop by :func:`crash_env.simulate` from the same
 (the env's gap and speed), sampled at the control step, and the crashworthiness report is taken
 of that simulation. The replay reproduces the episode: its peak equals the env's (checked). The
 controllers: passive, the best global fixed damping and the feedback law (as in the task's
-reference data), the oracle of that episode (:func:`training.oracle.solve`) and, with ``--run``, a
-trained policy. Writes ``en15227.md`` and ``en15227.json`` into the run folder (or ``--out``).
+reference data), the oracle of that episode (:func:`training.oracle.solve`; improved around the
+policy's actions where the policy is below it) and, with ``--run``, a trained policy. Writes ``en15227.md`` and ``en15227.json`` into the run folder (or ``--out``).
 """
 
 from __future__ import annotations
@@ -109,10 +109,16 @@ def en15227(run: str | Path | None = None, speeds: list[float] = (36.0,), budget
     rows = []
     for v in speeds:
         ctrl = controllers(t, v, settings, ref)
+        runs_of = {label: rollout(t, c, v) for label, c in ctrl.items()}
         if policy is not None:
-            ctrl["policy"] = policy
-        for label, c in ctrl.items():
-            acts, info = rollout(t, c, v)
+            runs_of["policy"] = rollout(t, policy, v)
+            if runs_of["policy"][1]["peak_decel_g"] < runs_of[reference.ORACLE][1]["peak_decel_g"]:
+                # Below the oracle: it has not converged there; search around the policy's actions,
+                # as ``reference --improve-from`` does on the evaluation set.
+                ep = oracle.Episode(t, EVAL_SEED, v)
+                res = oracle.improve(ep, {"policy": runs_of["policy"][0]}, settings)
+                runs_of[reference.ORACLE] = rollout(t, res["actions"], v)
+        for label, (acts, info) in runs_of.items():
             rows.append({"controller": label} | judge(t, acts, info))
     result = {"task": t.id, "limit_g": LIMIT_G, "run": None if run is None else str(run),
               "oracle_budget_factor": budget_factor, "rows": rows}

@@ -60,8 +60,13 @@ crash_env/TrainCollision-v0:
   both: *braking
 
 # The task suite (train --task NAME): each task's entry, here the configurable env's for its mode.
-crash_env/Damping1v1-v0: {damping: *damping}
-crash_env/Damping2v2-v0: {damping: *damping}
+# The two small damping tasks train 2.4 M steps: their policies were still improving at 1 M.
+crash_env/Damping1v1-v0:
+  damping: &long
+    <<: *damping
+    n_timesteps: 2400000
+    scenarios: {}
+crash_env/Damping2v2-v0: {damping: *long}
 crash_env/DampingRealistic-v0: {damping: *damping}
 crash_env/DampingEN15227-v0: {damping: *damping}
 crash_env/Braking2v2-v0: {braking: *braking}
