@@ -104,7 +104,7 @@ def test_task_fixes_the_env_and_records_itself():
     assert (cfg["scenario"], cfg["action_mode"]) == ("single-1v1", "damping")
     assert cfg["env_kwargs"] == {"speed_range_kmh": [20.0, 60.0]}
     assert cfg["env_config"]["speed_range_kmh"] == [20.0, 60.0]
-    assert cfg["n_timesteps"] == 600_000  # the entry's single-1v1 override
+    assert cfg["n_timesteps"] == 2_400_000  # the task's own entry, not the configurable env's 600 k for single-1v1
     assert config.env_label(cfg) == "Damping1v1-v0"
     assert _cfg("--task", "crash_env/Damping1v1-v0")["task"] == T1.id
     en = _cfg("--task", "DampingEN15227-v0")
