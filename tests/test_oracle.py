@@ -108,6 +108,15 @@ def test_data_file():
             if label != "lower bound":
                 assert np.all(p_oracle <= np.asarray(s["peaks_g"]) + 1e-5), (tid, label)
         assert ctrl["passive"]["normalised_score"] == 0.0 and ctrl["oracle"]["normalised_score"] == 1.0
+        for imp in e.get("oracle_improvements", []):
+            assert imp["command"].startswith("python -m training.reference --improve-from")
+            for c in imp["episodes"]:
+                assert c["after_g"] < c["before_g"] and c["after_g"] <= c["best_policy_g"] * (1 + 1e-6)
+                assert p_oracle[c["episode"]] <= c["after_g"] + 1e-6
+        if "convergence" in e:
+            assert e["convergence"]["factor"] > 1 and abs(e["convergence"]["relative_change"]) < 0.1
+    table = reference.improvements_markdown(data)
+    assert table.count("\n") == 2 + sum(len(e.get("oracle_improvements", [])) for e in data["tasks"].values())
         if TASKS[tid].exact_bound:
             assert np.all(p_oracle >= (1 - BOUND_ALLOWANCE) * np.asarray(ctrl["lower bound"]["peaks_g"]))
 

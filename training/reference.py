@@ -251,6 +251,30 @@ def convergence_markdown(data: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def improvements_markdown(data: dict[str, Any]) -> str:
+    """The oracle improvements from trained policies: per pass, the episodes improved and the
+    oracle's mean before and after."""
+    lines = ["| task | policies | episodes improved | oracle mean before (g) | after (g) | change | wall time |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for tid, e in data["tasks"].items():
+        if not e.get("oracle_improvements"):
+            continue
+        after = np.asarray(e["controllers"][ORACLE]["peaks_g"], dtype=float)
+        # Undo the passes from the last one back, to give each pass's before and after means.
+        rows = []
+        for imp in reversed(e["oracle_improvements"]):
+            before = after.copy()
+            for c in imp["episodes"]:
+                before[c["episode"]] = c["before_g"]
+            rows.append((imp, before.mean(), after.mean()))
+            after = before
+        for imp, b, a in reversed(rows):
+            lines.append(f"| {tid.split('/', 1)[1]} | {len(imp['runs'])} | {len(imp['episodes'])} of "
+                         f"{len(e['episodes'])} | {b:.4f} | {a:.4f} | {100 * (a / b - 1):+.2f} % | "
+                         f"{imp['wall_time_s']:.0f} s |")
+    return "\n".join(lines) + "\n"
+
+
 def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
     """The reference data file (default: the shipped one)."""
     return json.loads(Path(path).read_text(encoding="utf-8"))
@@ -275,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.table:
         data = load(args.out)
-        print(markdown(data) + "\n" + convergence_markdown(data), end="")
+        print(markdown(data) + "\n" + convergence_markdown(data) + "\n" + improvements_markdown(data), end="")
         return 0
     if args.improve_from:
         from .runs import model_path_of, read_config
