@@ -115,10 +115,10 @@ def test_data_file():
                 assert p_oracle[c["episode"]] <= c["after_g"] + 1e-6
         if "convergence" in e:
             assert e["convergence"]["factor"] > 1 and abs(e["convergence"]["relative_change"]) < 0.1
-    table = reference.improvements_markdown(data)
-    assert table.count("\n") == 2 + sum(len(e.get("oracle_improvements", [])) for e in data["tasks"].values())
         if TASKS[tid].exact_bound:
             assert np.all(p_oracle >= (1 - BOUND_ALLOWANCE) * np.asarray(ctrl["lower bound"]["peaks_g"]))
+    table = reference.improvements_markdown(data)
+    assert table.count("\n") == 2 + sum(len(e.get("oracle_improvements", [])) for e in data["tasks"].values())
 
 
 def test_convergence_check_against_the_data_file():
