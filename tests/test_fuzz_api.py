@@ -648,6 +648,7 @@ ENV_KWARG_STRATEGIES: dict[str, st.SearchStrategy] = {
     "max_time": wild(st.sampled_from([None, 0.05, 0.5, 3.0, 1e5]), 0.0, 1e5 + 1, 1e300, NAN, -1.0),
     "reward_runout": wild(st.floats(0, 100), -1.0, 1e6, 1e6 + 1, NAN, 1e300),
     "reward_jerk": wild(st.floats(0, 100), -1.0, 1e6, NAN, INF),
+    "observe_accel": wild(st.sampled_from([None, False, True]), 1, 0.0, "True", np.bool_(True), [True]),
 }
 NUM_ENVS = wild(st.integers(1, 4), 0, -1, 2**24, 2**24 + 1, 2**31, 2**63, 2**64, 2**70, 10**400, -(10**400), 1.5,
                 2.0, "2", True, np.int64(2), np.uint64(3), [2],
