@@ -391,6 +391,8 @@ def test_generalise_scores_a_run_on_a_variant(task_run: Path, tmp_path: Path):
     assert row["episodes"] == 4 and len(row["policy"]["peaks_g"]) == 4
     assert ref[reference.ORACLE]["mean_g"] <= min(e["mean_g"] for k, e in ref.items() if k != reference.BOUND) + 1e-9
     assert ref[reference.PASSIVE]["normalised_score"] == 0.0
+    # The variant's oracle is improved around the policy wherever the policy beat it.
+    assert row["oracle_improved_episodes"] >= 0 and row["policy"]["episodes_below_oracle"] == 0
     assert (tmp_path / "generalisation.md").read_text().count("| Damping1v1-v0 @ 60-70 km/h |") == 1
     assert json.loads((tmp_path / "generalisation.json").read_text())["variants"][0]["variant"] == v.id
 

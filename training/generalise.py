@@ -7,8 +7,9 @@ heavier carriages.
 Each variant is the run's task with one change (a higher speed range, or every carriage's mass
 scaled), evaluated on its own set (a speed grid plus seeded random episodes). The reference
 controllers and the oracle are recomputed on that set (:func:`training.reference.task_references`,
-the oracle at ``--budget-factor`` × its budget), so the policy's normalised score on a variant
-means the same as on its task. Writes ``generalisation.json`` and ``generalisation.md`` into the
+the oracle at ``--budget-factor`` × its budget, then improved around the policy's own actions
+where the policy is below it, :func:`training.reference.improve_entry`), so the policy's
+normalised score on a variant means the same as on its task. Writes ``generalisation.json`` and ``generalisation.md`` into the
 run folder (or ``--out``).
 """
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -67,11 +69,15 @@ def generalise(run: str | Path, budget_factor: float = 0.25, which: str = "best"
     for v in variants or default_variants(t):
         check_spaces(t.kwargs, v)
         ref = reference.task_references(v, settings, progress=False)
+        # Where the policy beats the variant's oracle, search around the policy's actions too.
+        t0 = time.perf_counter()
+        improved = reference.improve_entry(v, ref, {"policy": policy}, settings)
+        ref["wall_time_s"]["oracle_improvement"] = round(time.perf_counter() - t0, 1)
         p, _ = reference.eval_peaks(v, policy)
         rep = compare(v, p, ref)
         rows.append({"variant": v.id, "kwargs": {k: val for k, val in v.kwargs.items() if k != "scenario"},
                      "episodes": len(p), "policy": rep["policy"], "reference": rep["reference"],
-                     "wall_time_s": ref["wall_time_s"]})
+                     "oracle_improved_episodes": len(improved), "wall_time_s": ref["wall_time_s"]})
         if not quiet:
             print(f"  {v.id}: policy {rep['policy']['mean_g']:.3f} g, normalised "
                   f"{rep['policy']['normalised_score']:.3f}, / oracle {rep['policy']['ratio_to_oracle_mean']:.3f}",

@@ -156,34 +156,24 @@ def convergence(t: Task, entry: dict[str, Any], factor: float, episodes: list[in
             "wall_time_s": round(time.perf_counter() - t0, 1), "date": datetime.date.today().isoformat()}
 
 
-def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: float = 1.0) -> dict[str, Any]:
-    """Improve the oracle of one task's ``entry`` where trained policies beat it: on every
-    evaluation episode where a run's policy is below the oracle, :func:`training.oracle.improve`
-    searches around the policy's action sequences (replayed open loop); a lower peak replaces the
-    oracle's there. Every controller's normalised score is then recomputed. Returns what changed."""
-    from .runs import load_run, policy_fn
-
-    t = task(entry["task"])
-    settings = oracle.OracleSettings(**entry["oracle_settings"]).scaled(budget_factor)
+def improve_entry(t: Task, entry: dict[str, Any], policies: dict[str, Any],
+                  settings: oracle.OracleSettings) -> list[dict[str, Any]]:
+    """Improve the oracle of task ``t``'s reference ``entry`` where the ``policies`` (name ->
+    controller) beat it: on every evaluation episode where one is below the oracle,
+    :func:`training.oracle.improve` searches around their action sequences (replayed open loop);
+    a lower peak replaces the oracle's there, and every controller's normalised score is
+    recomputed. Returns the episodes changed."""
     layout = Layout(t.kwargs)
-    pols = {}
-    for r in runs:
-        model, cfg, norm, _ = load_run(r)
-        if cfg.get("task") != t.id:
-            raise SystemExit(f"{r}: trained on {cfg.get('task')}, not {t.id}")
-        pols[str(r)] = policy_fn(model, norm)
-    peaks = {name: eval_peaks(t, pol)[0] for name, pol in pols.items()}
+    peaks = {name: eval_peaks(t, pol)[0] for name, pol in policies.items()}
     o = entry["controllers"][ORACLE]
     p_oracle = np.asarray(o["peaks_g"], dtype=float)
-    t0 = time.perf_counter()
     changed = []
     for i, (seed, speed) in enumerate(t.eval_set()):
         below = [n for n, p in peaks.items() if p[i] < p_oracle[i] - 1e-9]
         if not below:
             continue
         ep = oracle.Episode(t, seed, speed, layout)
-        seqs = {n: ep.rollout(pols[n])["actions"] for n in below}
-        res = oracle.improve(ep, seqs, settings)
+        res = oracle.improve(ep, {n: ep.rollout(policies[n])["actions"] for n in below}, settings)
         if res["peak_g"] < p_oracle[i]:
             changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": res["peak_g"],
                             "best_policy_g": float(min(peaks[n][i] for n in below))})
@@ -194,8 +184,26 @@ def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: f
     o["mean_g"] = float(np.mean(p_oracle))
     for e in entry["controllers"].values():
         e["normalised_score"] = normalised_score(entry["controllers"][PASSIVE]["mean_g"], e["mean_g"], o["mean_g"])
+    return changed
+
+
+def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: float = 1.0) -> dict[str, Any]:
+    """:func:`improve_entry` with the policies of trained runs of the entry's task; records the
+    wall time in the entry and returns what changed."""
+    from .runs import load_run, policy_fn
+
+    t = task(entry["task"])
+    settings = oracle.OracleSettings(**entry["oracle_settings"]).scaled(budget_factor)
+    pols = {}
+    for r in runs:
+        model, cfg, norm, _ = load_run(r)
+        if cfg.get("task") != t.id:
+            raise SystemExit(f"{r}: trained on {cfg.get('task')}, not {t.id}")
+        pols[str(r)] = policy_fn(model, norm)
+    t0 = time.perf_counter()
+    changed = improve_entry(t, entry, pols, settings)
     wall = round(time.perf_counter() - t0, 1)
-    entry["wall_time_s"]["oracle_improvement"] = wall
+    entry["wall_time_s"]["oracle_improvement"] = round(entry["wall_time_s"].get("oracle_improvement", 0.0) + wall, 1)
     entry["wall_time_s"]["total"] = round(entry["wall_time_s"]["total"] + wall, 1)
     return {"runs": [str(r) for r in runs], "budget_factor": budget_factor, "episodes": changed,
             "wall_time_s": wall, "date": datetime.date.today().isoformat()}
