@@ -105,6 +105,15 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
     return run_dir
 
 
+def _rel(path: str) -> str:
+    """A run folder relative to the current directory where it lies below it."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
 def _stats(xs: list[float]) -> dict[str, float]:
     a = np.asarray(xs, dtype=float)
     return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
@@ -138,7 +147,7 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
             if not reps:
                 continue
             pol = [r["policy"] for r in reps]
-            a: dict[str, Any] = {"runs": [r["run"] for r in reps], "seeds": [r["seed"] for r in reps],
+            a: dict[str, Any] = {"runs": [_rel(r["run"]) for r in reps], "seeds": [r["seed"] for r in reps],
                                  "mean_peak_g": _stats([p["mean_g"] for p in pol]),
                                  "train_wall_time_s": _stats([r["train_wall_time_s"] for r in reps])}
             grid = np.mean([np.asarray(p["peaks_g"])[: len(t.eval_speeds_kmh)] for p in pol], axis=0)
