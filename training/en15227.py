@@ -18,7 +18,6 @@ policy's actions where the policy is below it) and, with ``--run``, a trained po
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +29,7 @@ from crash_env.tasks import EVAL_SEED, Task, task
 
 from . import baselines, oracle, prog, reference
 from .baselines import Layout
+from .runs import write_report
 
 TASK = "DampingEN15227-v0"
 
@@ -122,14 +122,7 @@ def en15227(run: str | Path | None = None, speeds: list[float] = (36.0,), budget
             rows.append({"controller": label} | judge(t, acts, info))
     result = {"task": t.id, "limit_g": LIMIT_G, "run": None if run is None else str(run),
               "oracle_budget_factor": budget_factor, "rows": rows}
-    md = markdown(result)
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "en15227.json").write_text(json.dumps(result, indent=1))
-        (out / "en15227.md").write_text(md)
-    if not quiet:
-        print(md)
+    write_report(out, "en15227", result, markdown(result), quiet)
     return result
 
 

@@ -4,7 +4,6 @@ the policy beside the baselines (:mod:`training.baselines`) and the lower bound
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,7 +17,7 @@ from crash_env.sb3 import TrainCollisionVecEnv
 from . import baselines, bounds
 from .baselines import Controller, Layout
 from .config import GRID_SEED, env_kwargs_of, scenario_name
-from .runs import load_run, model_path_of, policy_fn
+from .runs import load_run, model_path_of, policy_fn, write_report
 
 #: Default log grid of constant damping values searched for the fixed-damping baselines.
 C_GRID_SIZE = 41
@@ -240,11 +239,7 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
         plot_crash(env_kwargs, model, norm, out / "episode.png", episode_seed)
         report["plots"] = [str(out / "peak_vs_speed.png"), str(out / "episode.png")]
     report["eval_wall_time_s"] = time.time() - t0
-    (out / "report.json").write_text(json.dumps(report, indent=1))
-    md = markdown(report)
-    (out / "report.md").write_text(md)
-    if not quiet:
-        print(md)
+    write_report(out, "report", report, markdown(report), quiet)
     return report
 
 

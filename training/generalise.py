@@ -16,7 +16,6 @@ run folder (or ``--out``).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -28,7 +27,7 @@ import crash_env
 from crash_env.tasks import Task, task
 
 from . import oracle, prog, reference
-from .runs import load_run, model_path_of, policy_fn
+from .runs import load_run, model_path_of, policy_fn, write_report
 from .scores import check_spaces, compare
 
 
@@ -85,13 +84,7 @@ def generalise(run: str | Path, budget_factor: float = 0.25, which: str = "best"
     run_dir, _ = model_path_of(run, which)
     result = {"run": str(run_dir), "task": t.id, "algo": cfg["algo"], "seed": cfg.get("seed"),
               "oracle_budget_factor": budget_factor, "variants": rows}
-    out = Path(out) if out else run_dir
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "generalisation.json").write_text(json.dumps(result, indent=1))
-    md = markdown(result)
-    (out / "generalisation.md").write_text(md)
-    if not quiet:
-        print(md)
+    write_report(out or run_dir, "generalisation", result, markdown(result), quiet)
     return result
 
 

@@ -9,6 +9,7 @@ normalised observations but whose statistics are missing."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from pathlib import Path
@@ -150,3 +151,15 @@ def policy_fn(model, norm):
         return np.asarray(act1(obs), dtype=np.float32).reshape(obs.shape[0], -1)
 
     return act
+
+
+def write_report(out: str | os.PathLike | None, stem: str, data: dict[str, Any], md: str, quiet: bool = False) -> None:
+    """A report as ``<stem>.json`` and ``<stem>.md`` in ``out`` (created; ``None``: not written),
+    and its Markdown printed unless ``quiet``."""
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"{stem}.json").write_text(json.dumps(data, indent=1) + "\n")
+        (out / f"{stem}.md").write_text(md)
+    if not quiet:
+        print(md)

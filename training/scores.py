@@ -9,7 +9,6 @@ on the grid), as a table and a peak-vs-speed plot with the oracle's curve.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +18,7 @@ from crash_env.tasks import Task, task
 
 from . import reference
 from .baselines import Layout
-from .runs import load_run, model_path_of, policy_fn
+from .runs import load_run, model_path_of, policy_fn, write_report
 
 POLICY = "policy"
 
@@ -151,16 +150,12 @@ def task_report(run: str | Path, task_id: str | None = None, which: str = "best"
     rep = compare(t, p, ref) | {"run": str(run_dir), "algo": cfg["algo"], "trained_on": cfg.get("task") or cfg["scenario"],
                                 "seed": cfg.get("seed")}
     out = Path(out) if out else run_dir
-    out.mkdir(parents=True, exist_ok=True)
     stem = "task_report" if own else f"task_report_{t.name}"
     title = f"{cfg['algo'].upper()} (seed {cfg.get('seed')}) on {t.name}" + ("" if own else f", trained on {rep['trained_on']}")
-    (out / f"{stem}.json").write_text(json.dumps(rep, indent=1))
-    md = markdown(rep, title)
-    (out / f"{stem}.md").write_text(md)
     if plots:
+        out.mkdir(parents=True, exist_ok=True)
         png = out / ("task_peak_vs_speed.png" if own else f"task_peak_vs_speed_{t.name}.png")
         plot(t, rep, ref, png, title + ": the task's speed grid")
         rep["plot"] = str(png)
-    if not quiet:
-        print(md)
+    write_report(out, stem, rep, markdown(rep, title), quiet)
     return rep

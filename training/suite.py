@@ -39,6 +39,7 @@ import yaml
 from crash_env.tasks import TASKS, Task, task
 
 from . import prog, reference
+from .runs import write_report
 from .scores import compare, task_report
 
 #: Targets (mean ratio to the oracle; worst grid ratio) by task kind.
@@ -262,11 +263,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {a} {n} seed {s}: {d}  [{time.time() - t0:.0f} s]", flush=True)
     board = leaderboard(root, suite, args.reference)
     board["command"] = "python -m training.suite " + " ".join(argv if argv is not None else sys.argv[1:])
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "leaderboard.json").write_text(json.dumps(board, indent=1) + "\n")
-    md = markdown(board)
-    (out / "leaderboard.md").write_text(md)
-    print(md)
+    write_report(out, "leaderboard", board, markdown(board))
     return 0
 
 
