@@ -8,8 +8,8 @@ on the same 2-core machine; see docs/peer/README.md).
 
     .venv/bin/python benchmarks/bench_peer.py [--repeats 21] [--sample-dt 0.001] [--plot docs/crashworthiness]
 
-``--plot DIR`` also runs the comparison with the peer's own C1 results (docs/peer/) and draws
-the figures of docs/crashworthiness.md into DIR.
+``--plot DIR`` also runs the comparisons with the peer's own results on its C1 and ice1 cases
+(docs/peer/) and draws the figures of docs/crashworthiness.md into DIR.
 """
 
 from __future__ import annotations
@@ -24,6 +24,14 @@ from crash_env import _core
 
 PEER_WALL_S = 35.8  # s for 0.4 s simulated (railway-impact-simulator, commit 9f35904)
 SIMULATED_S = 0.4
+#: The peer's cases: crash_env's preset, the peer's results file (docs/peer/), the initial
+#: kinetic energy (J), the figures' file prefix and title.
+CASES = {
+    "c1": ("peer-c1-wall", "generic_passenger__EN15227_C1.results.csv", 4.0e6, "c1",
+           "EN 15227 C1: the 80 t 7-mass vehicle into a rigid wall at 36 km/h"),
+    "ice1": ("peer-ice1-wall", "ice1_80kmh.results.csv", 9.874568e6, "ice1",
+             "ice1: the 40 t 7-mass ICE-1-style car into a rigid wall at 80 km/h"),
+}
 
 
 def timed(fn, repeats: int) -> list[float]:
@@ -45,7 +53,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     if args.plot:
         import json
 
-        print(json.dumps(compare(args.plot), indent=1))
+        print(json.dumps({case: compare(case, args.plot) for case in CASES}, indent=1))
     sc = crash_env.Scenario.preset("peer-c1-wall")
     assert sc.substep == 1e-4
     paths = {
@@ -73,16 +81,17 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
 
 
-def compare(plot_dir: str | None = None) -> dict:
-    """peer-c1-wall (crash_env) against the peer's own C1 results over 0.4 s: the figures of
-    docs/crashworthiness.md and the quantities of its table."""
+def compare(case: str = "c1", plot_dir: str | None = None) -> dict:
+    """A peer case in crash_env (its preset) against the peer's own results over 0.4 s: the
+    figures of docs/crashworthiness.md and the quantities of its tables."""
     from pathlib import Path
 
     import numpy as np
 
-    peer_csv = Path(__file__).resolve().parents[1] / "docs" / "peer" / "generic_passenger__EN15227_C1.results.csv"
+    preset, csv, e0, prefix, title = CASES[case]
+    peer_csv = Path(__file__).resolve().parents[1] / "docs" / "peer" / csv
     p = np.genfromtxt(peer_csv, delimiter=",", names=True)
-    sim = crash_env.simulate("peer-c1-wall", duration=SIMULATED_S, sample_dt=1e-4)
+    sim = crash_env.simulate(preset, duration=SIMULATED_S, sample_dt=1e-4)
     e = sim.energy
     ours = {
         "t": sim.t, "force": sim.force[:, -1] / 1e6, "pen": np.maximum(sim.deflection[:, -1], 0.0) * 1e3,
@@ -94,7 +103,7 @@ def compare(plot_dir: str | None = None) -> dict:
         "v": -p["Velocity_m_s"], "kinetic": p["E_kin_J"], "rayleigh": p["E_diss_rayleigh_J"],
         "bw": p["E_diss_bw_J"], "friction": p["E_diss_friction_J"], "contact": p["E_diss_contact_damp_J"],
     }
-    theirs["rest"] = 4e6 - (theirs["kinetic"] + theirs["rayleigh"] + theirs["bw"] + theirs["friction"]
+    theirs["rest"] = e0 - (theirs["kinetic"] + theirs["rayleigh"] + theirs["bw"] + theirs["friction"]
                             + theirs["contact"])
 
     def summary(s: dict) -> dict:
@@ -118,15 +127,15 @@ def compare(plot_dir: str | None = None) -> dict:
         for ax, q, label in zip(axs, ("force", "pen", "v"),
                                 ("wall force (MN)", "penetration = front-mass travel past the wall (mm)",
                                  "front-mass velocity towards the wall (m/s)"), strict=True):
-            ax.plot(ours["t"] * 1e3, ours[q], label="crash_env peer-c1-wall")
+            ax.plot(ours["t"] * 1e3, ours[q], label=f"crash_env {preset}")
             ax.plot(theirs["t"] * 1e3, theirs[q], "--", label=cap)
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
         axs[0].legend(loc="lower right", fontsize=8)
         axs[-1].set_xlabel("time (ms)")
-        fig.suptitle("EN 15227 C1: the 80 t 7-mass vehicle into a rigid wall at 36 km/h")
+        fig.suptitle(title)
         fig.tight_layout()
-        fig.savefig(Path(plot_dir) / "c1_wall_force_penetration_velocity.png", dpi=110)
+        fig.savefig(Path(plot_dir) / f"{prefix}_wall_force_penetration_velocity.png", dpi=110)
         plt.close(fig)
 
         fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
@@ -134,11 +143,11 @@ def compare(plot_dir: str | None = None) -> dict:
         for q, lab in (("kinetic", "kinetic"), ("plastic", "plastic (crush)"), ("friction", "friction"),
                        ("stored", "elastic + end-stop")):
             ax.plot(ours["t"] * 1e3, np.asarray(ours[q]) / 1e6, label=lab)
-        ax.set_title("crash_env peer-c1-wall")
+        ax.set_title(f"crash_env {preset}")
         ax = axs[1]
         for q, lab in (("kinetic", "kinetic"), ("rayleigh", "Rayleigh damping"), ("bw", "Bouc–Wen hysteresis"),
                        ("friction", "friction (LuGre)"), ("contact", "contact damping"),
-                       ("rest", "remainder (4 MJ − listed)")):
+                       ("rest", f"remainder ({e0 / 1e6:.3g} MJ − listed)")):
             ax.plot(theirs["t"] * 1e3, theirs[q] / 1e6, label=lab)
         ax.set_title(cap, fontsize=9)
         for ax in axs:
@@ -147,7 +156,7 @@ def compare(plot_dir: str | None = None) -> dict:
             ax.legend(fontsize=8)
         axs[0].set_ylabel("energy (MJ)")
         fig.tight_layout()
-        fig.savefig(Path(plot_dir) / "c1_energies.png", dpi=110)
+        fig.savefig(Path(plot_dir) / f"{prefix}_energies.png", dpi=110)
         plt.close(fig)
     return out
 

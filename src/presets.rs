@@ -14,7 +14,7 @@ use crate::scenario::{Carriage, Crush, Interface, Resistance, Scenario, SemiActi
 pub const DEFAULT: &str = "default-2v2";
 
 /// Names of the built-in presets.
-pub const NAMES: [&str; 13] = [
+pub const NAMES: [&str; 14] = [
     "seed-1v1-frictionless",
     "seed-1v1",
     "seed-extra-cart",
@@ -28,6 +28,7 @@ pub const NAMES: [&str; 13] = [
     "en15227-obstacle-110",
     "en15227-semiactive-36",
     "peer-c1-wall",
+    "peer-ice1-wall",
 ];
 
 /// The report's mass, kg.
@@ -213,6 +214,13 @@ const PEER_UNIT_MASSES: [f64; 7] = [
 /// Yield force of the structure between two masses, N, reached at this deflection, m.
 const PEER_UNIT_YIELD: (f64, f64) = (160e6 / 9.0, 0.08);
 
+/// The peer's ice1 car, front mass first: masses, kg.
+const ICE1_MASSES: [f64; 7] = [4000.0, 10_000.0, 4000.0, 4000.0, 4000.0, 10_000.0, 4000.0];
+/// Its structure's yield force between two masses, N, reached at this deflection, m.
+const ICE1_YIELD: (f64, f64) = (8.0e6, 0.10);
+/// Its wall contact spring, N/m.
+const ICE1_WALL_STIFFNESS: f64 = 45.0e6;
+
 /// A curve as crush points.
 fn curve(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
     points.to_vec()
@@ -338,6 +346,36 @@ fn en15227(name: &str) -> Option<Scenario> {
             ));
             s.resistance.mu_s = 0.35;
             s.resistance.mu_k = 0.25;
+            s.gap = 0.01;
+            s
+        }
+        "peer-ice1-wall" => {
+            // The peer's ice1 case: its 7-mass ICE-1-style car (4 and 10 t masses, Bouc-Wen
+            // structure yielding at 8 MN after 0.1 m) at 80 km/h into a rigid wall through its
+            // 45 MN/m contact spring, μs/μk 0.40/0.30, 10 mm gap.
+            let (fy, uy) = ICE1_YIELD;
+            let car = |m: f64| Carriage {
+                mass: m,
+                length: 20.0 / 6.0,
+                brake_force: 0.0,
+                brake_lag: 1.0,
+            };
+            let mut s = crash_scenario(
+                name,
+                "the peer simulator's 7-mass ICE-1-style car into a rigid wall at 80 km/h (its ice1 case)",
+                vec![Train {
+                    carriages: ICE1_MASSES.iter().rev().map(|&m| car(m)).collect(),
+                    coupler: crush_interface(&[[0.0, 0.0], [uy, fy]], fy / uy, None),
+                    speed_kmh: 22.22 * 3.6,
+                }],
+                Interface::default(),
+            );
+            s.barrier = Some(Interface {
+                stiffness: ICE1_WALL_STIFFNESS,
+                ..Interface::default()
+            });
+            s.resistance.mu_s = 0.40;
+            s.resistance.mu_k = 0.30;
             s.gap = 0.01;
             s
         }

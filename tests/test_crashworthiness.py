@@ -9,7 +9,8 @@ import pytest
 import crash_env
 from crash_env.crashworthiness import LIMIT_G, main, report
 
-PRESETS = ["en15227-identical-36", "en15227-wagon-36", "en15227-obstacle-110", "peer-c1-wall"]
+PRESETS = ["en15227-identical-36", "en15227-wagon-36", "en15227-obstacle-110", "en15227-semiactive-36",
+           "peer-c1-wall", "peer-ice1-wall"]
 
 M, H, F = 1e3, 1e-4, 1e4  # kg, s, N: F/m = 10 m/s^2
 
