@@ -87,3 +87,23 @@ def test_bench_training_quick(tmp_path):
         assert r["timesteps"] > 0 and r["steps_per_s"] > 0
         assert 0.0 < r["env_share"] < 1.0
     assert "env share" in (tmp_path / "bench_training.md").read_text()
+
+
+@pytest.mark.parametrize("case", ["c1", "ice1"])
+def test_peer_comparison(case, tmp_path):
+    """bench_peer compares each peer case with its preset: figures written, crash_env's energies
+    add up to the peer's initial energy, and the figures in the docs' tables hold."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        import bench_peer
+    finally:
+        sys.path.remove(str(BENCH))
+    out = bench_peer.compare(case, str(tmp_path))
+    prefix, e0 = bench_peer.CASES[case][3], bench_peer.CASES[case][2]
+    assert (tmp_path / f"{prefix}_wall_force_penetration_velocity.png").exists()
+    assert (tmp_path / f"{prefix}_energies.png").exists()
+    ours, theirs = out["crash_env"]["energy_end_MJ"], out["peer"]["energy_end_MJ"]
+    assert sum(ours.values()) <= e0 / 1e6 + 1e-6 and sum(theirs.values()) == pytest.approx(e0 / 1e6, abs=1e-6)
+    peak = {"c1": (1.180, 1.180), "ice1": (11.74, 9.67)}[case]
+    assert out["crash_env"]["peak_force_MN"] == pytest.approx(peak[0], abs=0.01)
+    assert out["peer"]["peak_force_MN"] == pytest.approx(peak[1], abs=0.01)
