@@ -112,8 +112,7 @@ def resolve_config(args: Any) -> dict[str, Any]:
     if t is not None:
         if args.speed_range is not None or args.max_time is not None:
             raise SystemExit("--task fixes the speed range and the time limit; drop --speed-range / --max-time")
-        env_kwargs = {k: list(v) if isinstance(v, tuple) else v for k, v in t.kwargs.items()
-                      if k not in ("scenario", "action_mode")}
+        env_kwargs = plain({k: v for k, v in t.kwargs.items() if k not in ("scenario", "action_mode")})
     if args.speed_range is not None:
         env_kwargs["speed_range_kmh"] = [float(v) for v in args.speed_range]
     if args.max_time is not None:
@@ -152,6 +151,11 @@ def resolve_config(args: Any) -> dict[str, Any]:
     return cfg
 
 
+def plain(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Env keyword arguments as YAML/JSON write them: pairs (tuples) as lists."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in kwargs.items()}
+
+
 def task_of(args: Any):
     """The task a run's arguments name (``--task``), or ``None``."""
     name = getattr(args, "task", None)
@@ -186,8 +190,7 @@ def env_kwargs_of(cfg: dict[str, Any]) -> dict[str, Any]:
 def resolved_env_config(cfg: dict[str, Any]) -> dict[str, Any]:
     """The env configuration the core resolves from a run config (defaults filled in)."""
     core = crash_env.TrainCollisionEnv(**env_kwargs_of(cfg)).core
-    out = dict(core.config)
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+    return plain(dict(core.config))
 
 
 def normalizes_obs(cfg: dict[str, Any]) -> bool:

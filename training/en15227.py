@@ -35,23 +35,10 @@ TASK = "DampingEN15227-v0"
 
 
 def rollout(t: Task, controller: Any, speed_kmh: float, seed: int = EVAL_SEED) -> tuple[np.ndarray, dict]:
-    """The action sequence and final info of ``controller`` (a callable on a batch of one
-    observation, one constant action row, or an action sequence ``[T, act_dim]`` replayed, its
-    last row held) on one episode of ``t``."""
-    env = crash_env.TrainCollisionEnv(**t.kwargs)
-    obs, _ = env.reset(seed=seed, options={"speed_kmh": float(speed_kmh)})
-    seq = None if callable(controller) else np.atleast_2d(np.asarray(controller, dtype=np.float32))
-    acts = []
-    for k in range(env.core.max_steps):
-        if seq is None:
-            a = np.asarray(controller(obs[None]), dtype=np.float32).reshape(-1)
-        else:
-            a = seq[min(k, len(seq) - 1)]
-        acts.append(a)
-        obs, _, te, tr, info = env.step(a)
-        if te or tr:
-            break
-    return np.asarray(acts), info
+    """The action sequence and final info of ``controller`` on one episode of ``t``
+    (:meth:`training.oracle.Episode.rollout`)."""
+    r = oracle.Episode(t, seed, speed_kmh).rollout(controller)
+    return r["actions"], r["info"]
 
 
 def judge(t: Task, acts: np.ndarray, info: dict, limit_g: float = LIMIT_G) -> dict[str, Any]:

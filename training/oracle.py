@@ -138,13 +138,16 @@ class Episode:
         return peak
 
     def rollout(self, controller: baselines.Controller | np.ndarray) -> dict[str, Any]:
-        """Run ``controller`` closed loop on the episode (one lane); its action sequence, peak,
-        the first step with the contact closed and the episode's length in steps."""
+        """Run ``controller`` on the episode (one lane): closed loop if it is a callable, else one
+        constant action row or an action sequence ``[T, act_dim]`` (its last row held). Its action
+        sequence, peak, the first step with the contact closed, the episode's length in steps and
+        its final info (the lane's entries)."""
         env = self.env(1)
         obs, _ = env.reset(seed=[self.seed], options=self.options)
+        seq = None if callable(controller) else np.atleast_2d(np.asarray(controller, dtype=np.float32))
         acts, contact_step = [], None
         for t in range(self.max_steps):
-            a = controller(obs) if callable(controller) else np.asarray(controller, dtype=np.float32)[None]
+            a = controller(obs) if seq is None else seq[min(t, len(seq) - 1)]
             a = np.asarray(a, dtype=np.float32).reshape(1, -1)
             acts.append(a[0])
             obs, _, term, trunc, infos = env.step(a)
@@ -152,8 +155,9 @@ class Episode:
                 contact_step = t
             if term[0] or trunc[0]:
                 break
+        info = {k: v[0] for k, v in infos.items() if not k.startswith("_") and isinstance(v, np.ndarray)}
         return {"actions": np.asarray(acts, dtype=np.float32), "peak": float(infos["peak_decel_g"][0]),
-                "contact_step": contact_step, "steps": len(acts)}
+                "contact_step": contact_step, "steps": len(acts), "info": info}
 
 
 # --------------------------------------------------------------------------------------------

@@ -34,6 +34,7 @@ from crash_env.tasks import TASKS, Task, task
 
 from . import baselines, bounds, oracle, prog
 from .baselines import Layout
+from .config import plain
 from .evaluation import C_GRID_SIZE, MARGINS, peaks, run_episodes
 
 #: The shipped data file.
@@ -128,7 +129,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     return {
         "status": "ok",
         "task": t.id,
-        "kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in t.kwargs.items()},
+        "kwargs": plain(t.kwargs),
         "episodes": [{"seed": s, "speed_kmh": v} for s, v in es],
         "controllers": ctrl,
         "bound_note": bound_note,

@@ -30,6 +30,7 @@ import numpy as np
 import yaml
 
 from . import prog
+from .config import plain
 
 #: Used until a task is named: the configurable env on the single-interface damping case.
 DEFAULT_TASK = "crash_env/Damping1v1-v0"
@@ -358,7 +359,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     finally:
         algo.stop()
     result = {
-        "env_id": env_id, "env_config": {k: list(v) if isinstance(v, tuple) else v for k, v in env_config.items()},
+        "env_id": env_id, "env_config": plain(env_config),
         "num_env_runners": args.num_env_runners, "num_envs_per_runner": args.num_envs_per_runner,
         "seed": args.seed, "hyperparameters": {**DEFAULT_HP, **hp}, "env_runner_envs": envs,
         "train_wall_s": wall, "history": history, "evaluation": ev,

@@ -33,6 +33,7 @@ import numpy as np
 
 from . import prog
 from . import rllib as rl
+from .config import plain
 
 METRIC = "mean_peak_g"
 STATE = "trial_state.json"
@@ -274,7 +275,7 @@ def param_space(args: argparse.Namespace) -> dict[str, Any]:
     hp = {k: tune.grid_search(v) for k, v in grid.items()}
     return {
         "env_id": tune.grid_search(ids) if len(ids) > 1 else ids[0],
-        "env_config": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg.items()},
+        "env_config": plain(cfg),
         "seed": tune.grid_search(list(args.seeds)) if len(args.seeds) > 1 else args.seeds[0],
         "hp": hp,
         "trainer": args.trainer,
