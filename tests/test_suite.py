@@ -99,7 +99,7 @@ def _cfg(*argv: str) -> dict:
 
 def test_task_fixes_the_env_and_records_itself():
     """--task sets scenario, action mode and speed range from the task, its hyperparameter entry, cfg['task']."""
-    cfg = _cfg("--task", "Damping1v1-v0", "--scenario", "realistic", "--action-mode", "braking")
+    cfg = _cfg("--task", "Damping1v1-v0")
     assert cfg["task"] == cfg["env_id"] == T1.id
     assert (cfg["scenario"], cfg["action_mode"]) == ("single-1v1", "damping")
     assert cfg["env_kwargs"] == {"speed_range_kmh": [20.0, 60.0]}
@@ -138,6 +138,19 @@ def test_task_refuses_speed_range_and_max_time(extra):
     """--task with --speed-range or --max-time exits with an error naming both."""
     with pytest.raises(SystemExit, match="--task fixes.*--speed-range / --max-time"):
         _cfg("--task", "Damping1v1-v0", *extra)
+
+
+@pytest.mark.parametrize("extra", [["--scenario", "single-1v1"], ["--action-mode", "braking"]],
+                         ids=["scenario", "action-mode"])
+def test_task_refuses_scenario_and_action_mode(extra):
+    """--task with --scenario or --action-mode exits rather than ignoring them."""
+    with pytest.raises(SystemExit, match="--task fixes the scenario and the action mode"):
+        _cfg("--task", "Damping1v1-v0", *extra)
+
+
+def test_without_task_the_defaults_apply():
+    cfg = _cfg()
+    assert (cfg["scenario"], cfg["action_mode"]) == (config.DEFAULT_SCENARIO, "damping") and cfg["task"] is None
 
 
 def test_unknown_task_names_the_valid_ones():

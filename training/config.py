@@ -21,6 +21,8 @@ ENV_ID = crash_env.ENV_ID
 ENV_SHORT = ENV_ID.split("/")[-1]
 ALGOS = ("ppo", "sac", "td3")
 ACTION_MODES = ("damping", "braking", "both")
+#: ``train``'s scenario when neither ``--scenario`` nor ``--task`` names one.
+DEFAULT_SCENARIO = "default-2v2"
 #: Keys of a hyperparameter entry that configure the run rather than the SB3 constructor.
 RUN_KEYS = (
     "n_envs", "n_timesteps", "policy", "normalize", "early_end", "eval_speeds_kmh", "eval_freq",
@@ -92,12 +94,16 @@ def resolve_config(args: Any) -> dict[str, Any]:
     if t is not None:
         # A task fixes the env; its hyperparameters are under its id (the configurable env's
         # entry for its action mode where the file has none).
+        if args.scenario is not None or args.action_mode is not None:
+            raise SystemExit("--task fixes the scenario and the action mode; drop --scenario / --action-mode")
         args.scenario, args.action_mode = t.kwargs["scenario"], t.action_mode
         table = yaml.safe_load((Path(args.hyperparams) if args.hyperparams else hyperparams_file(args.algo))
                                .read_text()) or {}
         env_id = t.id if t.id in table else ENV_ID
     else:
         env_id = ENV_ID
+        args.scenario = args.scenario or DEFAULT_SCENARIO
+        args.action_mode = args.action_mode or ACTION_MODES[0]
     hp = load_hyperparams(args.algo, env_id, args.action_mode, args.scenario, args.hyperparams)
     if t is not None:
         # The file's speeds (the configurable env's, on the task's grid) would select the model on

@@ -111,8 +111,8 @@ class SB3Trainer:
         from . import agent, config, train
 
         kw = {**_task_kwargs(env_id), **env_config}
-        argv = ["--algo", algo, "--scenario", str(kw.pop("scenario", "default-2v2")),
-                "--action-mode", str(kw.pop("action_mode", "damping")), "--seed", str(seed),
+        argv = ["--algo", algo, "--scenario", str(kw.pop("scenario", config.DEFAULT_SCENARIO)),
+                "--action-mode", str(kw.pop("action_mode", config.ACTION_MODES[0])), "--seed", str(seed),
                 "--n-timesteps", str(timesteps), "--no-progress", "--runs", tempfile.gettempdir()]
         if "speed_range_kmh" in kw:
             lo, hi = kw.pop("speed_range_kmh")

@@ -43,9 +43,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--task", default=None,
                    help="a task of the suite (e.g. Damping2v2-v0): fixes the scenario, action mode, speed range and "
                         "time limit; hyperparameters come from its entry")
-    p.add_argument("--scenario", default="default-2v2",
-                   help="crash_env preset (e.g. default-2v2, single-1v1) or a scenario file")
-    p.add_argument("--action-mode", choices=config.ACTION_MODES, default="damping")
+    p.add_argument("--scenario", default=None,
+                   help=f"crash_env preset (e.g. default-2v2, single-1v1) or a scenario file (default: "
+                        f"{config.DEFAULT_SCENARIO}; not with --task)")
+    p.add_argument("--action-mode", choices=config.ACTION_MODES, default=None,
+                   help=f"default: {config.ACTION_MODES[0]}; not with --task")
     p.add_argument("--speed-range", nargs=2, type=float, default=None, metavar=("LO", "HI"),
                    help="initial speed range of the striking train, km/h (env default if omitted)")
     p.add_argument("--max-time", type=float, default=None, help="env time limit, s (env default if omitted)")
