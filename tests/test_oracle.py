@@ -108,13 +108,23 @@ def test_data_file():
             if label != "lower bound":
                 assert np.all(p_oracle <= np.asarray(s["peaks_g"]) + 1e-5), (tid, label)
         assert ctrl["passive"]["normalised_score"] == 0.0 and ctrl["oracle"]["normalised_score"] == 1.0
+        # The settings recorded are the ones the code solves the task with now.
+        assert oracle.OracleSettings(**e["oracle_settings"]) == oracle.settings_for(tid), tid
         for imp in e.get("oracle_improvements", []):
-            assert imp["command"].startswith("python -m training.reference --improve-from")
+            if "runs" in imp:
+                assert imp["command"].startswith("python -m training.reference --improve-from")
+            else:
+                assert imp["command"].startswith("python -m training.reference --resolve")
+                assert imp["settings"] == e["oracle_settings"]
             for c in imp["episodes"]:
-                assert c["after_g"] < c["before_g"] and c["after_g"] <= c["best_policy_g"] * (1 + 1e-6)
+                assert c["after_g"] < c["before_g"]
+                assert c["after_g"] <= c.get("best_policy_g", c["after_g"]) * (1 + 1e-6)
                 assert p_oracle[c["episode"]] <= c["after_g"] + 1e-6
         if "convergence" in e:
-            assert e["convergence"]["factor"] > 1 and abs(e["convergence"]["relative_change"]) < 0.1
+            c = e["convergence"]
+            assert c["factor"] > 1 and abs(c["relative_change"]) < 0.1
+            # Measured against the oracle the file holds now.
+            assert c["mean_at_budget_g"] == pytest.approx(p_oracle[c["episodes"]].mean(), abs=1e-6), tid
         if TASKS[tid].exact_bound:
             assert np.all(p_oracle >= (1 - BOUND_ALLOWANCE) * np.asarray(ctrl["lower bound"]["peaks_g"]))
     table = reference.improvements_markdown(data)
@@ -170,3 +180,84 @@ def test_improve_from_a_run_only_lowers_the_oracle(tmp_path):
     assert all(e["after_g"] <= e["best_policy_g"] * (1 + 1e-6) for e in imp["episodes"])
     assert entry["controllers"]["oracle"]["mean_g"] == pytest.approx(after.mean())
     assert entry["controllers"]["oracle"]["normalised_score"] == 1.0
+
+
+def test_task_settings_name_tasks():
+    assert set(oracle.TASK_SETTINGS) <= set(TASKS)
+    assert oracle.settings_for("crash_env/Damping1v1-v0") == oracle.OracleSettings()
+
+
+def test_focused_knots_cover_the_peak_then_the_window():
+    """With ``focus``, ``knots`` knots span focus x (peak step - start), then ``tail_knots`` reach
+    the even spread's last knot; brakes after the contact share them (``both`` tasks)."""
+    t = TASKS["crash_env/Both2v2-v0"]
+    ep = oracle.Episode(t, *t.eval_set()[16])
+    ref = ep.rollout(baselines.emergency_braking(ep.layout))
+    even = oracle.episode_schedule(ep, oracle.OracleSettings(), ref)
+    fs = oracle.OracleSettings(focus=2.0, tail_knots=3)
+    focused = oracle.episode_schedule(ep, fs, ref)
+    start, last = even.knots[0][0], even.knots[0][-1]
+    assert ref["contact_step"] is not None and start < ref["peak_step"] < last
+    damp = focused.knots[0]
+    assert len(damp) == fs.knots + fs.tail_knots and np.all(np.diff(damp) > 0)
+    assert damp[0] == start and damp[-1] == last
+    assert damp[fs.knots - 1] == pytest.approx(start + 2.0 * (ref["peak_step"] - start))
+    brake = focused.knots[-1]
+    assert np.array_equal(brake[-len(damp):], damp) and np.all(brake[:-len(damp)] < start)
+    # The even spread is unchanged without focus.
+    assert np.allclose(even.knots[0], np.linspace(start, last, 8))
+
+
+class _Quadratic:
+    """A stand-in episode and schedule: the 'peak' of a point is its squared distance to ``c``."""
+
+    def __init__(self, c):
+        self.c, self.dim, self.evaluations = np.asarray(c, float), len(c), 0
+
+    def actions(self, x):
+        return np.atleast_2d(x)
+
+    def peaks(self, X):
+        self.evaluations += len(X)
+        return ((np.atleast_2d(X) - self.c) ** 2).sum(axis=1)
+
+
+@pytest.mark.parametrize("combine", [False, True])
+def test_pattern_search_descends(combine):
+    q = _Quadratic(np.linspace(-0.3, 0.3, 24))
+    x0 = np.zeros(q.dim)
+    best = oracle._Best()
+    x = oracle._pattern(q, q, x0, q.peaks(x0[None])[0], 2000, best, [], combine=combine)
+    f = q.peaks(x[None])[0]
+    assert f < q.peaks(x0[None])[0] and best.peak == pytest.approx(f)
+    if combine:
+        # Moving every improving coordinate at once: most of the way within the same budget,
+        # where single moves change one coordinate per batch of 2 x 24 evaluations.
+        single = oracle._pattern(q, q, x0, q.peaks(x0[None])[0], 2000, oracle._Best(), [])
+        assert f < 0.2 * q.peaks(single[None])[0]
+
+
+def test_resolve_only_lowers_the_oracle():
+    """--resolve keeps the lower peak per episode and records the settings it solved with."""
+    data = reference.load()
+    entry = data["tasks"][D1.id]
+    before = np.asarray(entry["controllers"]["oracle"]["peaks_g"])
+    entry["controllers"]["oracle"]["peaks_g"] = list(before * np.where(np.arange(len(before)) < 2, 10.0, 1.0))
+    res = reference.resolve_entry(D1, entry, TINY)
+    after = np.asarray(entry["controllers"]["oracle"]["peaks_g"])
+    assert {0, 1} <= {c["episode"] for c in res["episodes"]}
+    assert np.all(after <= np.where(np.arange(len(before)) < 2, 10.0, 1.0) * before + 1e-9)
+    assert np.all(after[:2] < 10 * before[:2])
+    assert entry["oracle_settings"] == res["settings"] == oracle.settings_dict(TINY)
+    assert entry["controllers"]["oracle"]["mean_g"] == pytest.approx(after.mean())
+    assert entry["controllers"]["oracle"]["normalised_score"] == 1.0
+
+
+def test_convergence_table_refuses_a_stale_check():
+    data = reference.load()
+    tid = next(t for t, e in data["tasks"].items() if "convergence" in e)
+    reference.convergence_markdown(data)
+    i = data["tasks"][tid]["convergence"]["episodes"][0]
+    data["tasks"][tid]["controllers"]["oracle"]["peaks_g"][i] *= 0.5
+    with pytest.raises(ValueError, match="changed after its convergence check"):
+        reference.convergence_markdown(data)

@@ -83,7 +83,7 @@ def en15227(run: str | Path | None = None, speeds: list[float] = (36.0,), budget
             out: Path | None = None, quiet: bool = False) -> dict[str, Any]:
     t = task(TASK)
     ref = reference.load()["tasks"].get(t.id)
-    settings = oracle.OracleSettings().scaled(budget_factor)
+    settings = oracle.settings_for(t.id).scaled(budget_factor)
     policy = None
     if run is not None:
         from .runs import load_run, model_path_of, policy_fn

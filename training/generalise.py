@@ -63,7 +63,7 @@ def generalise(run: str | Path, budget_factor: float = 0.25, which: str = "best"
         raise SystemExit(f"{run}: not trained on a task (train --task)")
     t = task(cfg["task"])
     policy = policy_fn(model, norm)
-    settings = oracle.OracleSettings().scaled(budget_factor)
+    settings = oracle.settings_for(t.id).scaled(budget_factor)
     rows = []
     for v in variants or default_variants(t):
         check_spaces(t.kwargs, v)

@@ -10,7 +10,10 @@ The schedule is piecewise linear in the control steps: ``K`` knots per damping e
 over the *impact window* (from one step before the reference run's first contact to
 ``window`` × that run's contact duration later), held before and after; brake entries get a
 few knots before the contact as well (their job is to lower the impact speed). Values live in
-the action space ``[-1, 1]`` (CMA-ES with box bounds).
+the action space ``[-1, 1]`` (CMA-ES with box bounds). Where the contact lasts much longer than
+the peak takes to form (long trains, crush elements), the ``K`` knots can instead be focused on
+``focus`` × the steps to the reference run's peak, with a few more over the rest of the window
+(:data:`TASK_SETTINGS`).
 
 The search, per episode (:func:`solve`):
 
@@ -66,6 +69,14 @@ class OracleSettings:
     brake_knots_post: int = 4
     #: Impact window, in units of the reference run's contact duration.
     window: float = 1.3
+    #: If set, the impact-window knots are concentrated where the peak forms: ``knots`` over
+    #: ``focus`` × the steps from the window's start to the reference run's peak, then
+    #: ``tail_knots`` more spread evenly to the window's end. ``None``: evenly over the window.
+    focus: float | None = None
+    tail_knots: int = 2
+    #: The pattern search also tries the sum of every improving coordinate move (at 1, ½ and ¼
+    #: of the step) besides the best single one.
+    combine_moves: bool = False
     #: CMA-ES evaluations per episode, over all (IPOP) runs.
     budget: int = 9600
     #: IPOP restarts after the first run (population doubled each time).
@@ -82,6 +93,22 @@ class OracleSettings:
         """The same settings with ``factor`` × the search budgets (for convergence checks)."""
         return replace(self, budget=int(round(self.budget * factor)),
                        refine_budget=int(round(self.refine_budget * factor)))
+
+
+#: Tasks whose best schedules need finer control where the peak forms than the default even
+#: spread of knots gives (with it, trained policies beat the oracle by up to 25 % on an episode,
+#: or doubling the budget moved its mean by more than 1 %): knots focused on the peak's
+#: formation, and combined pattern-search moves. Other tasks use ``OracleSettings()``.
+TASK_SETTINGS: dict[str, OracleSettings] = {
+    "crash_env/Both2v2-v0": OracleSettings(focus=3.0, combine_moves=True),
+    "crash_env/DampingRealistic-v0": OracleSettings(focus=3.0, combine_moves=True),
+    "crash_env/DampingEN15227-v0": OracleSettings(focus=3.0, knots=32, combine_moves=True),
+}
+
+
+def settings_for(task_id: str) -> OracleSettings:
+    """The oracle settings of task ``task_id`` (:data:`TASK_SETTINGS`, else the defaults)."""
+    return TASK_SETTINGS.get(task_id, OracleSettings())
 
 
 # --------------------------------------------------------------------------------------------
@@ -141,8 +168,9 @@ class Episode:
         """Run ``controller`` on the episode (one lane): closed loop if it is a callable, else one
         constant action row or an action sequence ``[T, act_dim]`` (its last row held). Its action
         sequence, peak, the first step with the contact closed, the episode's length in steps and
-        its final info (the lane's entries)."""
+        its final info (the lane's entries), and the step at which the peak was reached."""
         env = self.env(1)
+        peak, peak_step = -math.inf, 0
         obs, _ = env.reset(seed=[self.seed], options=self.options)
         seq = None if callable(controller) else np.atleast_2d(np.asarray(controller, dtype=np.float32))
         acts, contact_step = [], None
@@ -153,11 +181,13 @@ class Episode:
             obs, _, term, trunc, infos = env.step(a)
             if contact_step is None and self.contact is not None and env.core.state(0)["deflection"][self.contact] > 0:
                 contact_step = t
+            if infos["peak_decel_g"][0] > peak:
+                peak, peak_step = float(infos["peak_decel_g"][0]), t
             if term[0] or trunc[0]:
                 break
         info = {k: v[0] for k, v in infos.items() if not k.startswith("_") and isinstance(v, np.ndarray)}
         return {"actions": np.asarray(acts, dtype=np.float32), "peak": float(infos["peak_decel_g"][0]),
-                "contact_step": contact_step, "steps": len(acts), "info": info}
+                "contact_step": contact_step, "peak_step": peak_step, "steps": len(acts), "info": info}
 
 
 # --------------------------------------------------------------------------------------------
@@ -223,8 +253,14 @@ def episode_schedule(ep: Episode, settings: OracleSettings, ref: dict[str, Any])
     span = max(int(math.ceil(settings.window * (ref["steps"] - start))), settings.knots)
     last = min(start + span, T - 1)
     damp = np.linspace(start, last, settings.knots)
+    if settings.focus is not None:
+        end = start + max(settings.focus * (ref["peak_step"] - start), settings.knots - 1)
+        if end < last - settings.tail_knots:
+            damp = np.concatenate([np.linspace(start, end, settings.knots),
+                                   np.linspace(end, last, settings.tail_knots + 1)[1:]])
     pre = np.linspace(0, start, settings.brake_knots_pre, endpoint=False) if start > 0 else np.zeros(0)
-    brake = np.concatenate([pre, np.linspace(start, last, settings.brake_knots_post)])
+    post = np.linspace(start, last, settings.brake_knots_post) if settings.focus is None else damp
+    brake = np.concatenate([pre, post])
     mode = ep.layout.action_mode
     n_semi = len(ep.layout.semi) if mode in ("damping", "both") else 0
     knots = [damp] * n_semi + [brake] * (ep.act_dim - n_semi)
@@ -295,11 +331,14 @@ def _cma(ep: Episode, sched: Schedule, x0: np.ndarray, sigma: float, popsize: in
 
 
 def _pattern(ep: Episode, sched: Schedule, x: np.ndarray, fx: float, budget: int, best: _Best,
-             history: list, h: float = 0.05) -> np.ndarray:
-    """Batched coordinate pattern search: all ``x ± h·e_i`` in one batch; move to the best, else halve ``h``."""
+             history: list, h: float = 0.05, combine: bool = False) -> np.ndarray:
+    """Batched coordinate pattern search: all ``x ± h·e_i`` in one batch; move to the best, else
+    halve ``h``. With ``combine``, the sum of every improving coordinate move (scaled by 1, ½, ¼)
+    is tried too, in a second small batch."""
     used = 0
     d = sched.dim
-    while used + 2 * d <= budget and h > 1e-3:
+    extra = 3 if combine else 0
+    while used + 2 * d + extra <= budget and h > 1e-3:
         X = np.repeat(x[None], 2 * d, axis=0)
         X[np.arange(d), np.arange(d)] += h
         X[d + np.arange(d), np.arange(d)] -= h
@@ -308,6 +347,16 @@ def _pattern(ep: Episode, sched: Schedule, x: np.ndarray, fx: float, budget: int
         f = ep.peaks(acts)
         used += 2 * d
         best.offer(f, acts, "pattern search")
+        if combine:
+            up, down = fx - f[:d], fx - f[d:]
+            step = np.where((up >= down) & (up > 0), h, np.where(down > 0, -h, 0.0))
+            if np.count_nonzero(step) > 1:
+                C = np.clip(x[None] + np.outer([1.0, 0.5, 0.25], step), -1.0, 1.0)
+                acts = sched.actions(C)
+                fc = ep.peaks(acts)
+                used += len(C)
+                best.offer(fc, acts, "pattern search")
+                X, f = np.concatenate([X, C]), np.concatenate([f, fc])
         k = int(np.argmin(f))
         if f[k] < fx:
             x, fx = X[k].copy(), float(f[k])
@@ -370,7 +419,8 @@ def solve(ep: Episode, settings: OracleSettings = OracleSettings()) -> dict[str,
                 xf, fxf = xc, fc
         else:
             fxf = float(ep.peaks(fine.actions(xf))[0])
-        _pattern(ep, fine, xf, fxf, settings.refine_budget - half, best, history)
+        _pattern(ep, fine, xf, fxf, settings.refine_budget - half, best, history,
+                 combine=settings.combine_moves)
     return {
         "peak_g": best.peak,
         "source": best.source,
@@ -425,7 +475,7 @@ def improve(ep: Episode, sequences: dict[str, np.ndarray], settings: OracleSetti
         fc = float(ep.peaks(res.actions(xc))[0])
         if fc < fx:
             x, fx = xc, fc
-    _pattern(ep, res, x, fx, budget - half, best, history)
+    _pattern(ep, res, x, fx, budget - half, best, history, combine=settings.combine_moves)
     return {"peak_g": best.peak, "source": best.source, "evaluations": ep.evaluations, "actions": best.actions,
             "wall_time_s": time.perf_counter() - t0}
 

@@ -14,6 +14,11 @@ passive dampers, 1 for the oracle (:func:`normalised_score`).
 Regenerate the versioned data file (merged per task into an existing file)::
 
     python -m training.reference --tasks Damping1v1-v0 Damping2v2-v0 --out training/data/reference_scores.json
+
+The oracle only improves afterwards, by passes recorded in the file: ``--improve-from RUN...``
+(a search around trained policies' actions where they beat it), ``--resolve`` (the search
+again with the task's current settings, keeping the lower peak per episode); ``--convergence 2``
+checks it at twice the budget.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -181,11 +187,42 @@ def improve_entry(t: Task, entry: dict[str, Any], policies: dict[str, Any],
             p_oracle[i] = res["peak_g"]
             o["source"][i] = f"around a policy's actions ({res['source']})"
         o["evaluations"][i] += res["evaluations"]
+    _set_oracle(entry, p_oracle)
+    return changed
+
+
+def _set_oracle(entry: dict[str, Any], p_oracle: np.ndarray) -> None:
+    """New per-episode oracle peaks for ``entry``: its mean and every controller's normalised score."""
+    o = entry["controllers"][ORACLE]
     o["peaks_g"] = [round(float(x), 6) for x in p_oracle]
     o["mean_g"] = float(np.mean(p_oracle))
     for e in entry["controllers"].values():
         e["normalised_score"] = normalised_score(entry["controllers"][PASSIVE]["mean_g"], e["mean_g"], o["mean_g"])
-    return changed
+
+
+def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSettings,
+                  progress: bool = False) -> dict[str, Any]:
+    """Solve the oracle of every evaluation episode of ``t`` again with ``settings`` and keep, per
+    episode, the lower of that and ``entry``'s peak; the entry's oracle settings become
+    ``settings`` (the ones a convergence check then doubles). Returns the pass's record."""
+    t0 = time.perf_counter()
+    res = oracle.oracle_peaks(t, settings, progress=progress)
+    o = entry["controllers"][ORACLE]
+    p_oracle = np.asarray(o["peaks_g"], dtype=float)
+    changed = []
+    for i, r in enumerate(res):
+        if r["peak_g"] < p_oracle[i]:
+            changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": r["peak_g"]})
+            p_oracle[i] = r["peak_g"]
+            o["source"][i] = f"solved again ({r['source']})"
+        o["evaluations"][i] += r["evaluations"]
+    _set_oracle(entry, p_oracle)
+    entry["oracle_settings"] = oracle.settings_dict(settings)
+    wall = round(time.perf_counter() - t0, 1)
+    entry["wall_time_s"]["oracle_resolve"] = round(entry["wall_time_s"].get("oracle_resolve", 0.0) + wall, 1)
+    entry["wall_time_s"]["total"] = round(entry["wall_time_s"]["total"] + wall, 1)
+    return {"settings": oracle.settings_dict(settings), "episodes": changed, "wall_time_s": wall,
+            "date": datetime.date.today().isoformat()}
 
 
 def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: float = 1.0) -> dict[str, Any]:
@@ -243,28 +280,46 @@ def markdown(data: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The oracle has converged on a task when doubling its search budget moves its mean by less than this.
+CONVERGED = 0.01
+
+
+def oracle_change(c: dict[str, Any]) -> float:
+    """The relative change of the oracle's mean over a convergence check's episodes: the file's
+    peaks against the better, per episode, of them and the search rerun at the larger budget
+    (what an oracle given that budget as well would keep)."""
+    return c["mean_of_best_g"] / c["mean_at_budget_g"] - 1
+
+
 def convergence_markdown(data: dict[str, Any]) -> str:
-    """The convergence table: the oracle's mean at its budget and at the larger one, per task
-    with a ``convergence`` entry."""
-    lines = ["| task | episodes | budget factor | mean at B (g) | mean at factor × B (g) | change | "
-             "largest change on one episode | wall time |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    """The convergence table, per task with a ``convergence`` entry: the oracle's mean at its
+    budget, the search alone at the larger budget, the oracle given both, and whether that moved
+    by less than :data:`CONVERGED`."""
+    lines = ["| task | episodes | budget factor | oracle at B (g) | search alone at factor × B (g) | its change | "
+             "largest change on one episode | oracle at both (g) | oracle's change | converged | wall time |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
     for tid, e in data["tasks"].items():
         c = e.get("convergence")
         if not c:
             continue
         n = len(e.get("episodes", []))
         eps = "all" if len(c["episodes"]) == n else f"{len(c['episodes'])} of {n} ({', '.join(map(str, c['episodes']))})"
+        now = float(np.mean(np.asarray(e["controllers"][ORACLE]["peaks_g"])[c["episodes"]]))
+        if abs(now - c["mean_at_budget_g"]) > 1e-6:
+            raise ValueError(f"{tid}: the oracle changed after its convergence check; run it again")
+        d = oracle_change(c)
         lines.append(f"| {tid.split('/', 1)[1]} | {eps} | {c['factor']:g} | {c['mean_at_budget_g']:.4f} | "
                      f"{c['mean_at_factor_g']:.4f} | {100 * c['relative_change']:+.2f} % | "
-                     f"{100 * c['largest_episode_change']:.2f} % | {c['wall_time_s']:.0f} s |")
+                     f"{100 * c['largest_episode_change']:.2f} % | {c['mean_of_best_g']:.4f} | {100 * d:+.2f} % | "
+                     f"{'yes' if abs(d) < CONVERGED else 'no'} | {c['wall_time_s']:.0f} s |")
     return "\n".join(lines) + "\n"
 
 
 def improvements_markdown(data: dict[str, Any]) -> str:
     """The oracle improvements from trained policies: per pass, the episodes improved and the
     oracle's mean before and after."""
-    lines = ["| task | policies | episodes improved | oracle mean before (g) | after (g) | change | wall time |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| task | pass | episodes improved | oracle mean before (g) | after (g) | change | wall time |",
+             "|---|---|---:|---:|---:|---:|---:|"]
     for tid, e in data["tasks"].items():
         if not e.get("oracle_improvements"):
             continue
@@ -278,7 +333,8 @@ def improvements_markdown(data: dict[str, Any]) -> str:
             rows.append((imp, before.mean(), after.mean()))
             after = before
         for imp, b, a in reversed(rows):
-            lines.append(f"| {tid.split('/', 1)[1]} | {len(imp['runs'])} | {len(imp['episodes'])} of "
+            how = f"around {len(imp['runs'])} policies" if "runs" in imp else "solved again"
+            lines.append(f"| {tid.split('/', 1)[1]} | {how} | {len(imp['episodes'])} of "
                          f"{len(e['episodes'])} | {b:.4f} | {a:.4f} | {100 * (a / b - 1):+.2f} % | "
                          f"{imp['wall_time_s']:.0f} s |")
     return "\n".join(lines) + "\n"
@@ -303,6 +359,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--improve-from", nargs="+", default=None, metavar="RUN",
                     help="instead: improve the oracle of each run's task where the run's policy beats it "
                          "(a search around the policy's own actions); the file's entries are updated")
+    ap.add_argument("--resolve", action="store_true",
+                    help="instead: solve the oracle of each task again with its current settings "
+                         "(training.oracle.TASK_SETTINGS) and keep the lower peak per episode")
     ap.add_argument("--episodes", type=int, nargs="+", default=None,
                     help="with --convergence: indices into the evaluation set (default: all)")
     args = ap.parse_args(argv)
@@ -330,14 +389,17 @@ def main(argv: list[str] | None = None) -> int:
                   f"{entry['controllers'][ORACLE]['mean_g']:.4f} g ({imp['wall_time_s']:.0f} s)", flush=True)
             _write(out, data)
         return 0
+    if args.resolve:
+        for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
+            res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet)
+            res["command"] = (f"python -m training.reference --resolve --tasks {t.name}"
+                              + _factor_flag(args.budget_factor) + " --out training/data/reference_scores.json")
+            entry.setdefault("oracle_improvements", []).append(res)
+            print(f"  {t.id}: {len(res['episodes'])} episodes improved, oracle mean now "
+                  f"{entry['controllers'][ORACLE]['mean_g']:.4f} g ({res['wall_time_s']:.0f} s)", flush=True)
+        return 0
     if args.convergence is not None:
-        out = Path(args.out)
-        data = load(out)
-        for name in args.tasks:
-            t = task(name)
-            entry = data["tasks"][t.id]
-            if entry.get("status") != "ok":
-                raise SystemExit(f"{t.id}: no oracle in {out} to compare with")
+        for t, entry in _each_entry(Path(args.out), args.tasks, "compare with"):
             conv = convergence(t, entry, args.convergence, args.episodes)
             conv["command"] = (f"python -m training.reference --convergence {args.convergence:g} --tasks {t.name}"
                                + ("" if args.episodes is None else " --episodes " + " ".join(map(str, args.episodes)))
@@ -345,9 +407,7 @@ def main(argv: list[str] | None = None) -> int:
             entry["convergence"] = conv
             print(f"  {t.id}: mean {conv['mean_at_budget_g']:.4f} -> {conv['mean_at_factor_g']:.4f} g "
                   f"({100 * conv['relative_change']:+.2f} %), {conv['wall_time_s']:.0f} s", flush=True)
-            _write(out, data)
         return 0
-    settings = oracle.OracleSettings().scaled(args.budget_factor)
     out = Path(args.out)
     data = load(out) if out.exists() else {}
     data.setdefault("tasks", {})
@@ -356,17 +416,33 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.tasks:
         t = task(name)
         print(f"{t.id} ...", flush=True)
-        entry = task_references(t, settings, progress=not args.quiet)
+        entry = task_references(t, oracle.settings_for(t.id).scaled(args.budget_factor), progress=not args.quiet)
         entry["date"] = datetime.date.today().isoformat()
         entry["machine"] = machine()
         entry["command"] = ("python -m training.reference --tasks " + t.name
-                            + (f" --budget-factor {args.budget_factor:g}" if args.budget_factor != 1 else "")
-                            + " --out training/data/reference_scores.json")
+                            + _factor_flag(args.budget_factor) + " --out training/data/reference_scores.json")
         data["tasks"][t.id] = entry
         print(f"  {t.id}: " + ", ".join(f"{k} {v['mean_g']:.3f}" for k, v in entry["controllers"].items())
               + f"  ({entry['wall_time_s']['total']:.0f} s)", flush=True)
         _write(out, data)
     return 0
+
+
+def _factor_flag(factor: float) -> str:
+    return f" --budget-factor {factor:g}" if factor != 1 else ""
+
+
+def _each_entry(out: Path, names: list[str], what: str) -> Iterator[tuple[Task, dict[str, Any]]]:
+    """The tasks ``names`` with their entries in the data file ``out``, which is written again
+    after each has been handled."""
+    data = load(out)
+    for name in names:
+        t = task(name)
+        entry = data["tasks"][t.id]
+        if entry.get("status") != "ok":
+            raise SystemExit(f"{t.id}: no oracle in {out} to {what}")
+        yield t, entry
+        _write(out, data)
 
 
 def _write(out: Path, data: dict[str, Any]) -> None:
