@@ -200,6 +200,15 @@ def _set_oracle(entry: dict[str, Any], p_oracle: np.ndarray) -> None:
         e["normalised_score"] = normalised_score(entry["controllers"][PASSIVE]["mean_g"], e["mean_g"], o["mean_g"])
 
 
+def _add_wall_time(entry: dict[str, Any], key: str, t0: float) -> float:
+    """Add the wall time since ``t0`` (s, rounded) to the entry's ``key`` and total; return it."""
+    wall = round(time.perf_counter() - t0, 1)
+    w = entry["wall_time_s"]
+    w[key] = round(w.get(key, 0.0) + wall, 1)
+    w["total"] = round(w["total"] + wall, 1)
+    return wall
+
+
 def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSettings,
                   progress: bool = False) -> dict[str, Any]:
     """Solve the oracle of every evaluation episode of ``t`` again with ``settings`` and keep, per
@@ -218,9 +227,7 @@ def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSetting
         o["evaluations"][i] += r["evaluations"]
     _set_oracle(entry, p_oracle)
     entry["oracle_settings"] = oracle.settings_dict(settings)
-    wall = round(time.perf_counter() - t0, 1)
-    entry["wall_time_s"]["oracle_resolve"] = round(entry["wall_time_s"].get("oracle_resolve", 0.0) + wall, 1)
-    entry["wall_time_s"]["total"] = round(entry["wall_time_s"]["total"] + wall, 1)
+    wall = _add_wall_time(entry, "oracle_resolve", t0)
     return {"settings": oracle.settings_dict(settings), "episodes": changed, "wall_time_s": wall,
             "date": datetime.date.today().isoformat()}
 
@@ -240,9 +247,7 @@ def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: f
         pols[str(r)] = policy_fn(model, norm)
     t0 = time.perf_counter()
     changed = improve_entry(t, entry, pols, settings)
-    wall = round(time.perf_counter() - t0, 1)
-    entry["wall_time_s"]["oracle_improvement"] = round(entry["wall_time_s"].get("oracle_improvement", 0.0) + wall, 1)
-    entry["wall_time_s"]["total"] = round(entry["wall_time_s"]["total"] + wall, 1)
+    wall = _add_wall_time(entry, "oracle_improvement", t0)
     return {"runs": [str(r) for r in runs], "budget_factor": budget_factor, "episodes": changed,
             "wall_time_s": wall, "date": datetime.date.today().isoformat()}
 
@@ -372,31 +377,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.improve_from:
         from .runs import model_path_of, read_config
 
-        out = Path(args.out)
-        data = load(out)
         by_task: dict[str, list[str]] = {}
         for r in args.improve_from:
             by_task.setdefault(read_config(model_path_of(r)[0])["task"], []).append(r)
-        for tid, rs in by_task.items():
-            entry = data["tasks"][tid]
-            if entry.get("status") != "ok":
-                raise SystemExit(f"{tid}: no oracle in {out} to improve")
+        for t, entry in _each_entry(Path(args.out), list(by_task), "improve"):
+            rs = by_task[t.id]
             imp = improve_from(entry, rs, args.budget_factor)
             imp["command"] = ("python -m training.reference --improve-from " + " ".join(rs)
                               + " --out training/data/reference_scores.json")
-            entry.setdefault("oracle_improvements", []).append(imp)
-            print(f"  {tid}: {len(imp['episodes'])} episodes improved, oracle mean now "
-                  f"{entry['controllers'][ORACLE]['mean_g']:.4f} g ({imp['wall_time_s']:.0f} s)", flush=True)
-            _write(out, data)
+            _add_pass(t, entry, imp)
         return 0
     if args.resolve:
         for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
             res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet)
             res["command"] = (f"python -m training.reference --resolve --tasks {t.name}"
                               + _factor_flag(args.budget_factor) + " --out training/data/reference_scores.json")
-            entry.setdefault("oracle_improvements", []).append(res)
-            print(f"  {t.id}: {len(res['episodes'])} episodes improved, oracle mean now "
-                  f"{entry['controllers'][ORACLE]['mean_g']:.4f} g ({res['wall_time_s']:.0f} s)", flush=True)
+            _add_pass(t, entry, res)
         return 0
     if args.convergence is not None:
         for t, entry in _each_entry(Path(args.out), args.tasks, "compare with"):
@@ -426,6 +422,13 @@ def main(argv: list[str] | None = None) -> int:
               + f"  ({entry['wall_time_s']['total']:.0f} s)", flush=True)
         _write(out, data)
     return 0
+
+
+def _add_pass(t: Task, entry: dict[str, Any], record: dict[str, Any]) -> None:
+    """Append an oracle pass's record to the entry and report it."""
+    entry.setdefault("oracle_improvements", []).append(record)
+    print(f"  {t.id}: {len(record['episodes'])} episodes improved, oracle mean now "
+          f"{entry['controllers'][ORACLE]['mean_g']:.4f} g ({record['wall_time_s']:.0f} s)", flush=True)
 
 
 def _factor_flag(factor: float) -> str:
