@@ -115,7 +115,10 @@ def test_data_file():
                 assert imp["command"].startswith("python -m training.reference --improve-from")
             else:
                 assert imp["command"].startswith("python -m training.reference --resolve")
-                assert imp["settings"] == e["oracle_settings"]
+                # A restart (--seed) differs from the entry's settings in its seed alone.
+                assert {**imp["settings"], "seed": e["oracle_settings"]["seed"]} == e["oracle_settings"]
+                restart = imp["settings"]["seed"] != e["oracle_settings"]["seed"]
+                assert (f"--seed {imp['settings']['seed']}" in imp["command"]) == restart
             for c in imp["episodes"]:
                 assert c["after_g"] < c["before_g"]
                 assert c["after_g"] <= c.get("best_policy_g", c["after_g"]) * (1 + 1e-6)
@@ -251,6 +254,16 @@ def test_resolve_only_lowers_the_oracle():
     assert entry["oracle_settings"] == res["settings"] == oracle.settings_dict(TINY)
     assert entry["controllers"]["oracle"]["mean_g"] == pytest.approx(after.mean())
     assert entry["controllers"]["oracle"]["normalised_score"] == 1.0
+
+
+def test_resolve_with_a_seed_is_a_restart():
+    """--resolve --seed runs the same settings with another search seed: the pass records that
+    seed, the entry keeps the settings a convergence check doubles."""
+    data = reference.load()
+    entry = data["tasks"][D1.id]
+    res = reference.resolve_entry(D1, entry, TINY, seed=TINY.seed + 6)
+    assert res["settings"] == {**oracle.settings_dict(TINY), "seed": TINY.seed + 6}
+    assert entry["oracle_settings"] == oracle.settings_dict(TINY)
 
 
 def test_convergence_table_refuses_a_stale_check():

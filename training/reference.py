@@ -31,6 +31,7 @@ import platform
 import sys
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -210,12 +211,15 @@ def _add_wall_time(entry: dict[str, Any], key: str, t0: float) -> float:
 
 
 def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSettings,
-                  progress: bool = False) -> dict[str, Any]:
+                  progress: bool = False, seed: int | None = None) -> dict[str, Any]:
     """Solve the oracle of every evaluation episode of ``t`` again with ``settings`` and keep, per
     episode, the lower of that and ``entry``'s peak; the entry's oracle settings become
-    ``settings`` (the ones a convergence check then doubles). Returns the pass's record."""
+    ``settings`` (the ones a convergence check then doubles). With ``seed``, the pass is an
+    independent restart: the same settings with that search seed (recorded in the pass's
+    settings, not in the entry's). Returns the pass's record."""
     t0 = time.perf_counter()
-    res = oracle.oracle_peaks(t, settings, progress=progress)
+    run = settings if seed is None else replace(settings, seed=int(seed))
+    res = oracle.oracle_peaks(t, run, progress=progress)
     o = entry["controllers"][ORACLE]
     p_oracle = np.asarray(o["peaks_g"], dtype=float)
     changed = []
@@ -228,7 +232,7 @@ def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSetting
     _set_oracle(entry, p_oracle)
     entry["oracle_settings"] = oracle.settings_dict(settings)
     wall = _add_wall_time(entry, "oracle_resolve", t0)
-    return {"settings": oracle.settings_dict(settings), "episodes": changed, "wall_time_s": wall,
+    return {"settings": oracle.settings_dict(run), "episodes": changed, "wall_time_s": wall,
             "date": datetime.date.today().isoformat()}
 
 
@@ -367,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resolve", action="store_true",
                     help="instead: solve the oracle of each task again with its current settings "
                          "(training.oracle.TASK_SETTINGS) and keep the lower peak per episode")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="with --resolve: the search's seed instead of the settings' one (an independent restart)")
     ap.add_argument("--episodes", type=int, nargs="+", default=None,
                     help="with --convergence: indices into the evaluation set (default: all)")
     args = ap.parse_args(argv)
@@ -389,8 +395,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.resolve:
         for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
-            res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet)
+            res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet,
+                                args.seed)
             res["command"] = (f"python -m training.reference --resolve --tasks {t.name}"
+                              + ("" if args.seed is None else f" --seed {args.seed}")
                               + _factor_flag(args.budget_factor) + " --out training/data/reference_scores.json")
             _add_pass(t, entry, res)
         return 0
