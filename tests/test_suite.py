@@ -351,6 +351,39 @@ def test_leaderboard_targets_per_task_kind(tmp_path: Path):
     assert "sac" not in tasks["Damping2v2-v0"]["algos"]
 
 
+def test_rescore_equals_a_leaderboard_built_against_the_new_reference(tmp_path: Path):
+    """--rescore: a board scored against one oracle, rescored against a lower one, gives the
+    normalised scores and mean / oracle's mean of a board built against the lower one."""
+    t = task("Damping2v2-v0")
+    n = len(t.eval_set())
+    rng = np.random.default_rng(0)
+    peaks = {s: 2.0 + rng.uniform(0.0, 0.5, n) for s in (0, 1, 2)}
+    spec = {"seeds": [0, 1, 2], "tasks": {t.name: ["ppo"]}}
+    boards = {}
+    for label, orc in (("old", np.full(n, 2.0)), ("new", np.linspace(1.6, 1.9, n))):
+        ref = _ref(t, orc)
+        ref["controllers"][reference.PASSIVE] = {"mean_g": 6.0, "peaks_g": [6.0] * n, "normalised_score": 0.0}
+        ref["controllers"][reference.ORACLE]["normalised_score"] = 1.0
+        data = reference.load()
+        data["tasks"][t.id] = ref
+        (tmp_path / f"{label}.json").write_text(json.dumps(data))
+        root = tmp_path / label
+        for s, p in peaks.items():
+            _fake_run(root, "ppo", t, s, p, ref)
+        boards[label] = suite.leaderboard(root, spec, tmp_path / f"{label}.json")
+    new_refs = reference.load(tmp_path / "new.json")["tasks"]
+    got = suite.rescore(boards["old"], new_refs)[t.name]["ppo"]
+    want = boards["new"]["tasks"][t.name]["algos"]["ppo"]
+    assert boards["old"]["tasks"][t.name]["algos"]["ppo"]["normalised_score"]["mean"] != \
+        pytest.approx(want["normalised_score"]["mean"])
+    for k in ("normalised_score", "over_oracle"):
+        assert got[k] == pytest.approx(want[k]), k
+    (tmp_path / "board.json").write_text(json.dumps(boards["old"]))
+    table = suite.rescore_markdown(boards["old"], new_refs)
+    assert f"{want['normalised_score']['mean']:.3f} ± {want['normalised_score']['std']:.3f}" in table
+    assert suite.main(["--rescore", str(tmp_path / "board.json"), "--reference", str(tmp_path / "new.json")]) == 0
+
+
 # --- the files cover every task ------------------------------------------------------------------
 
 

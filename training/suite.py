@@ -5,6 +5,7 @@ leaderboard in Markdown and JSON.
     python -m training.suite --out runs/suite            # everything in hyperparams/suite.yml
     python -m training.suite --tasks Damping1v1-v0 --algos ppo --seeds 0 1 2 --jobs 2
     python -m training.suite --out runs/suite --leaderboard-only   # rewrite from finished runs
+    python -m training.suite --rescore docs/leaderboard.json      # its scores against today's oracle
 
 Runs are ordinary run folders (``OUT/runs/<algo>_<task>_seed<s>/<algo>/<task>_<n>``), trained by
 ``training.train`` in ``--jobs`` parallel processes (one core each); a finished run (one with its
@@ -190,6 +191,49 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
     return board
 
 
+def _linear(st: dict[str, float], a: float, b: float) -> dict[str, float]:
+    """The statistics of ``a + b * x`` over the seeds, from those of ``x``."""
+    lo, hi = sorted((a + b * st["min"], a + b * st["max"]))
+    return {"mean": a + b * st["mean"], "std": abs(b) * st["std"], "min": lo, "max": hi}
+
+
+def rescore(board: dict[str, Any], refs: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """A finished leaderboard's figures that depend on the reference data only through its means,
+    again against the reference entries ``refs`` (task id -> entry): per task and algorithm, the
+    normalised score and the mean over the oracle's mean, each linear in a seed's mean peak, so
+    their mean and spread over the seeds follow exactly from the board's. (The per-episode ratios
+    and the verdicts need the runs.)"""
+    out: dict[str, dict[str, Any]] = {}
+    for name, e in board["tasks"].items():
+        ref = refs.get(task(name).id, {})
+        if ref.get("status") != "ok":
+            continue
+        passive, orc = ref["controllers"][reference.PASSIVE]["mean_g"], ref["controllers"][reference.ORACLE]["mean_g"]
+        for algo, a in e["algos"].items():
+            x = a["mean_peak_g"]
+            out.setdefault(name, {})[algo] = {
+                "oracle_mean_g": orc,
+                "normalised_score": _linear(x, passive / (passive - orc), -1 / (passive - orc)),
+                "over_oracle": _linear(x, 0.0, 1 / orc)}
+    return out
+
+
+def rescore_markdown(board: dict[str, Any], refs: dict[str, Any]) -> str:
+    """:func:`rescore` as a table beside the board's own figures."""
+    lines = [f"Leaderboard of {board['date']} rescored against the reference data as it stands.", "",
+             "| task | algorithm | oracle's mean then (g) | now (g) | normalised score then | now | "
+             "mean / oracle's mean then | now |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for name, algos in rescore(board, refs).items():
+        then = board["tasks"][name]["reference"][reference.ORACLE]["mean_g"]
+        for algo, r in algos.items():
+            a = board["tasks"][name]["algos"][algo]
+            lines.append(f"| {name} | {algo.upper()} | {then:.3f} | {r['oracle_mean_g']:.3f} | "
+                         f"{_pm(a.get('normalised_score'))} | {_pm(r['normalised_score'])} | "
+                         f"{_pm(a.get('over_oracle'))} | {_pm(r['over_oracle'])} |")
+    return "\n".join(lines) + "\n"
+
+
 def _pm(s: dict[str, float] | None, fmt: str = ".3f") -> str:
     return "–" if s is None else f"{s['mean']:{fmt}} ± {s['std']:{fmt}}"
 
@@ -235,9 +279,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="runs/suite", help="output folder: runs/ and the leaderboard files")
     ap.add_argument("--reference", default=str(reference.REFERENCE_FILE), help="reference data file")
     ap.add_argument("--leaderboard-only", action="store_true", help="only rewrite the leaderboard from finished runs")
+    ap.add_argument("--rescore", default=None, metavar="LEADERBOARD_JSON",
+                    help="instead: print a finished leaderboard's normalised scores and mean / oracle's mean "
+                         "against --reference as it stands")
     ap.add_argument("--train-arg", action="append", default=[], metavar="ARG",
                     help="extra argument passed to every training run (repeatable, e.g. --train-arg=--n-timesteps=50000)")
     args = ap.parse_args(argv)
+    if args.rescore:
+        board = json.loads(Path(args.rescore).read_text(encoding="utf-8"))
+        print(rescore_markdown(board, reference.load(args.reference)["tasks"]), end="")
+        return 0
     suite = load_suite(args.suite)
     if args.tasks:
         missing = [n for n in args.tasks if n not in suite["tasks"]]
