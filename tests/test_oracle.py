@@ -115,8 +115,12 @@ def test_data_file():
                 assert imp["command"].startswith("python -m training.reference --improve-from")
             else:
                 assert imp["command"].startswith("python -m training.reference --resolve")
-                # A restart (--seed) differs from the entry's settings in its seed alone.
-                assert {**imp["settings"], "seed": e["oracle_settings"]["seed"]} == e["oracle_settings"]
+                # A pass searched the task's schedule as it is now: its settings differ from the
+                # entry's at most in the seed (a restart, --seed) and the budgets (passes run
+                # before the task's budget was raised).
+                same = ("seed", "budget", "refine_budget")
+                assert {k: v for k, v in imp["settings"].items() if k not in same} == \
+                    {k: v for k, v in e["oracle_settings"].items() if k not in same}, tid
                 restart = imp["settings"]["seed"] != e["oracle_settings"]["seed"]
                 assert (f"--seed {imp['settings']['seed']}" in imp["command"]) == restart
             for c in imp["episodes"]:

@@ -97,11 +97,15 @@ class OracleSettings:
 
 #: Tasks whose best schedules need finer control where the peak forms than the default even
 #: spread of knots gives (with it, trained policies beat the oracle by up to 25 % on an episode,
-#: or doubling the budget moved its mean by more than 1 %): knots focused on the peak's
-#: formation, and combined pattern-search moves. Other tasks use ``OracleSettings()``.
+#: doubling the budget moved its mean by more than 1 %, or the focused search found a mean 19 %
+#: lower, as on ``BothRealistic-v0``): knots focused on the peak's
+#: formation, and combined pattern-search moves; on ``DampingRealistic-v0`` (9 dampers) also twice
+#: the budgets, since there a search at 2x the default budget still found a mean more than 1 %
+#: lower than three restarts at the default one. Other tasks use ``OracleSettings()``.
 TASK_SETTINGS: dict[str, OracleSettings] = {
     "crash_env/Both2v2-v0": OracleSettings(focus=3.0, combine_moves=True),
-    "crash_env/DampingRealistic-v0": OracleSettings(focus=3.0, combine_moves=True),
+    "crash_env/DampingRealistic-v0": OracleSettings(focus=3.0, combine_moves=True, budget=19200, refine_budget=9600),
+    "crash_env/BothRealistic-v0": OracleSettings(focus=3.0, combine_moves=True),
     "crash_env/DampingEN15227-v0": OracleSettings(focus=3.0, knots=32, combine_moves=True),
 }
 
