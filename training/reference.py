@@ -342,9 +342,8 @@ def improvements_markdown(data: dict[str, Any]) -> str:
             rows.append((imp, before.mean(), after.mean()))
             after = before
         for imp, b, a in reversed(rows):
-            st = imp.get("settings", {})
-            how = (f"around {len(imp['runs'])} policies" if "runs" in imp
-                   else f"solved again (seed {st['seed']}, budget {st['budget']} + {st['refine_budget']})")
+            how = (f"around {len(imp['runs'])} policies" if "runs" in imp else
+                   "solved again (seed {seed}, budget {budget} + {refine_budget})".format(**imp["settings"]))
             lines.append(f"| {tid.split('/', 1)[1]} | {how} | {len(imp['episodes'])} of "
                          f"{len(e['episodes'])} | {b:.4f} | {a:.4f} | {100 * (a / b - 1):+.2f} % | "
                          f"{imp['wall_time_s']:.0f} s |")

@@ -29,6 +29,7 @@ import json
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from importlib import resources
 from pathlib import Path
@@ -191,10 +192,10 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
     return board
 
 
-def _linear(st: dict[str, float], a: float, b: float) -> dict[str, float]:
-    """The statistics of ``a + b * x`` over the seeds, from those of ``x``."""
-    lo, hi = sorted((a + b * st["min"], a + b * st["max"]))
-    return {"mean": a + b * st["mean"], "std": abs(b) * st["std"], "min": lo, "max": hi}
+def _affine(st: dict[str, float], f: Callable[[float], float]) -> dict[str, float]:
+    """The statistics over the seeds of ``f(x)``, ``f`` affine, from those of ``x``."""
+    lo, hi = sorted((f(st["min"]), f(st["max"])))
+    return {"mean": f(st["mean"]), "std": abs(f(1.0) - f(0.0)) * st["std"], "min": lo, "max": hi}
 
 
 def rescore(board: dict[str, Any], refs: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -213,8 +214,8 @@ def rescore(board: dict[str, Any], refs: dict[str, Any]) -> dict[str, dict[str, 
             x = a["mean_peak_g"]
             out.setdefault(name, {})[algo] = {
                 "oracle_mean_g": orc,
-                "normalised_score": _linear(x, passive / (passive - orc), -1 / (passive - orc)),
-                "over_oracle": _linear(x, 0.0, 1 / orc)}
+                "normalised_score": _affine(x, lambda m, p=passive, o=orc: reference.normalised_score(p, m, o)),
+                "over_oracle": _affine(x, lambda m, o=orc: m / o)}
     return out
 
 
