@@ -36,7 +36,7 @@ test-rust:
 	cargo fmt --check
 
 lint: $(STAMP)
-	$(BIN)/ruff check crash_env tests training benchmarks
+	$(BIN)/ruff check crash_env crash_env_train tests benchmarks docs
 
 test-python: $(VENV)/.built
 	$(BIN)/python -m pytest -q
@@ -45,7 +45,7 @@ test: test-rust lint test-python
 
 fmt:
 	cargo fmt
-	$(BIN)/ruff check --fix crash_env tests training benchmarks
+	$(BIN)/ruff check --fix crash_env crash_env_train tests benchmarks docs
 
 # The seed-reproduction figures of docs/scenarios.md (preset:duration in s, the --duration shown there).
 FIGURES := seed-1v1-frictionless:3 seed-1v1:20 seed-extra-cart:3 seed-2v1:20 seed-2v2:20 default-2v2:3
@@ -54,10 +54,10 @@ figures: $(VENV)/.built
 	  $(BIN)/python -m crash_env simulate $$p --duration $$d --plot docs/$$p.png > /dev/null || exit 1; done
 
 train: $(VENV)/.built
-	$(BIN)/python -m training.train --algo ppo --action-mode damping
-	$(BIN)/python -m training.evaluate --run runs/ppo/latest
-	$(BIN)/python -m training.train --algo ppo --action-mode damping --scenario single-1v1
-	$(BIN)/python -m training.evaluate --run runs/ppo/latest
+	$(BIN)/python -m crash_env_train.train --algo ppo --action-mode damping
+	$(BIN)/python -m crash_env_train.evaluate --run runs/ppo/latest
+	$(BIN)/python -m crash_env_train.train --algo ppo --action-mode damping --scenario single-1v1
+	$(BIN)/python -m crash_env_train.evaluate --run runs/ppo/latest
 
 bench: $(VENV)/.built
 	$(BIN)/python benchmarks/bench_envs.py
@@ -74,7 +74,7 @@ bench-training: $(VENV)/.built
 # Every task's baselines over three seeds, evaluated against the reference scores: one
 # leaderboard, runs/suite/leaderboard.md and .json (see docs/tasks.md).
 benchmark-suite: $(VENV)/.built
-	$(BIN)/python -m training.suite --out runs/suite --jobs 2
+	$(BIN)/python -m crash_env_train.suite --out runs/suite --jobs 2
 
 soak: $(VENV)/.built
 	$(BIN)/python benchmarks/soak.py

@@ -5,7 +5,7 @@
    vector env (``gym_env_vectorize_mode="vector_entry_point"``: one ``TrainCollisionVectorEnv``)
    beside RLlib's default Gymnasium vectorisation of the single env (``"sync"``: a
    ``SyncVectorEnv`` of ``TrainCollisionEnv``), same config, same ``num_envs_per_env_runner``.
-2. **Tune sweep wall time**: a sweep of small SB3 trials (``training.sweep``) run with
+2. **Tune sweep wall time**: a sweep of small SB3 trials (``crash_env_train.sweep``) run with
    ``max_concurrent_trials`` 1 and 2 on a local Ray instance of 2 CPUs.
 
 Medians of ``--repeats`` runs.
@@ -28,8 +28,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from training import rllib as rl  # noqa: E402
-from training import sweep  # noqa: E402
+from crash_env_train import rllib as rl  # noqa: E402
+from crash_env_train import sweep  # noqa: E402
 
 MODES = ("vector_entry_point", "sync")
 

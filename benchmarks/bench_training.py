@@ -1,6 +1,6 @@
 """Training throughput: SB3 PPO on the native ``VecEnv`` against ``DummyVecEnv`` of single envs.
 
-Both runs use the same PPO hyperparameters (``training/hyperparams/ppo.yml``, damping mode:
+Both runs use the same PPO hyperparameters (``crash_env_train/hyperparams/ppo.yml``, damping mode:
 64 envs, 64 steps per env per rollout, batch 1024, 10 epochs, 64x64 tanh MLP, one torch
 thread) and the same wrappers (``VecMonitor``, ``VecNormalize``). A timing wrapper directly
 around the raw env measures the wall time spent inside ``step_async``/``step_wait`` and
@@ -86,7 +86,7 @@ def hyperparams(quick: bool) -> dict[str, Any]:
     try:  # the repo's file, when present, is the reference
         import yaml
 
-        cfg = yaml.safe_load((HERE.parent / "training" / "hyperparams" / "ppo.yml").read_text())[ENV_ID]["damping"]
+        cfg = yaml.safe_load((HERE.parent / "crash_env_train" / "hyperparams" / "ppo.yml").read_text())[ENV_ID]["damping"]
         for k in ("n_envs", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "learning_rate",
                   "clip_range", "ent_coef", "vf_coef", "max_grad_norm"):
             if k in cfg:

@@ -31,7 +31,7 @@ def _load_vecnormalize(vecnormalize: Any, env) -> Any:
     if isinstance(vecnormalize, (str, os.PathLike)):
         from stable_baselines3.common.vec_env import DummyVecEnv
 
-        from training.runs import load_vecnormalize
+        from crash_env_train.runs import load_vecnormalize
 
         return load_vecnormalize(vecnormalize, DummyVecEnv([lambda: env]))
     raise ValueError(f"vecnormalize = {vecnormalize!r}: must be a VecNormalize or the path of its saved statistics")
@@ -42,7 +42,7 @@ def _as_policy(policy: Any, env, vecnormalize: Any = None, which: str = "best") 
         a = env.unwrapped.passive_action()
         return lambda obs: a
     if isinstance(policy, (str, os.PathLike)):  # a run folder, or a model file inside one
-        from training.runs import is_run_or_model, load_run
+        from crash_env_train.runs import is_run_or_model, load_run
 
         if not is_run_or_model(policy):
             raise ValueError(f"policy = {policy!r}: not 'passive', a run folder (with config.yml) or a model file in one")

@@ -110,7 +110,7 @@ first `reset` raises `DependencyNotInstalled`.
 `metadata["render_fps"]` is `1 / control_dt` (100 at the default 10 ms control step; 50 with
 `control_dt=0.02`), one frame per control step, so the `HumanRendering` window and Gymnasium's
 `RecordVideo` wrapper (which needs moviepy) play an episode in real time: a 3 s crash is a 3 s
-video of 300 frames. `python -m training.enjoy --gif crash.gif` writes a GIF without moviepy
+video of 300 frames. `python -m crash_env_train.enjoy --gif crash.gif` writes a GIF without moviepy
 (see [training.md](training.md#rendering-and-videos)).
 
 `crash_env.plot_episode(env, policy, seed=..., options=..., compare="passive", path=...)` runs one

@@ -190,13 +190,13 @@ COMMANDS = [
     ["crash-env-enjoy", "--help"],
     ["crash-env-rllib", "--help"],
     ["crash-env-sweep", "--help"],
-    ["python", "-m", "training.train", "--help"],
+    ["python", "-m", "crash_env_train.train", "--help"],
 ]
 
 
 def test_the_wheel_is_what_runs(installed):
     bindir, env, cwd = installed
-    r = _run([str(bindir / "python"), "-c", "import crash_env, training; print(crash_env.__file__); print(training.__file__)"],
+    r = _run([str(bindir / "python"), "-c", "import crash_env, crash_env_train; print(crash_env.__file__); print(crash_env_train.__file__)"],
              cwd=cwd, env=env)
     for line in r.stdout.split():
         path = Path(line).resolve()

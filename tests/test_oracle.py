@@ -1,5 +1,5 @@
-"""The oracle (training.oracle), the normalised score and the reference data file
-(training.reference): fast checks with a tiny search budget."""
+"""The oracle (crash_env_train.oracle), the normalised score and the reference data file
+(crash_env_train.reference): fast checks with a tiny search budget."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ import pytest
 pytest.importorskip("cma")
 
 from crash_env.tasks import TASKS  # noqa: E402
-from training import baselines, bounds, oracle, reference  # noqa: E402
-from training.evaluation import peaks, run_episodes  # noqa: E402
+from crash_env_train import baselines, bounds, oracle, reference  # noqa: E402
+from crash_env_train.evaluation import peaks, run_episodes  # noqa: E402
 
 #: The env reports peaks of 10 ms means, which may dip a few % below the continuous-time bound
-#: (training/bounds.py); the allowance for the oracle on the single interface.
+#: (crash_env_train/bounds.py); the allowance for the oracle on the single interface.
 BOUND_ALLOWANCE = 0.03
 
 TINY = oracle.OracleSettings(budget=240, refine_budget=120, n_constants=9, restarts=1)
@@ -85,7 +85,7 @@ def test_normalised_score():
 def test_data_file():
     data = reference.load()
     assert data["version"] == reference.VERSION
-    assert "python -m training.reference" in data["command"]
+    assert "python -m crash_env_train.reference" in data["command"]
     assert set(data["tasks"]) == set(TASKS)
     ok = [tid for tid, e in data["tasks"].items() if e["status"] == "ok"]
     assert {"crash_env/Damping1v1-v0", "crash_env/Damping2v2-v0"} <= set(ok)
@@ -112,9 +112,9 @@ def test_data_file():
         assert oracle.OracleSettings(**e["oracle_settings"]) == oracle.settings_for(tid), tid
         for imp in e.get("oracle_improvements", []):
             if "runs" in imp:
-                assert imp["command"].startswith("python -m training.reference --improve-from")
+                assert imp["command"].startswith("python -m crash_env_train.reference --improve-from")
             else:
-                assert imp["command"].startswith("python -m training.reference --resolve")
+                assert imp["command"].startswith("python -m crash_env_train.reference --resolve")
                 # A pass searched the task's schedule as it is now: its settings differ from the
                 # entry's at most in the seed (a restart, --seed) and the budgets (passes run
                 # before the task's budget was raised).
@@ -168,7 +168,7 @@ def test_improve_searches_around_given_sequences():
 
 def test_improve_from_a_run_only_lowers_the_oracle(tmp_path):
     """--improve-from keeps the file consistent: oracle peaks never rise, scores are recomputed."""
-    from training import train
+    from crash_env_train import train
 
     run = train.train(train.parse_args(["--task", "Damping1v1-v0", "--runs", str(tmp_path), "--no-progress",
                                         "--n-envs", "8", "--n-timesteps", "1024", "--eval-freq", "1024",

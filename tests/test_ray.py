@@ -1,4 +1,4 @@
-"""RLlib and Ray Tune on the native vector env (``training.rllib``, ``training.sweep``): the env
+"""RLlib and Ray Tune on the native vector env (``crash_env_train.rllib``, ``crash_env_train.sweep``): the env
 runners build ``crash_env.TrainCollisionVectorEnv`` in NEXT_STEP mode, a short PPO run learns the
 single-interface task (its grid mean peak falls well below the passive dampers' and the untrained
 policy's), the grid evaluation spread over Ray tasks gives the local numbers, and a sweep with a
@@ -21,8 +21,8 @@ import pytest
 pytest.importorskip("ray.rllib")
 pytest.importorskip("stable_baselines3")
 
-from training import rllib as rl  # noqa: E402
-from training import sweep  # noqa: E402
+from crash_env_train import rllib as rl  # noqa: E402
+from crash_env_train import sweep  # noqa: E402
 
 TASK = rl.DEFAULT_TASK
 SEED = 0

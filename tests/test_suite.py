@@ -1,5 +1,5 @@
 """Tasks in training: ``train --task`` (config from the task, model selection off the evaluation
-grid), the task report against the reference controllers (``training.scores``), the suite's
+grid), the task report against the reference controllers (``crash_env_train.scores``), the suite's
 leaderboard and its targets, and that the hyperparameter and suite files cover every task.
 Training runs are tiny (2048 steps); the whole file takes well under a minute."""
 
@@ -15,7 +15,7 @@ import yaml
 pytest.importorskip("stable_baselines3")
 
 from crash_env.tasks import TASKS, task
-from training import config, evaluate, reference, scores, suite, train
+from crash_env_train import config, evaluate, reference, scores, suite, train
 
 T1 = task("Damping1v1-v0")
 #: A tiny PPO run: 2048 steps, 8 envs, two evaluations.
@@ -245,7 +245,7 @@ def test_suite_end_to_end_reuse_and_missing_reference(tmp_path: Path):
         assert a[key]["std"] >= 0 and a[key]["min"] <= a[key]["mean"] <= a[key]["max"]
     assert "<= 1.03" in a["target"]["rule"] and isinstance(a["target"]["met"], bool)
     assert a["target"]["met"] is False, "2048 steps do not reach the oracle"
-    assert board["seeds"] == [0, 1] and board["command"].startswith("python -m training.suite ")
+    assert board["seeds"] == [0, 1] and board["command"].startswith("python -m crash_env_train.suite ")
     md = (out / "leaderboard.md").read_text()
     assert "| Damping1v1-v0 | **PPO** (2 seeds) |" in md and "| Damping1v1-v0 | oracle |" in md and "missed" in md
 
@@ -408,7 +408,7 @@ def test_hyperparams_and_suite_cover_every_task():
 
 def test_variants_change_one_thing():
     """A speed variant changes only the speed range and grid; a mass variant scales every mass and nothing else."""
-    from training import generalise
+    from crash_env_train import generalise
 
     t = task("Damping2v2-v0")
     v = generalise.speed_variant(t, 60.0, 80.0, n_grid=5, n_random=2)
@@ -428,7 +428,7 @@ def test_variants_change_one_thing():
 
 def test_generalise_scores_a_run_on_a_variant(task_run: Path, tmp_path: Path):
     """generalise() scores the policy against the variant's own references and oracle, which is never above them."""
-    from training import generalise
+    from crash_env_train import generalise
 
     v = generalise.speed_variant(T1, 60.0, 70.0, n_grid=3, n_random=1)
     res = generalise.generalise(task_run, budget_factor=0.01, out=tmp_path, variants=[v], quiet=True)
@@ -454,7 +454,7 @@ def test_evaluate_unknown_task_exits(task_run: Path):
 
 def test_en15227_judges_replayed_episodes():
     """Each controller's episode replayed by simulate() has the env's peak, and the verdict follows the mean deceleration."""
-    from training import en15227
+    from crash_env_train import en15227
 
     res = en15227.en15227(None, speeds=[30.0], budget_factor=0.005, quiet=True)
     rows = {r["controller"]: r for r in res["rows"]}

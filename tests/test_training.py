@@ -12,7 +12,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 import crash_env
-from training import baselines, bounds, config, enjoy, evaluation, runs, train
+from crash_env_train import baselines, bounds, config, enjoy, evaluation, runs, train
 
 SPEEDS = [20.0, 35.0, 50.0, 60.0]
 

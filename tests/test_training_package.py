@@ -18,7 +18,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import crash_env
-from training import enjoy, evaluation, runs, train
+from crash_env_train import enjoy, evaluation, runs, train
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEEDS = [20.0, 40.0, 60.0]
@@ -31,20 +31,20 @@ def _python(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
 
 @pytest.mark.parametrize("module", ["train", "evaluate", "enjoy", "suite", "generalise", "en15227", "reference"])
 def test_entry_point_help_from_elsewhere(module: str, tmp_path: Path):
-    r = _python(["-m", f"training.{module}", "--help"], tmp_path)
+    r = _python(["-m", f"crash_env_train.{module}", "--help"], tmp_path)
     assert r.returncode == 0, r.stderr
-    assert f"python -m training.{module}" in r.stdout and "--" in r.stdout
+    assert f"python -m crash_env_train.{module}" in r.stdout and "--" in r.stdout
 
 
 def test_entry_points_end_to_end(tmp_path: Path):
     """Train (runs land in ./runs of the current directory) and evaluate through the modules."""
-    r = _python(["-m", "training.train", "--scenario", "single-1v1", "--n-envs", "4", "--n-timesteps", "256",
+    r = _python(["-m", "crash_env_train.train", "--scenario", "single-1v1", "--n-envs", "4", "--n-timesteps", "256",
                  "--eval-freq", "256", "--no-progress", "--hp", "n_steps=64", "--hp", "batch_size=128",
                  "--hp", "n_epochs=1", "--hp", "eval_speeds_kmh=[30, 50]"], tmp_path)
     assert r.returncode == 0, r.stderr
     latest = tmp_path / "runs" / "ppo" / "latest"
     assert (latest / "model.zip").exists() and (latest / "vecnormalize.pkl").exists()
-    r = _python(["-m", "training.evaluate", "--run", "runs/ppo/latest", "--episodes", "3", "--grid", "30", "50",
+    r = _python(["-m", "crash_env_train.evaluate", "--run", "runs/ppo/latest", "--episodes", "3", "--grid", "30", "50",
                  "--c-grid-size", "3", "--no-plots"], tmp_path)
     assert r.returncode == 0, r.stderr
     assert "| policy |" in r.stdout and re.search(r"\d % (lower|higher)\*\* than", r.stdout)
@@ -53,7 +53,7 @@ def test_entry_points_end_to_end(tmp_path: Path):
 
 
 def test_no_path_hacks_in_the_package():
-    for f in (ROOT / "training").glob("*.py"):
+    for f in (ROOT / "crash_env_train").glob("*.py"):
         text = f.read_text()
         assert "sys.path" not in text and "noqa: E402" not in text and "._seeds" not in text, f.name
 
@@ -151,9 +151,9 @@ def test_gif_frames_and_durations(run: Path, tmp_path: Path, capsys):
 
 
 def test_usage_line_names_the_command_run(monkeypatch):
-    import training
+    import crash_env_train
 
     monkeypatch.setattr("sys.argv", ["/usr/bin/crash-env-train", "--help"])
-    assert training.prog("training.train") == "crash-env-train"
-    monkeypatch.setattr("sys.argv", ["/x/training/train.py"])
-    assert training.prog("training.train") == "python -m training.train"
+    assert crash_env_train.prog("crash_env_train.train") == "crash-env-train"
+    monkeypatch.setattr("sys.argv", ["/x/crash_env_train/train.py"])
+    assert crash_env_train.prog("crash_env_train.train") == "python -m crash_env_train.train"

@@ -11,8 +11,8 @@ After training the deterministic policy (the mean of RLlib's Gaussian, clipped t
 box) is evaluated on the task's fixed speed grid through the native env, beside the passive
 dampers (``env.unwrapped.passive_action()``); ``--out`` gets ``result.json`` and ``result.md``.
 
-    python -m training.rllib --task crash_env/Damping1v1-v0 --num-env-runners 2 --iterations 20
-    python -m training.rllib --task crash_env/TrainCollision-v0 --env-config scenario=single-1v1 \\
+    python -m crash_env_train.rllib --task crash_env/Damping1v1-v0 --num-env-runners 2 --iterations 20
+    python -m crash_env_train.rllib --task crash_env/TrainCollision-v0 --env-config scenario=single-1v1 \\
         --env-config action_mode=damping --timesteps 200000 --address <head>:6379
 """
 
@@ -373,7 +373,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("training.rllib"), description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog=prog("crash_env_train.rllib"), description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--task", default=None,
                    help=f"any registered crash_env id (default {DEFAULT_TASK}, or crash_env/TrainCollision-v0 "

@@ -1,6 +1,6 @@
 """Evaluate a trained policy against honest baselines and the physical lower bound.
 
-    python -m training.evaluate --run runs/ppo/latest [--episodes 100] [--seed 10000]
+    python -m crash_env_train.evaluate --run runs/ppo/latest [--episodes 100] [--seed 10000]
 
 The policy (with the normalisation statistics saved with it) runs on ``--episodes`` seeded
 random initial speeds (env seeds ``seed .. seed+N-1``, drawn from the run's speed range; training
@@ -13,10 +13,10 @@ never uses these seeds' sequence) and on a fixed speed grid, beside
 * ``best fixed (global)``: the single constant damping that minimises the mean over the
   random-speed set (chosen on that set: optimistic for the baseline);
 * ``feedback law``: "spend the remaining stroke at constant force" (see
-  :func:`training.baselines.feedback_law`), its stroke margin tuned on the random-speed set;
+  :func:`crash_env_train.baselines.feedback_law`), its stroke margin tuned on the random-speed set;
 * ``emergency braking``: brakes fully on from the start, dampers passive (only where braking is
   an action);
-* ``lower bound``: the ideal constant-force bound (see :func:`training.bounds.lower_bound_g`);
+* ``lower bound``: the ideal constant-force bound (see :func:`crash_env_train.bounds.lower_bound_g`);
   exact for a single interface (``single-1v1``), a loose centre-of-mass bound for multi-carriage
   trains.
 
@@ -24,7 +24,7 @@ Writes ``report.json``, ``report.md`` and the plots ``peak_vs_speed.png`` and ``
 into the run folder (or ``--out``) and prints the table.
 
 A run trained on a task (``train --task``) is evaluated on that task's evaluation set instead,
-against the task's reference controllers and oracle (:mod:`training.scores`): the controller
+against the task's reference controllers and oracle (:mod:`crash_env_train.scores`): the controller
 table with normalised scores and ratios to the oracle (``task_report.md`` / ``.json``) and the
 peak-vs-speed plot with the oracle's curve (``task_peak_vs_speed.png``). ``--task`` evaluates any
 run on a task whose spaces match its policy's.
@@ -42,7 +42,7 @@ from .evaluation import C_GRID_SIZE, evaluate
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("training.evaluate"), description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=prog("crash_env_train.evaluate"), description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder (runs/<algo>/latest works) or a model file in one")
     p.add_argument("--episodes", type=int, default=100, help="random-speed episodes")
     p.add_argument("--seed", type=int, default=10_000, help="first env seed of the random-speed set")

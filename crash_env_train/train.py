@@ -14,9 +14,9 @@ default ``./runs`` in the current directory) holding
 and ``runs/<algo>/latest`` points at the newest run (a symlink, or a ``latest.txt`` pointer
 where symlinks are unavailable).
 
-    python -m training.train --algo ppo --action-mode damping
-    python -m training.train --algo sac --scenario single-1v1 --n-timesteps 100000
-    python -m training.train --algo ppo --task Braking2v2-v0 --seed 1
+    python -m crash_env_train.train --algo ppo --action-mode damping
+    python -m crash_env_train.train --algo sac --scenario single-1v1 --n-timesteps 100000
+    python -m crash_env_train.train --algo ppo --task Braking2v2-v0 --seed 1
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from . import agent, config, prog, runs
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("training.train"), description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog=prog("crash_env_train.train"), description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", choices=config.ALGOS, default="ppo")
     p.add_argument("--task", default=None,

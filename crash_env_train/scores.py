@@ -1,5 +1,5 @@
 """A trained policy on a task's evaluation set, beside the task's reference controllers
-(:mod:`training.reference`): mean peak, **normalised score** ``(passive − policy) / (passive −
+(:mod:`crash_env_train.reference`): mean peak, **normalised score** ``(passive − policy) / (passive −
 oracle)``, and the ratio to the oracle per episode (its mean over the set and its worst speed
 on the grid), as a table and a peak-vs-speed plot with the oracle's curve.
 

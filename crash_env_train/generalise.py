@@ -2,13 +2,13 @@
 distribution, with the spaces unchanged: faster collisions than it trained on, or lighter and
 heavier carriages.
 
-    python -m training.generalise --run runs/suite/runs/ppo_Damping2v2-v0_seed0/ppo/Damping2v2-v0_1
+    python -m crash_env_train.generalise --run runs/suite/runs/ppo_Damping2v2-v0_seed0/ppo/Damping2v2-v0_1
 
 Each variant is the run's task with one change (a higher speed range, or every carriage's mass
 scaled), evaluated on its own set (a speed grid plus seeded random episodes). The reference
-controllers and the oracle are recomputed on that set (:func:`training.reference.task_references`,
+controllers and the oracle are recomputed on that set (:func:`crash_env_train.reference.task_references`,
 the oracle at ``--budget-factor`` × its budget, then improved around the policy's own actions
-where the policy is below it, :func:`training.reference.improve_entry`), so the policy's
+where the policy is below it, :func:`crash_env_train.reference.improve_entry`), so the policy's
 normalised score on a variant means the same as on its task. Writes ``generalisation.json`` and ``generalisation.md`` into the
 run folder (or ``--out``).
 """
@@ -103,7 +103,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("training.generalise"), description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("crash_env_train.generalise"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--run", required=True, help="a run trained on a task (train --task)")
     ap.add_argument("--budget-factor", type=float, default=0.25, help="the oracle's budget on the variants")
     ap.add_argument("--which", choices=("best", "final"), default="best")

@@ -35,7 +35,7 @@ GRID_SEED = 1_000_000
 
 def hyperparams_file(algo: str) -> Any:
     """The packaged ``hyperparams/<algo>.yml`` (a path-like ``importlib.resources`` traversable)."""
-    return resources.files("training") / "hyperparams" / f"{algo}.yml"
+    return resources.files("crash_env_train") / "hyperparams" / f"{algo}.yml"
 
 
 def load_hyperparams(algo: str, env_id: str, action_mode: str, scenario: str,

@@ -1,6 +1,6 @@
 """Batched episodes on the native core, their summaries, and the evaluation report of a run:
-the policy beside the baselines (:mod:`training.baselines`) and the lower bound
-(:mod:`training.bounds`)."""
+the policy beside the baselines (:mod:`crash_env_train.baselines`) and the lower bound
+(:mod:`crash_env_train.bounds`)."""
 
 from __future__ import annotations
 

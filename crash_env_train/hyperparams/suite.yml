@@ -1,4 +1,4 @@
-# The benchmark suite (python -m training.suite, make benchmark-suite): which algorithms train
+# The benchmark suite (python -m crash_env_train.suite, make benchmark-suite): which algorithms train
 # on which task, and the training seeds of each. Hyperparameters: <algo>.yml, under the task's id.
 seeds: [0, 1, 2]
 tasks:

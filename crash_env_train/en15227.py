@@ -4,14 +4,14 @@ deceleration the task scores and the **mean deceleration** of every carriage ove
 (:mod:`crash_env.crashworthiness`: the speed change over the impact window divided by the
 window), against the 5 g criterion.
 
-    python -m training.en15227 [--run RUN] [--speeds 36]
+    python -m crash_env_train.en15227 [--run RUN] [--speeds 36]
 
 Each controller runs closed loop in the task's env (seeded like the evaluation set); its damping
 commands are then replayed open loop by :func:`crash_env.simulate` from the same initial state
 (the env's gap and speed), sampled at the control step, and the crashworthiness report is taken
 of that simulation. The replay reproduces the episode: its peak equals the env's (checked). The
 controllers: passive, the best global fixed damping and the feedback law (as in the task's
-reference data), the oracle of that episode (:func:`training.oracle.solve`; improved around the
+reference data), the oracle of that episode (:func:`crash_env_train.oracle.solve`; improved around the
 policy's actions where the policy is below it) and, with ``--run``, a trained policy. Writes ``en15227.md`` and ``en15227.json`` into the run folder (or ``--out``).
 """
 
@@ -36,7 +36,7 @@ TASK = "DampingEN15227-v0"
 
 def rollout(t: Task, controller: Any, speed_kmh: float, seed: int = EVAL_SEED) -> tuple[np.ndarray, dict]:
     """The action sequence and final info of ``controller`` on one episode of ``t``
-    (:meth:`training.oracle.Episode.rollout`)."""
+    (:meth:`crash_env_train.oracle.Episode.rollout`)."""
     r = oracle.Episode(t, seed, speed_kmh).rollout(controller)
     return r["actions"], r["info"]
 
@@ -125,7 +125,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("training.en15227"), description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("crash_env_train.en15227"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--run", default=None, help="a run trained on DampingEN15227-v0 (its policy is added)")
     ap.add_argument("--speeds", type=float, nargs="+", default=[36.0])
     ap.add_argument("--budget-factor", type=float, default=1.0, help="the oracle's budget")

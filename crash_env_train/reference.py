@@ -2,18 +2,18 @@
 
 For each task of :mod:`crash_env.tasks`: the passive dampers, the best global fixed damping
 (one constant for the whole task, searched on a log grid), the feedback law of
-:mod:`training.baselines` (stroke margin tuned on the evaluation set), full emergency braking
+:mod:`crash_env_train.baselines` (stroke margin tuned on the evaluation set), full emergency braking
 where braking is an action, full braking + the best fixed damping (``both`` tasks), the oracle
-(:mod:`training.oracle`) and the physical lower bound where one is derived (damping tasks:
-:mod:`training.bounds`, exact for the single interface). Episodes run through
-:func:`training.evaluation.run_episodes`.
+(:mod:`crash_env_train.oracle`) and the physical lower bound where one is derived (damping tasks:
+:mod:`crash_env_train.bounds`, exact for the single interface). Episodes run through
+:func:`crash_env_train.evaluation.run_episodes`.
 
 The **normalised score** of a policy is ``(passive − policy) / (passive − oracle)``: 0 for the
 passive dampers, 1 for the oracle (:func:`normalised_score`).
 
 Regenerate the versioned data file (merged per task into an existing file)::
 
-    python -m training.reference --tasks Damping1v1-v0 Damping2v2-v0 --out training/data/reference_scores.json
+    python -m crash_env_train.reference --tasks Damping1v1-v0 Damping2v2-v0 --out crash_env_train/data/reference_scores.json
 
 The oracle only improves afterwards, by passes recorded in the file: ``--improve-from RUN...``
 (a search around trained policies' actions where they beat it), ``--resolve`` (the search
@@ -168,7 +168,7 @@ def improve_entry(t: Task, entry: dict[str, Any], policies: dict[str, Any],
                   settings: oracle.OracleSettings) -> list[dict[str, Any]]:
     """Improve the oracle of task ``t``'s reference ``entry`` where the ``policies`` (name ->
     controller) beat it: on every evaluation episode where one is below the oracle,
-    :func:`training.oracle.improve` searches around their action sequences (replayed open loop);
+    :func:`crash_env_train.oracle.improve` searches around their action sequences (replayed open loop);
     a lower peak replaces the oracle's there, and every controller's normalised score is
     recomputed. Returns the episodes changed."""
     layout = Layout(t.kwargs)
@@ -356,7 +356,7 @@ def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("training.reference"), description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("crash_env_train.reference"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=[t.split("/", 1)[1] for t in TASKS])
     ap.add_argument("--out", default=str(REFERENCE_FILE))
     ap.add_argument("--budget-factor", type=float, default=1.0, help="scale the oracle's search budgets")
@@ -371,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
                          "(a search around the policy's own actions); the file's entries are updated")
     ap.add_argument("--resolve", action="store_true",
                     help="instead: solve the oracle of each task again with its current settings "
-                         "(training.oracle.TASK_SETTINGS) and keep the lower peak per episode")
+                         "(crash_env_train.oracle.TASK_SETTINGS) and keep the lower peak per episode")
     ap.add_argument("--seed", type=int, default=None,
                     help="with --resolve: the search's seed instead of the settings' one (an independent restart)")
     ap.add_argument("--episodes", type=int, nargs="+", default=None,
@@ -390,25 +390,25 @@ def main(argv: list[str] | None = None) -> int:
         for t, entry in _each_entry(Path(args.out), list(by_task), "improve"):
             rs = by_task[t.id]
             imp = improve_from(entry, rs, args.budget_factor)
-            imp["command"] = ("python -m training.reference --improve-from " + " ".join(rs)
-                              + " --out training/data/reference_scores.json")
+            imp["command"] = ("python -m crash_env_train.reference --improve-from " + " ".join(rs)
+                              + " --out crash_env_train/data/reference_scores.json")
             _add_pass(t, entry, imp)
         return 0
     if args.resolve:
         for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
             res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet,
                                 args.seed)
-            res["command"] = (f"python -m training.reference --resolve --tasks {t.name}"
+            res["command"] = (f"python -m crash_env_train.reference --resolve --tasks {t.name}"
                               + ("" if args.seed is None else f" --seed {args.seed}")
-                              + _factor_flag(args.budget_factor) + " --out training/data/reference_scores.json")
+                              + _factor_flag(args.budget_factor) + " --out crash_env_train/data/reference_scores.json")
             _add_pass(t, entry, res)
         return 0
     if args.convergence is not None:
         for t, entry in _each_entry(Path(args.out), args.tasks, "compare with"):
             conv = convergence(t, entry, args.convergence, args.episodes)
-            conv["command"] = (f"python -m training.reference --convergence {args.convergence:g} --tasks {t.name}"
+            conv["command"] = (f"python -m crash_env_train.reference --convergence {args.convergence:g} --tasks {t.name}"
                                + ("" if args.episodes is None else " --episodes " + " ".join(map(str, args.episodes)))
-                               + " --out training/data/reference_scores.json")
+                               + " --out crash_env_train/data/reference_scores.json")
             entry["convergence"] = conv
             print(f"  {t.id}: mean {conv['mean_at_budget_g']:.4f} -> {conv['mean_at_factor_g']:.4f} g "
                   f"({100 * conv['relative_change']:+.2f} %), {conv['wall_time_s']:.0f} s", flush=True)
@@ -424,8 +424,8 @@ def main(argv: list[str] | None = None) -> int:
         entry = task_references(t, oracle.settings_for(t.id).scaled(args.budget_factor), progress=not args.quiet)
         entry["date"] = datetime.date.today().isoformat()
         entry["machine"] = machine()
-        entry["command"] = ("python -m training.reference --tasks " + t.name
-                            + _factor_flag(args.budget_factor) + " --out training/data/reference_scores.json")
+        entry["command"] = ("python -m crash_env_train.reference --tasks " + t.name
+                            + _factor_flag(args.budget_factor) + " --out crash_env_train/data/reference_scores.json")
         data["tasks"][t.id] = entry
         print(f"  {t.id}: " + ", ".join(f"{k} {v['mean_g']:.3f}" for k, v in entry["controllers"].items())
               + f"  ({entry['wall_time_s']['total']:.0f} s)", flush=True)
@@ -463,8 +463,8 @@ def _write(out: Path, data: dict[str, Any]) -> None:
     data["description"] = ("Reference controllers of every crash_env task on its evaluation set: per-episode peak "
                            "decelerations (g) and their means; normalised score = (passive - policy) / "
                            "(passive - oracle). Tasks with status 'missing' have not been generated.")
-    data["command"] = "python -m training.reference --tasks " + " ".join(t.split("/", 1)[1] for t in TASKS) \
-        + " --out training/data/reference_scores.json"
+    data["command"] = "python -m crash_env_train.reference --tasks " + " ".join(t.split("/", 1)[1] for t in TASKS) \
+        + " --out crash_env_train/data/reference_scores.json"
     data["total_wall_time_s"] = round(sum(data["tasks"][t]["wall_time_s"]["total"] for t in done), 1)
     data = {k: data[k] for k in ("version", "description", "command", "total_wall_time_s", "tasks")}
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -7,10 +7,10 @@ the budget) and a sweep resumes where it stopped: ``--resume`` restores the expe
 ``--storage/--name`` (``Tuner.restore(..., resume_errored=True)``), finished trials are kept,
 errored and unfinished ones continue from their last checkpoint.
 
-    python -m training.sweep --tasks Damping1v1-v0 --seeds 0 1 2 --trainer sb3 --timesteps 100000
-    python -m training.sweep --tasks Damping1v1-v0 Damping2v2-v0 --seeds 0 1 --grid learning_rate=1e-4,3e-4
-    python -m training.sweep ... --storage runs/sweeps --name my-sweep --resume    # after a crash
-    python -m training.sweep ... --address <head>:6379                             # on a cluster
+    python -m crash_env_train.sweep --tasks Damping1v1-v0 --seeds 0 1 2 --trainer sb3 --timesteps 100000
+    python -m crash_env_train.sweep --tasks Damping1v1-v0 Damping2v2-v0 --seeds 0 1 --grid learning_rate=1e-4,3e-4
+    python -m crash_env_train.sweep ... --storage runs/sweeps --name my-sweep --resume    # after a crash
+    python -m crash_env_train.sweep ... --address <head>:6379                             # on a cluster
 
 The evaluation grid can be spread over Ray workers (``--eval-workers K``: K ``ray.remote`` tasks
 each evaluating a slice of the grid); the peaks are the same as those of one local batch.
@@ -72,7 +72,7 @@ def _eval_slice(policy, env_id, env_config, speeds, seeds):
 
 def distributed_grid_peaks(policy, env_id: str, env_config: dict[str, Any], speeds_kmh: Sequence[float],
                            seeds: Sequence[int], workers: int, num_cpus: float = 0) -> np.ndarray:
-    """:func:`training.rllib.grid_peaks` spread over ``workers`` Ray tasks, each evaluating a
+    """:func:`crash_env_train.rllib.grid_peaks` spread over ``workers`` Ray tasks, each evaluating a
     contiguous slice of the grid; the same peaks as one local batch. Ray must be initialised.
     ``num_cpus`` per task is 0 by default, so that tasks started from inside a Tune trial never
     wait for CPUs the trials hold (a slice is milliseconds of native stepping)."""
@@ -102,7 +102,7 @@ def evaluate_policy(policy, env_id: str, env_config: dict[str, Any], eval_worker
 # Trainers: chunks of a budget, a checkpoint after each
 # --------------------------------------------------------------------------------------------
 class SB3Trainer:
-    """SB3 through training/'s own pieces: the run config from ``training.train``'s arguments
+    """SB3 through training/'s own pieces: the run config from ``crash_env_train.train``'s arguments
     (``config.resolve_config``), the env stack and model (``agent.make_train_env``,
     ``agent.make_model``); ``learn`` in chunks without resetting the step counter."""
 
@@ -160,7 +160,7 @@ class SB3Trainer:
 
 
 class RLlibTrainer:
-    """RLlib PPO (:func:`training.rllib.build_config`) sampling in the trial's own process on
+    """RLlib PPO (:func:`crash_env_train.rllib.build_config`) sampling in the trial's own process on
     the native vector env (``num_env_runners=0``: a trial is one CPU)."""
 
     def __init__(self, env_id: str, env_config: dict[str, Any], seed: int, timesteps: int, hp: dict[str, Any],
@@ -373,7 +373,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     print(f"{len(rows)} trials ({len(errors)} errored) in {wall:.0f} s; wrote {exp_dir / 'sweep.md'} and sweep.json",
           flush=True)
     if errors:
-        print(f"resume with: python -m training.sweep --storage {storage} --name {args.name} --resume", flush=True)
+        print(f"resume with: python -m crash_env_train.sweep --storage {storage} --name {args.name} --resume", flush=True)
     return out
 
 
@@ -390,7 +390,7 @@ def _json_default(o: Any) -> Any:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("training.sweep"), description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog=prog("crash_env_train.sweep"), description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--tasks", nargs="+", default=[rl.DEFAULT_TASK], help="crash_env ids (or task names)")

@@ -1,14 +1,14 @@
 """The benchmark suite: train every task's baselines over several seeds, evaluate each run on its
-task's evaluation set against the reference controllers (:mod:`training.scores`), and write one
+task's evaluation set against the reference controllers (:mod:`crash_env_train.scores`), and write one
 leaderboard in Markdown and JSON.
 
-    python -m training.suite --out runs/suite            # everything in hyperparams/suite.yml
-    python -m training.suite --tasks Damping1v1-v0 --algos ppo --seeds 0 1 2 --jobs 2
-    python -m training.suite --out runs/suite --leaderboard-only   # rewrite from finished runs
-    python -m training.suite --rescore docs/leaderboard.json      # its scores against today's oracle
+    python -m crash_env_train.suite --out runs/suite            # everything in hyperparams/suite.yml
+    python -m crash_env_train.suite --tasks Damping1v1-v0 --algos ppo --seeds 0 1 2 --jobs 2
+    python -m crash_env_train.suite --out runs/suite --leaderboard-only   # rewrite from finished runs
+    python -m crash_env_train.suite --rescore docs/leaderboard.json      # its scores against today's oracle
 
 Runs are ordinary run folders (``OUT/runs/<algo>_<task>_seed<s>/<algo>/<task>_<n>``), trained by
-``training.train`` in ``--jobs`` parallel processes (one core each); a finished run (one with its
+``crash_env_train.train`` in ``--jobs`` parallel processes (one core each); a finished run (one with its
 task report) of the same algorithm, task and seed is reused. Per task and algorithm the leaderboard gives the
 mean and spread (sample standard deviation) over seeds of the mean peak, the normalised score
 and the ratio to the oracle, and states the task's target as met or missed:
@@ -50,7 +50,7 @@ BRAKING_TARGET = 1.02
 
 
 def suite_file() -> Any:
-    return resources.files("training") / "hyperparams" / "suite.yml"
+    return resources.files("crash_env_train") / "hyperparams" / "suite.yml"
 
 
 def load_suite(path: str | Path | None = None) -> dict[str, Any]:
@@ -96,7 +96,7 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
     slot = _slot(root, algo, t, seed)
     slot.mkdir(parents=True, exist_ok=True)
     before = set((slot / algo).glob(f"{t.name}_*"))
-    cmd = [sys.executable, "-m", "training.train", "--algo", algo, "--task", t.name, "--seed", str(seed),
+    cmd = [sys.executable, "-m", "crash_env_train.train", "--algo", algo, "--task", t.name, "--seed", str(seed),
            "--runs", str(slot), "--no-progress", *extra]
     log = slot / "train.log"
     with open(log, "w") as f:
@@ -271,7 +271,7 @@ def markdown(board: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("training.suite"), description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("crash_env_train.suite"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--suite", default=None, help="suite file (default: the packaged hyperparams/suite.yml)")
     ap.add_argument("--tasks", nargs="+", default=None, help="only these tasks of the suite")
     ap.add_argument("--algos", nargs="+", default=None, help="only these algorithms")
@@ -314,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
                 d = f.result()
                 print(f"  {a} {n} seed {s}: {d}  [{time.time() - t0:.0f} s]", flush=True)
     board = leaderboard(root, suite, args.reference)
-    board["command"] = "python -m training.suite " + " ".join(argv if argv is not None else sys.argv[1:])
+    board["command"] = "python -m crash_env_train.suite " + " ".join(argv if argv is not None else sys.argv[1:])
     write_report(out, "leaderboard", board, markdown(board))
     return 0
 

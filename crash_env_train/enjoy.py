@@ -1,7 +1,7 @@
 """Run a saved policy episode by episode and print a summary of each; optionally save the
 episodes as an annotated GIF (time, speeds, deceleration, legend; real-time playback).
 
-    python -m training.enjoy --run runs/ppo/latest --episodes 5 [--speed 50] [--gif crash.gif]
+    python -m crash_env_train.enjoy --run runs/ppo/latest --episodes 5 [--speed 50] [--gif crash.gif]
 """
 
 from __future__ import annotations
@@ -86,7 +86,7 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("training.enjoy"), description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=prog("crash_env_train.enjoy"), description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder (runs/<algo>/latest works) or a model file in one")
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (then +1 per episode)")

@@ -19,7 +19,7 @@ The search, per episode (:func:`solve`):
 
 1. **warm starts**, replayed open loop: passive, a log grid of constant dampings (with the
    brakes off and, where braking is an action, fully on), constant brake levels, and the
-   feedback law of :mod:`training.baselines` at every stroke margin (its closed-loop action
+   feedback law of :mod:`crash_env_train.baselines` at every stroke margin (its closed-loop action
    sequence recorded and replayed); each both at full resolution and projected onto the knots;
 2. **CMA-ES** (``cma``) from the best projected warm start, with IPOP restarts (the population
    doubles at each restart, from the best point so far);
@@ -54,7 +54,7 @@ from crash_env.tasks import Task
 from . import baselines
 from .baselines import Layout
 
-#: Stroke margins of the feedback-law warm starts (as in training.evaluation).
+#: Stroke margins of the feedback-law warm starts (as in crash_env_train.evaluation).
 MARGINS = (0.6, 0.7, 0.8, 0.9, 1.0)
 
 
