@@ -6,7 +6,12 @@ A Rust step function advances a one-dimensional lumped-mass model of a rear-end 
 * :class:`TrainCollisionEnv`, registered as ``crash_env/TrainCollision-v0``;
 * :class:`TrainCollisionVectorEnv`, the native Gymnasium ``VectorEnv`` (``gymnasium.make_vec``);
 * ``crash_env.sb3.TrainCollisionVecEnv``, the native Stable-Baselines3 ``VecEnv``;
-* :func:`simulate`, the plain simulator, and :class:`Scenario` with the built-in presets.
+* :func:`simulate`, the plain simulator, and :class:`Scenario` with the built-in presets;
+* :func:`run_episodes`, batched episodes of a policy on the native core, and :func:`rollout`,
+  one episode with its time histories.
+
+The package needs numpy and gymnasium only; plots take matplotlib (the ``plot`` extra), the SB3
+face ``crash_env.sb3`` takes Stable-Baselines3.
 """
 
 from __future__ import annotations
@@ -21,12 +26,14 @@ from ._core import (
     ScenarioError,
     StateError,
     ValidationError,
+    __version__,
     env_defaults,
     memory_limit,
     presets,
     set_memory_limit,
 )
 from .envs import TrainCollisionEnv
+from .episodes import Episodes, run_episodes
 from .plotting import plot_episode, plot_simulation
 from .rollout import rollout
 from .scenarios import as_scenario
@@ -34,17 +41,17 @@ from .simulate import Simulation, simulate
 from .tasks import TASKS, Task
 from .vector import TrainCollisionVectorEnv
 
-__version__ = "0.1.0"
-
 ENV_ID = "crash_env/TrainCollision-v0"
 
 #: Backstop on episode length for ``gymnasium.make``; the env truncates itself at ``max_time``.
 MAX_EPISODE_STEPS = 1000
 
 __all__ = [
+    "__version__",
     "ENV_ID",
     "ActionError",
     "EnvConfigError",
+    "Episodes",
     "Scenario",
     "ScenarioError",
     "Simulation",
@@ -62,6 +69,7 @@ __all__ = [
     "plot_simulation",
     "presets",
     "rollout",
+    "run_episodes",
     "set_memory_limit",
     "simulate",
     "tasks",

@@ -64,7 +64,10 @@ def _check_output(option: str, path: str) -> None:
 
 
 def _check_plot_format(path: str) -> None:
-    from matplotlib.figure import Figure
+    try:
+        from matplotlib.figure import Figure
+    except ModuleNotFoundError:
+        raise UsageError("argument --plot: plots need matplotlib: pip install 'crash_env[plot]'") from None
 
     supported = Figure().canvas.get_supported_filetypes()
     ext = os.path.splitext(path)[1].lstrip(".").lower()

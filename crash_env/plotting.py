@@ -18,8 +18,13 @@ REPORT_TITLE = "Mathematical Model and Simulation of a Train Accident"
 ZOOM_ACCEL = 2.0
 
 
-def _plt():
-    import matplotlib
+def pyplot():
+    """``matplotlib.pyplot`` on a non-interactive backend (Agg unless a file backend is set).
+    Matplotlib comes with the ``plot`` extra (``pip install crash_env[plot]``)."""
+    try:
+        import matplotlib
+    except ModuleNotFoundError:
+        raise ModuleNotFoundError("plots need matplotlib: pip install 'crash_env[plot]'") from None
 
     if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "ps"):
         try:
@@ -77,7 +82,7 @@ def plot_simulation(sim, path: str | None = None, title: str | None = None):
     """Draw the report's three panels for a :class:`~crash_env.Simulation` (displacement,
     velocity and acceleration against time, one labelled line per carriage) and a fourth: the
     acceleration zoomed to ±2 m/s², where the kinetic-friction plateau −μk·g (dotted) shows."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(8.0, 9.6), sharex=True, layout="constrained",
                              gridspec_kw={"height_ratios": [1, 1, 1, 0.8]})
     labels = carriage_labels(sim.scenario)
@@ -114,15 +119,15 @@ def plot_episode(env, policy: Any = None, seed: int | None = None, options: dict
     """Run one episode (see :func:`crash_env.rollout`) and plot its time histories:
     deceleration per carriage (g), velocity, deflection as a fraction of stroke, damping.
     With ``compare`` (another policy, e.g. ``"passive"``) both runs are drawn, dashed for the
-    second. ``policy``/``compare`` take what :func:`crash_env.rollout` takes, a run folder
-    included; ``vecnormalize``/``compare_vecnormalize`` are their models' normalisation
-    statistics. Returns ``(figure, histories)``."""
-    from matplotlib.lines import Line2D
-
+    second. ``policy``/``compare`` take what :func:`crash_env.rollout` takes;
+    ``vecnormalize``/``compare_vecnormalize`` are their models' normalisation statistics.
+    Returns ``(figure, histories)``."""
     from .rollout import rollout
 
-    plt = _plt()
-    # A model trained under VecNormalize needs its statistics (or give a run folder): see rollout.
+    plt = pyplot()
+    from matplotlib.lines import Line2D
+
+    # A model trained under VecNormalize needs its statistics: see rollout.
     runs = [rollout(env, policy, seed=seed, options=options, vecnormalize=vecnormalize)]
     if compare is not None:
         runs.append(rollout(env, compare, seed=seed, options=options, vecnormalize=compare_vecnormalize))

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from .episodes import run_episodes
+
 
 def sb3_policy(model: Any, vecnormalize: Any = None) -> Callable[[np.ndarray], np.ndarray]:
     """Deterministic ``obs -> action`` of a Stable-Baselines3 model on **raw** observations
@@ -29,80 +31,61 @@ def _load_vecnormalize(vecnormalize: Any, env) -> Any:
     if vecnormalize is None or hasattr(vecnormalize, "normalize_obs"):
         return vecnormalize
     if isinstance(vecnormalize, (str, os.PathLike)):
-        from stable_baselines3.common.vec_env import DummyVecEnv
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-        from crash_env_train.runs import load_vecnormalize
-
-        return load_vecnormalize(vecnormalize, DummyVecEnv([lambda: env]))
+        norm = VecNormalize.load(str(vecnormalize), DummyVecEnv([lambda: env]))
+        norm.training, norm.norm_reward = False, False
+        return norm
     raise ValueError(f"vecnormalize = {vecnormalize!r}: must be a VecNormalize or the path of its saved statistics")
 
 
-def _as_policy(policy: Any, env, vecnormalize: Any = None, which: str = "best") -> Callable[[np.ndarray], np.ndarray]:
+def _as_policy(policy: Any, env, vecnormalize: Any = None) -> Any:
     if policy is None or (isinstance(policy, str) and policy == "passive"):
-        a = env.unwrapped.passive_action()
-        return lambda obs: a
-    if isinstance(policy, (str, os.PathLike)):  # a run folder, or a model file inside one
-        from crash_env_train.runs import is_run_or_model, load_run
-
-        if not is_run_or_model(policy):
-            raise ValueError(f"policy = {policy!r}: not 'passive', a run folder (with config.yml) or a model file in one")
-        model, _, norm, _ = load_run(policy, which)
-        return sb3_policy(model, _load_vecnormalize(vecnormalize, env) if vecnormalize is not None else norm)
+        return env.unwrapped.passive_action()
+    if isinstance(policy, (str, os.PathLike)):
+        raise ValueError(f"policy = {str(policy)!r}: a path; load a training run's policy with "
+                         "crash_env_train.load_policy(path) and pass that (or 'passive')")
     if hasattr(policy, "predict"):  # a Stable-Baselines3 model
         return sb3_policy(policy, _load_vecnormalize(vecnormalize, env))
     if vecnormalize is not None:
-        raise ValueError("vecnormalize is only for Stable-Baselines3 models and run folders")
+        raise ValueError("vecnormalize is only for Stable-Baselines3 models")
     if callable(policy):
         return policy
-    a = np.asarray(policy, dtype=np.float32)
-    return lambda obs: a
+    return np.asarray(policy, dtype=np.float32)
 
 
 def rollout(env, policy: Any = None, seed: int | None = None, options: dict[str, Any] | None = None,
-            vecnormalize: Any = None, which: str = "best") -> dict[str, Any]:
-    """Run one episode of a :class:`~crash_env.TrainCollisionEnv` (or a wrapper of one).
+            vecnormalize: Any = None) -> dict[str, Any]:
+    """Run one episode of the configuration of a :class:`~crash_env.TrainCollisionEnv` (or of a
+    wrapper's ``env.unwrapped``) on :func:`crash_env.run_episodes`; ``env`` itself is not stepped.
 
     ``policy``: ``None``/``"passive"`` (dampers held at their passive setting), a constant action,
-    a callable ``obs -> action``, a Stable-Baselines3 model (``predict``, deterministic), or a
-    training run folder (``"runs/ppo/latest"``; its ``which`` = ``"best"`` or ``"final"`` model)
-    or a model file inside one, loaded with the normalisation statistics saved beside it.
+    a callable ``obs -> action`` (it is given a batch of one observation, ``(1, obs_dim)``), or a
+    Stable-Baselines3 model (``predict``, deterministic). A training run's policy, with its
+    normalisation statistics, is ``crash_env_train.load_policy("runs/ppo/latest")``.
 
-    A model trained under ``VecNormalize`` must see observations normalised with its statistics:
-    pass them as ``vecnormalize`` (a ``VecNormalize`` or the path of its ``.pkl``). A run folder
-    brings its own and is refused (``ValueError``) if its run normalised observations and they are
-    missing. A bare model does not record whether it was trained normalised: without
-    ``vecnormalize`` it uses its training env's ``VecNormalize`` if it still has one
+    A bare SB3 model trained under ``VecNormalize`` must see observations normalised with its
+    statistics: pass them as ``vecnormalize`` (a ``VecNormalize`` or the path of its ``.pkl``).
+    Without it the model's training env's ``VecNormalize`` is used if it still has one
     (``model.get_vec_normalize_env()``, a model trained in this process), else raw observations,
     which is only right for a model trained without normalisation.
 
-    Returns ``t``, ``x``, ``v``, ``a`` (per carriage), ``deflection``, ``force``, ``damping``
-    (per interface), ``brake``, ``actions``, ``rewards``, the final ``info`` and ``return``.
+    ``seed`` and ``options`` (``speed_kmh``, ``gap_m``) are those of ``env.reset``: the episode is
+    the one ``env.reset(seed=seed, options=options)`` starts. Returns ``t``, ``x``, ``v``, ``a``
+    (per carriage), ``deflection``, ``force``, ``damping`` (per interface), ``brake`` (before the
+    first step and after every step), ``actions``, ``rewards``, the final ``info``, ``return`` and
+    the ``scenario``.
     """
-    act = _as_policy(policy, env, vecnormalize, which)
-    obs, info = env.reset(seed=seed, options=options)
     core_env = env.unwrapped
-    rec: dict[str, list] = {k: [] for k in ("t", "x", "v", "a", "deflection", "force", "damping", "brake")}
-    actions, rewards = [], []
-
-    def record():
-        s = core_env.state()
-        rec["t"].append(s["time"])
-        for k in ("x", "v", "a", "deflection", "force", "damping", "brake"):
-            rec[k].append(s[k])
-
-    record()
-    done = False
-    while not done:
-        a = np.asarray(act(obs), dtype=np.float32)
-        obs, r, term, trunc, info = env.step(a)
-        actions.append(a)
-        rewards.append(r)
-        record()
-        done = term or trunc
-    out: dict[str, Any] = {k: np.asarray(v) for k, v in rec.items()}
-    out["actions"] = np.asarray(actions)
-    out["rewards"] = np.asarray(rewards)
-    out["info"] = info
-    out["return"] = float(np.sum(rewards))
+    act = _as_policy(policy, env, vecnormalize)
+    if seed is None:
+        seed = int(np.random.SeedSequence().generate_state(1)[0])
+    ep = run_episodes(core_env._kwargs, act, seeds=[seed], options=options, record=True)
+    s = ep.states[0]
+    out: dict[str, Any] = {"t": s["time"], **{k: s[k] for k in ("x", "v", "a", "deflection", "force", "damping", "brake")}}
+    out["actions"] = ep.actions[0]
+    out["rewards"] = ep.rewards[0]
+    out["info"] = ep.infos[0]
+    out["return"] = float(np.sum(ep.rewards[0]))
     out["scenario"] = core_env.scenario
     return out

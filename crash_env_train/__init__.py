@@ -15,12 +15,7 @@ statistics), :mod:`~crash_env_train.agent` (SB3 env stacks, model, callbacks),
 lower bound), :mod:`~crash_env_train.evaluation` (batched episodes, summaries, reports).
 """
 
-import os as _os
-import sys as _sys
+from .cli import prog
+from .runs import load_policy
 
-
-def prog(module: str) -> str:
-    """The name a command was run by, for its usage line: the console script's name
-    (``crash-env-train``) when run as one, else ``python -m <module>``."""
-    name = _os.path.basename(_sys.argv[0]) if _sys.argv and _sys.argv[0] else ""
-    return name if name.startswith("crash-env-") else f"python -m {module}"
+__all__ = ["load_policy", "prog"]

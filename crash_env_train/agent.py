@@ -54,19 +54,29 @@ def policy_kwargs_of(pk: dict | None) -> dict:
     """``policy_kwargs`` with ``activation_fn`` given by name."""
     import torch.nn as nn
 
+    if pk is not None and not isinstance(pk, dict):
+        raise ValueError(f"policy_kwargs = {pk!r}: must be a mapping")
     pk = dict(pk or {})
     acts = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "silu": nn.SiLU}
     if isinstance(pk.get("activation_fn"), str):
-        pk["activation_fn"] = acts[pk["activation_fn"].lower()]
+        name = pk["activation_fn"].lower()
+        if name not in acts:
+            raise ValueError(f"policy_kwargs.activation_fn = {pk['activation_fn']!r}: must be one of {', '.join(acts)}")
+        pk["activation_fn"] = acts[name]
     return pk
 
 
-def lr_of(value: Any):
+def lr_of(value: Any, key: str = "learning_rate"):
     """A float, or ``"lin_<x>"`` for a linear schedule from x to 0 (RL-Zoo notation)."""
-    if isinstance(value, str) and value.startswith("lin_"):
-        start = float(value[4:])
-        return lambda progress: progress * start
-    return float(value)
+    try:
+        if isinstance(value, str) and value.startswith("lin_"):
+            start = float(value[4:])
+            return lambda progress: progress * start
+        if isinstance(value, bool):
+            raise TypeError
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key} = {value!r}: must be a number or 'lin_<number>'") from None
 
 
 def make_model(cfg: dict, env):
@@ -80,11 +90,15 @@ def make_model(cfg: dict, env):
     hp["policy_kwargs"] = policy_kwargs_of(hp.get("policy_kwargs"))
     for k in ("learning_rate", "clip_range"):
         if k in hp:
-            hp[k] = lr_of(hp[k])
+            hp[k] = lr_of(hp[k], k)
     if cfg["algo"] in ("sac", "td3") and cfg.get("noise_type") == "normal":
         n = env.action_space.shape[0]
         hp["action_noise"] = NormalActionNoise(np.zeros(n), float(cfg["noise_std"]) * np.ones(n))
-    return algo_class(cfg["algo"])(cfg["policy"], env, seed=cfg["seed"], device="cpu", verbose=0, **hp)
+    try:
+        return algo_class(cfg["algo"])(cfg["policy"], env, seed=cfg["seed"], device="cpu", verbose=0, **hp)
+    except (TypeError, ValueError, AssertionError, KeyError, AttributeError) as e:
+        # SB3 checks hyperparameters with asserts and its constructors' signatures.
+        raise ValueError(f"{cfg['algo']} hyperparameters {sorted(hp)}: {type(e).__name__}: {e}") from None
 
 
 def build_callbacks(cfg: dict, train_env, eval_env, run_dir: Path, progress: bool):

@@ -24,9 +24,9 @@ class FrameAnnotator:
     def __init__(self, scenario, frame_shape: tuple[int, ...]):
         from matplotlib.patches import Patch
 
-        from crash_env.plotting import _plt
+        from crash_env.plotting import pyplot
 
-        self.plt = _plt()
+        self.plt = pyplot()
         self.g = scenario.g
         self.train_of = np.asarray(scenario.train_of)
         self.masses = np.asarray(scenario.masses, dtype=float)
@@ -63,6 +63,18 @@ class FrameAnnotator:
 
     def close(self) -> None:
         self.plt.close(self.fig)
+
+
+def check_gif_path(path: str | os.PathLike) -> None:
+    """Refuse, before any work, a GIF path that cannot be written: a ``ValueError`` naming it."""
+    p = os.fspath(path)
+    if os.path.splitext(p)[1].lower() != ".gif":
+        raise ValueError(f"--gif {p!r}: the file must end in .gif")
+    parent = os.path.dirname(os.path.abspath(p))
+    if not os.path.isdir(parent):
+        raise ValueError(f"--gif {p!r}: folder {parent!r} does not exist")
+    if os.path.isdir(p) or not os.access(parent, os.W_OK) or (os.path.exists(p) and not os.access(p, os.W_OK)):
+        raise ValueError(f"--gif {p!r}: cannot write there")
 
 
 def write_gif(path: str | os.PathLike, frames: list[np.ndarray], durations_ms: list[int]) -> dict[str, Any]:

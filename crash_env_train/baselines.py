@@ -17,6 +17,9 @@ import crash_env
 
 Controller = Callable[[np.ndarray], np.ndarray]
 
+#: The stroke margins the feedback law is tuned over (evaluation, reference data, oracle warm starts).
+MARGINS = (0.6, 0.7, 0.8, 0.9, 1.0)
+
 
 class Layout:
     """Where things sit in observations and actions, and the compiled model, for hand-written laws."""

@@ -6,15 +6,14 @@ from __future__ import annotations
 
 import copy
 import os
+import re
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 import crash_env
-from crash_env import _core
 
 ENV_ID = crash_env.ENV_ID
 #: Short env id used in run-folder names.
@@ -28,9 +27,6 @@ RUN_KEYS = (
     "n_envs", "n_timesteps", "policy", "normalize", "early_end", "eval_speeds_kmh", "eval_freq",
     "checkpoint_freq", "noise_type", "noise_std", "scenarios", "torch_threads",
 )
-#: Base seed of the fixed-speed evaluation sets: env ``i`` is seeded ``GRID_SEED + i`` (only what
-#: is not fixed, e.g. the gap in braking modes, is drawn).
-GRID_SEED = 1_000_000
 
 
 def hyperparams_file(algo: str) -> Any:
@@ -43,17 +39,45 @@ def load_hyperparams(algo: str, env_id: str, action_mode: str, scenario: str,
     """The entry for ``env_id`` / ``action_mode`` of ``<algo>.yml`` (or ``path``), with the
     scenario's overrides applied."""
     src = Path(path) if path is not None else hyperparams_file(algo)
-    table = yaml.safe_load(src.read_text()) or {}
+    table = hyperparams_table(src)
     if env_id not in table:
-        raise SystemExit(f"{src}: no entry for env id {env_id!r} (have {sorted(table)})")
+        raise ValueError(f"{src}: no entry for env id {env_id!r} (have {sorted(map(str, table))})")
     by_mode = table[env_id]
-    if action_mode not in by_mode:
-        raise SystemExit(f"{src}: {env_id} has no entry for action mode {action_mode!r} (have {sorted(by_mode)})")
+    if not isinstance(by_mode, dict) or action_mode not in by_mode:
+        have = sorted(map(str, by_mode)) if isinstance(by_mode, dict) else by_mode
+        raise ValueError(f"{src}: {env_id} has no entry for action mode {action_mode!r} (have {have})")
     hp = copy.deepcopy(by_mode[action_mode])
+    if not isinstance(hp, dict):
+        raise ValueError(f"{src}: {env_id} / {action_mode}: a mapping of hyperparameters, not {type(hp).__name__}")
     overrides = hp.pop("scenarios", None) or {}
+    if not isinstance(overrides, dict):
+        raise ValueError(f"{src}: {env_id} / {action_mode}: scenarios: a mapping of per-scenario overrides")
     if scenario in overrides:
         hp = deep_update(hp, overrides[scenario])
     return hp
+
+
+def load_yaml(text: str, what: str) -> Any:
+    """YAML (safe: plain data only, no tags that build objects), any YAML error as a
+    ``ValueError`` naming ``what``."""
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ValueError(f"{what}: not valid YAML ({' '.join(str(e).split())})") from None
+
+
+def hyperparams_table(src: Any) -> dict[str, Any]:
+    """A hyperparameter file: a mapping of env ids (empty file: no entries)."""
+    try:
+        text = Path(src).read_text() if isinstance(src, (str, os.PathLike)) else src.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{src}: cannot read the hyperparameter file ({e})") from None
+    table = load_yaml(text, str(src)) or {}
+    if not isinstance(table, dict):
+        raise ValueError(f"{src}: a hyperparameter file is a mapping of env ids, not {type(table).__name__}")
+    return table
 
 
 def deep_update(base: dict, new: dict) -> dict:
@@ -63,27 +87,52 @@ def deep_update(base: dict, new: dict) -> dict:
     return out
 
 
-def parse_value(text: str) -> Any:
-    return yaml.safe_load(text)
+#: A number in the notation YAML 1.1 leaves as a string (``1e-3``, ``3E5``, ``.5e2``).
+_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def parse_value(text: str, what: str = "value") -> Any:
+    """A command-line value, the one parser of every CLI: YAML (numbers, lists ``[20, 60]``,
+    booleans, strings; no tags that build objects), with numbers that YAML 1.1 leaves as strings
+    (``3e-4``, ``1e6``) read as numbers."""
+    v = load_yaml(text, what)
+    if isinstance(v, str) and _NUMBER.fullmatch(v.strip()):
+        return float(v)
+    return v
+
+
+def parse_pairs(items: list[str] | None, flag: str) -> dict[str, Any]:
+    """``key=value`` items of a repeatable ``flag`` (values by :func:`parse_value`), in order."""
+    out: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"{flag} {item!r}: expected key=value")
+        out[key] = parse_value(value, f"{flag} {key}")
+    return out
 
 
 def apply_overrides(hp: dict, items: list[str] | None) -> dict:
-    """``key=value`` overrides (YAML values; dotted keys reach into dicts), in place."""
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--hp {item!r}: expected key=value")
+    """``key=value`` overrides (values by :func:`parse_value`; dotted keys reach into dicts), in
+    place."""
+    for key, value in parse_pairs(items, "--hp").items():
         node = hp
         *parents, leaf = key.split(".")
-        for p in parents:
+        for depth, p in enumerate(parents):
             node = node.setdefault(p, {})
-        node[leaf] = parse_value(value)
+            if not isinstance(node, dict):
+                raise ValueError(f"--hp {key}={value!r}: {'.'.join(parents[:depth + 1])} is "
+                                 f"{type(node).__name__}, not a mapping to set {leaf!r} in")
+        if not leaf:
+            raise ValueError(f"--hp {key}: empty key")
+        node[leaf] = value
     return hp
 
 
 def env_defaults(action_mode: str) -> dict[str, Any]:
     """The env's own defaults for ``action_mode`` (speed and gap ranges, control step, ...)."""
-    return dict(_core.env_defaults(action_mode))
+    return dict(crash_env.env_defaults(action_mode))
 
 
 def resolve_config(args: Any) -> dict[str, Any]:
@@ -95,10 +144,9 @@ def resolve_config(args: Any) -> dict[str, Any]:
         # A task fixes the env; its hyperparameters are under its id (the configurable env's
         # entry for its action mode where the file has none).
         if args.scenario is not None or args.action_mode is not None:
-            raise SystemExit("--task fixes the scenario and the action mode; drop --scenario / --action-mode")
+            raise ValueError("--task fixes the scenario and the action mode; drop --scenario / --action-mode")
         args.scenario, args.action_mode = t.kwargs["scenario"], t.action_mode
-        table = yaml.safe_load((Path(args.hyperparams) if args.hyperparams else hyperparams_file(args.algo))
-                               .read_text()) or {}
+        table = hyperparams_table(Path(args.hyperparams) if args.hyperparams else hyperparams_file(args.algo))
         env_id = t.id if t.id in table else ENV_ID
     else:
         env_id = ENV_ID
@@ -117,7 +165,7 @@ def resolve_config(args: Any) -> dict[str, Any]:
     env_kwargs: dict[str, Any] = {}
     if t is not None:
         if args.speed_range is not None or args.max_time is not None:
-            raise SystemExit("--task fixes the speed range and the time limit; drop --speed-range / --max-time")
+            raise ValueError("--task fixes the speed range and the time limit; drop --speed-range / --max-time")
         env_kwargs = plain({k: v for k, v in t.kwargs.items() if k not in ("scenario", "action_mode")})
     if args.speed_range is not None:
         env_kwargs["speed_range_kmh"] = [float(v) for v in args.speed_range]
@@ -133,28 +181,54 @@ def resolve_config(args: Any) -> dict[str, Any]:
     }
     env_config = resolved_env_config(cfg)
     speed_lo, speed_hi = env_config["speed_range_kmh"]
+    if args.torch_threads is not None:
+        run["torch_threads"] = args.torch_threads
     cfg |= {
         "env_config": env_config,
         "seed": args.seed,
         "num_threads": args.threads,
         # One torch thread unless told: on a small shared machine more threads are much slower.
-        "torch_threads": int(args.torch_threads if args.torch_threads is not None else run.get("torch_threads", 1)),
-        "n_envs": int(run.get("n_envs", 16)),
-        "n_timesteps": int(run.get("n_timesteps", 200_000)),
+        "torch_threads": _count(run, "torch_threads", 1, 0),
+        "n_envs": _count(run, "n_envs", 16),
+        "n_timesteps": _count(run, "n_timesteps", 200_000),
         "policy": run.get("policy", "MlpPolicy"),
         "normalize": run.get("normalize", {"norm_obs": True, "norm_reward": False}),
         "early_end": bool(run.get("early_end", True)),
-        "eval_speeds_kmh": [float(v) for v in run.get("eval_speeds_kmh", np.linspace(speed_lo, speed_hi, 9))]
-        if t is None else [float(v) for v in run.get("eval_speeds_kmh", training_grid(t))],
-        "eval_freq": int(run.get("eval_freq", 20_000)),
-        "checkpoint_freq": int(run.get("checkpoint_freq", 100_000)),
+        "eval_speeds_kmh": _speeds(run, np.linspace(speed_lo, speed_hi, 9) if t is None else training_grid(t)),
+        "eval_freq": _count(run, "eval_freq", 20_000),
+        "checkpoint_freq": _count(run, "checkpoint_freq", 100_000),
         "noise_type": run.get("noise_type"),
         "noise_std": run.get("noise_std", 0.1),
         "hyperparams": hp,
     }
     if isinstance(cfg["normalize"], bool):
         cfg["normalize"] = {"norm_obs": cfg["normalize"], "norm_reward": False}
+    if not isinstance(cfg["normalize"], dict):
+        raise ValueError(f"normalize = {cfg['normalize']!r}: must be a boolean or a mapping (norm_obs, norm_reward, ...)")
+    # At least one evaluation, at the end, so that every run selects a best model.
+    cfg["eval_freq"] = min(cfg["eval_freq"], cfg["n_timesteps"])
     return cfg
+
+
+def _count(run: dict[str, Any], key: str, default: int, lo: int = 1) -> int:
+    """A whole-number run key, at least ``lo``."""
+    v = run.get(key, default)
+    if isinstance(v, float) and v.is_integer():
+        v = int(v)
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise ValueError(f"{key} = {v!r}: must be a whole number >= {lo}")
+    return v
+
+
+def _speeds(run: dict[str, Any], default: Any) -> list[float]:
+    v = run.get("eval_speeds_kmh", default)
+    try:
+        out = [float(x) for x in v]
+    except (TypeError, ValueError):
+        out = []
+    if not out or not all(np.isfinite(out)) or min(out) < 0:
+        raise ValueError(f"eval_speeds_kmh = {v!r}: must be a non-empty list of finite speeds >= 0 (km/h)")
+    return out
 
 
 def plain(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -172,7 +246,7 @@ def task_of(args: Any):
     try:
         return task(name)
     except ValueError as e:
-        raise SystemExit(f"--task: {e}") from None
+        raise ValueError(f"--task: {e}") from None
 
 
 def training_grid(t: Any) -> list[float]:

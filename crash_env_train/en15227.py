@@ -27,8 +27,9 @@ import crash_env
 from crash_env.crashworthiness import LIMIT_G, report
 from crash_env.tasks import EVAL_SEED, Task, task
 
-from . import baselines, oracle, prog, reference
+from . import baselines, oracle, reference
 from .baselines import Layout
+from .cli import command, prog
 from .runs import write_report
 
 TASK = "DampingEN15227-v0"
@@ -90,7 +91,7 @@ def en15227(run: str | Path | None = None, speeds: list[float] = (36.0,), budget
 
         model, cfg, norm, _ = load_run(run)
         if cfg.get("task") != t.id:
-            raise SystemExit(f"{run}: trained on {cfg.get('task')}, not {t.id}")
+            raise ValueError(f"{run}: trained on {cfg.get('task')}, not {t.id}")
         policy = policy_fn(model, norm)
         out = out or model_path_of(run)[0]
     rows = []
@@ -124,6 +125,7 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+@command("crash_env_train.en15227")
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=prog("crash_env_train.en15227"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--run", default=None, help="a run trained on DampingEN15227-v0 (its policy is added)")

@@ -12,7 +12,7 @@ import numpy as np
 
 import crash_env
 
-from . import prog
+from .cli import command, prog
 from .config import env_kwargs_of, scenario_name
 from .runs import load_run, policy_fn
 
@@ -26,6 +26,14 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
     info of each. With ``gif``, one frame every ``round(1 / (fps·control_dt))`` control steps,
     each shown for that much simulated time (rounded to the GIF's 10 ms), the last one of every
     episode held ``HOLD_MS`` longer."""
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes = {episodes!r}: must be a whole number >= 1")
+    if isinstance(fps, bool) or not isinstance(fps, int) or fps < 1:
+        raise ValueError(f"fps = {fps!r}: must be a whole number >= 1")
+    if gif:
+        from .animation import check_gif_path
+
+        check_gif_path(gif)
     model, cfg, norm, model_path = load_run(run, which)
     env_kwargs = env_kwargs_of(cfg)
     env = crash_env.TrainCollisionEnv(**env_kwargs, render_mode="rgb_array" if gif else None)
@@ -98,10 +106,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+@command("crash_env_train.enjoy")
 def main(argv=None) -> None:
     a = parse_args(argv)
     enjoy(a.run, a.episodes, a.seed, a.speed, a.gif, a.which, a.fps, not a.no_compare)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import prog
+from .cli import command, prog
 from .evaluation import C_GRID_SIZE, evaluate
 
 
@@ -58,6 +58,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+@command("crash_env_train.evaluate")
 def main(argv=None) -> None:
     a = parse_args(argv)
     from .runs import model_path_of, read_config
@@ -72,4 +73,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -12,16 +12,15 @@ from typing import Any
 import numpy as np
 
 import crash_env
-from crash_env.sb3 import TrainCollisionVecEnv
+from crash_env.tasks import EVAL_SEED
 
 from . import baselines, bounds
 from .baselines import Controller, Layout
-from .config import GRID_SEED, env_kwargs_of, scenario_name
+from .config import env_kwargs_of, scenario_name
 from .runs import load_run, model_path_of, policy_fn, write_report
 
 #: Default log grid of constant damping values searched for the fixed-damping baselines.
 C_GRID_SIZE = 41
-MARGINS = (0.6, 0.7, 0.8, 0.9, 1.0)
 
 POLICY, PASSIVE, FIXED_SPEED, FIXED_GLOBAL, FEEDBACK, BRAKING, BOUND = (
     "policy", "passive", "best fixed (per speed)", "best fixed (global)", "feedback law", "emergency braking",
@@ -29,48 +28,13 @@ POLICY, PASSIVE, FIXED_SPEED, FIXED_GLOBAL, FEEDBACK, BRAKING, BOUND = (
 
 
 # --------------------------------------------------------------------------------------------
-# Batched episodes
+# Episodes (all through crash_env.run_episodes)
 # --------------------------------------------------------------------------------------------
-def run_episodes(
-    env_kwargs: dict[str, Any],
-    controller: Controller | np.ndarray,
-    speeds_kmh: Sequence[float] | None = None,
-    seeds: Sequence[int] | None = None,
-    num_threads: int = 1,
-) -> list[dict[str, Any]]:
-    """One episode per entry of ``speeds_kmh`` (fixed initial speeds) or of ``seeds`` (env reset
-    with that seed: a seeded random speed, the same as ``TrainCollisionEnv.reset(seed=s)``), all
-    stepped together in one native batch. With fixed speeds, env ``i`` is also seeded with
-    ``GRID_SEED + i`` so whatever else is drawn (the gap in braking modes) is reproducible.
-    ``controller`` maps the batch's observations ``(n, obs_dim)`` to actions ``(n, act_dim)``,
-    or is one constant action. Returns the final ``info`` of every episode, in order."""
-    if speeds_kmh is None and seeds is None:
-        raise ValueError("give speeds_kmh or seeds")
-    n = len(speeds_kmh) if speeds_kmh is not None else len(seeds)
-    if seeds is None:
-        seeds = [GRID_SEED + i for i in range(n)]
-    if len(seeds) != n:
-        raise ValueError("speeds_kmh and seeds must have the same length")
-    venv = TrainCollisionVecEnv(n, num_threads, **env_kwargs)
-    if speeds_kmh is not None:
-        venv.set_options([{"speed_kmh": float(v)} for v in speeds_kmh])
-    venv.seed([int(s) for s in seeds])  # one seed per env
-    obs = venv.reset()
-    if not callable(controller):
-        const = np.broadcast_to(np.asarray(controller, dtype=np.float32), (n, venv.core.act_dim)).copy()
-
-        def controller(_obs, _c=const):
-            return _c
-
-    infos: list[dict[str, Any] | None] = [None] * n
-    left = n
-    while left:
-        obs, _, dones, step_infos = venv.step(np.asarray(controller(obs), dtype=np.float32))
-        for i in np.nonzero(dones)[0]:
-            if infos[i] is None:
-                infos[i] = step_infos[i]
-                left -= 1
-    return infos  # type: ignore[return-value]
+def episode_infos(env_kwargs: dict[str, Any], controller: Controller | np.ndarray, spec: dict[str, Any],
+                  num_threads: int = 1) -> list[dict[str, Any]]:
+    """The final infos of ``controller`` on an evaluation set ``spec`` (``{"seeds": [...]}``,
+    with ``"speeds_kmh"`` for a fixed-speed set), one native batch."""
+    return crash_env.run_episodes(env_kwargs, controller, num_threads=num_threads, **spec).infos
 
 
 def peaks(infos: Sequence[dict[str, Any]]) -> np.ndarray:
@@ -103,7 +67,7 @@ def fixed_damping_search(env_kwargs: dict, layout: Layout, c_grid: np.ndarray, s
     name -> ``{"speeds_kmh": ...}`` or ``{"seeds": ...}``)."""
     out = {}
     for name, spec in sets.items():
-        rows = [peaks(run_episodes(env_kwargs, baselines.constant_damping(layout, c), num_threads=num_threads, **spec))
+        rows = [peaks(episode_infos(env_kwargs, baselines.constant_damping(layout, c), spec, num_threads))
                 for c in c_grid]
         out[name] = np.asarray(rows)
     return out
@@ -124,6 +88,89 @@ def best_global(table: np.ndarray, c_grid: np.ndarray) -> tuple[int, float]:
 # --------------------------------------------------------------------------------------------
 # The report
 # --------------------------------------------------------------------------------------------
+def evaluation_sets(layout: Layout, episodes: int, seed: int, grid: np.ndarray) -> dict[str, dict[str, Any]]:
+    """The two evaluation sets of a report: ``random`` (env seeds ``seed .. seed+N-1``, drawn
+    speeds) and ``grid`` (fixed speeds, env ``i`` seeded ``EVAL_SEED + i`` so whatever else is
+    drawn, the gap in braking modes, repeats)."""
+    return {"random": {"seeds": list(range(seed, seed + episodes))},
+            "grid": {"seeds": [EVAL_SEED + i for i in range(len(grid))], "speeds_kmh": [float(v) for v in grid]}}
+
+
+def damping_baselines(env_kwargs: dict[str, Any], layout: Layout, sets: dict[str, dict], c_grid_size: int,
+                      num_threads: int = 1) -> tuple[dict[str, dict[str, list[dict]]], dict[str, Any]]:
+    """The damping baselines on every set: the best constant damping per episode and as one
+    global value (a log grid of ``c_grid_size`` values), and the feedback law (its stroke margin
+    tuned on the random set). Returns their infos per set and label, and what was chosen."""
+    infos: dict[str, dict[str, list[dict]]] = {name: {} for name in sets}
+    lo_c = min(r[0] for r in layout.c_range)
+    hi_c = max(r[1] for r in layout.c_range)
+    c_grid = np.geomspace(lo_c, hi_c, c_grid_size)
+    tables = fixed_damping_search(env_kwargs, layout, c_grid, sets, num_threads)
+    _, c_glob = best_global(tables["random"], c_grid)
+    chosen: dict[str, Any] = {"fixed_damping_grid_N_s_per_m": [float(c) for c in c_grid],
+                              "best_global_damping_N_s_per_m": c_glob}
+    for name, spec in sets.items():
+        best, best_c = best_per_episode(tables[name], c_grid)
+        chosen[f"best_per_speed_damping_{name}"] = [float(c) for c in best_c]
+        # Re-run each episode at its best constant for the full info (end stops etc.).
+        per = episode_infos(env_kwargs, baselines.per_env_constant(layout, best_c), spec, num_threads)
+        if not np.allclose(peaks(per), best):
+            raise RuntimeError("constant-damping episodes must be deterministic")
+        infos[name][FIXED_SPEED] = per
+        infos[name][FIXED_GLOBAL] = episode_infos(env_kwargs, baselines.constant_damping(layout, c_glob), spec,
+                                                  num_threads)
+    scores = {m: float(np.mean(peaks(episode_infos(env_kwargs, baselines.feedback_law(layout, m), sets["random"],
+                                                   num_threads))))
+              for m in baselines.MARGINS}
+    m_best = min(scores, key=scores.get)
+    chosen["feedback_margin"] = m_best
+    chosen["feedback_margin_scores"] = scores
+    for name, spec in sets.items():
+        infos[name][FEEDBACK] = episode_infos(env_kwargs, baselines.feedback_law(layout, m_best), spec, num_threads)
+    return infos, chosen
+
+
+def results_with_bounds(scenario: Any, infos: dict[str, dict[str, list[dict]]], ref_label: str) -> dict[str, Any]:
+    """Per set and controller the summary (:func:`summarise`, ratios to the lower bound at the
+    controller's own impact speeds) and the peaks; the lower bound's own row, from the impact
+    speeds of ``ref_label`` (the lowest any controller can reach), where one exists."""
+    results: dict[str, Any] = {}
+    for name, by_label in infos.items():
+        res = {}
+        for label, inf in by_label.items():
+            own = bounds.lower_bounds_g(scenario, [i["impact_speed_kmh"] for i in inf])
+            s = summarise(inf, own)
+            s["peaks_g"] = [float(x) for x in peaks(inf)]
+            s["impact_speed_kmh"] = [float(i["impact_speed_kmh"]) for i in inf]
+            s["speed_kmh"] = [float(i["speed_kmh"]) for i in inf]
+            res[label] = s
+        b = bounds.lower_bounds_g(scenario, [i["impact_speed_kmh"] for i in by_label[ref_label]])
+        if b is not None:
+            res[BOUND] = {
+                "mean_g": float(np.mean(b)), "median_g": float(np.median(b)), "worst_g": float(np.max(b)),
+                "end_stop_hits": None, "episodes": len(b), "ratio_to_bound_mean": 1.0, "ratio_to_bound_worst": 1.0,
+                "mean_over_mean_bound": 1.0, "peaks_g": [float(x) for x in b],
+                "impact_speed_kmh": res[ref_label]["impact_speed_kmh"], "speed_kmh": res[ref_label]["speed_kmh"],
+            }
+        results[name] = res
+    return results
+
+
+def goals_of(results: dict[str, Any], scenario: Any) -> dict[str, Any]:
+    """The headline comparisons on the random set: against the best global fixed damping and the
+    lower bound."""
+    r = results["random"]
+    goals: dict[str, Any] = {}
+    if FIXED_GLOBAL in r:
+        # Positive: the policy is lower; negative: it is higher.
+        goals["policy_vs_best_global_fixed_pct_lower"] = 100 * (1 - r[POLICY]["mean_g"] / r[FIXED_GLOBAL]["mean_g"])
+    if BOUND in r:
+        goals["policy_mean_over_bound_mean"] = r[POLICY]["mean_g"] / r[BOUND]["mean_g"]
+        goals["policy_ratio_to_bound_mean"] = r[POLICY]["ratio_to_bound_mean"]
+        goals["bound_kind"] = "exact (single interface)" if bounds.is_exact(scenario) else "loose (centre of mass)"
+    return goals
+
+
 def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.ndarray | None = None,
              which: str = "best", out: Path | None = None, c_grid_size: int = C_GRID_SIZE, plots: bool = True,
              num_threads: int = 1, episode_seed: int = 1, quiet: bool = False) -> dict[str, Any]:
@@ -140,84 +187,26 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
     layout = Layout(env_kwargs)
     lo, hi = layout.core.speed_range_kmh
     grid = np.asarray(grid if grid is not None else np.arange(lo, hi + 1e-9, 2.5), dtype=float)
-    sets = {"random": {"seeds": list(range(seed, seed + episodes))}, "grid": {"speeds_kmh": list(grid)}}
-    damping = cfg["action_mode"] in ("damping", "both")
+    sets = evaluation_sets(layout, episodes, seed, grid)
     braking = cfg["action_mode"] in ("braking", "both")
 
     infos: dict[str, dict[str, list[dict]]] = {name: {} for name in sets}
-    policy = policy_fn(model, norm)
-
-    def run_all(label: str, controller) -> None:
+    for label, controller in ((POLICY, policy_fn(model, norm)), (PASSIVE, layout.passive)):
         for name, spec in sets.items():
-            infos[name][label] = run_episodes(env_kwargs, controller, num_threads=num_threads, **spec)
-
-    run_all(POLICY, policy)
-    run_all(PASSIVE, layout.passive)
+            infos[name][label] = episode_infos(env_kwargs, controller, spec, num_threads)
     extra: dict[str, Any] = {}
-    if damping:
-        lo_c = min(r[0] for r in layout.c_range)
-        hi_c = max(r[1] for r in layout.c_range)
-        c_grid = np.geomspace(lo_c, hi_c, c_grid_size)
-        tables = fixed_damping_search(env_kwargs, layout, c_grid, sets, num_threads)
-        k_glob, c_glob = best_global(tables["random"], c_grid)
-        extra["fixed_damping_grid_N_s_per_m"] = [float(c) for c in c_grid]
-        extra["best_global_damping_N_s_per_m"] = c_glob
+    if cfg["action_mode"] in ("damping", "both"):
+        more, extra = damping_baselines(env_kwargs, layout, sets, c_grid_size, num_threads)
         for name in sets:
-            best, best_c = best_per_episode(tables[name], c_grid)
-            extra[f"best_per_speed_damping_{name}"] = [float(c) for c in best_c]
-            # Re-run each episode at its best constant for the full info (end stops etc.).
-            per = run_episodes(env_kwargs, baselines.per_env_constant(layout, best_c), num_threads=num_threads,
-                               **sets[name])
-            assert np.allclose(peaks(per), best), "constant-damping episodes must be deterministic"
-            infos[name][FIXED_SPEED] = per
-        run_all(FIXED_GLOBAL, baselines.constant_damping(layout, c_glob))
-        # Feedback law: stroke margin tuned on the random set.
-        scores = {}
-        for m in MARGINS:
-            scores[m] = float(np.mean(peaks(run_episodes(
-                env_kwargs, baselines.feedback_law(layout, m), num_threads=num_threads, **sets["random"]))))
-        m_best = min(scores, key=scores.get)
-        extra["feedback_margin"] = m_best
-        extra["feedback_margin_scores"] = scores
-        run_all(FEEDBACK, baselines.feedback_law(layout, m_best))
+            infos[name] |= more[name]
     if braking:
-        run_all(BRAKING, baselines.emergency_braking(layout))
-
-    # Lower bound per episode, from an impact speed no controller can go below: in damping mode
-    # the approach does not depend on the controller (passive run); with braking, full braking
-    # from the start gives the lowest impact speed. (Per controller, "ratio to bound" uses the
-    # bound at that controller's own impact speed.)
-    ref_label = BRAKING if braking else PASSIVE
-    results: dict[str, Any] = {}
-    for name in sets:
-        b = bounds.lower_bounds_g(env_kwargs["scenario"], [i["impact_speed_kmh"] for i in infos[name][ref_label]])
-        res = {}
-        for label, inf in infos[name].items():
-            own = bounds.lower_bounds_g(env_kwargs["scenario"], [i["impact_speed_kmh"] for i in inf])
-            s = summarise(inf, own)
-            s["peaks_g"] = [float(x) for x in peaks(inf)]
-            s["impact_speed_kmh"] = [float(i["impact_speed_kmh"]) for i in inf]
-            s["speed_kmh"] = [float(i["speed_kmh"]) for i in inf]
-            res[label] = s
-        if b is not None:
-            res[BOUND] = {
-                "mean_g": float(np.mean(b)), "median_g": float(np.median(b)), "worst_g": float(np.max(b)),
-                "end_stop_hits": None, "episodes": len(b), "ratio_to_bound_mean": 1.0, "ratio_to_bound_worst": 1.0,
-                "mean_over_mean_bound": 1.0, "peaks_g": [float(x) for x in b],
-                "impact_speed_kmh": res[ref_label]["impact_speed_kmh"], "speed_kmh": res[ref_label]["speed_kmh"],
-            }
-        results[name] = res
-
-    r = results["random"]
-    goals: dict[str, Any] = {}
-    if FIXED_GLOBAL in r:
-        # Positive: the policy is lower; negative: it is higher.
-        goals["policy_vs_best_global_fixed_pct_lower"] = 100 * (1 - r[POLICY]["mean_g"] / r[FIXED_GLOBAL]["mean_g"])
-    if BOUND in r:
-        goals["policy_mean_over_bound_mean"] = r[POLICY]["mean_g"] / r[BOUND]["mean_g"]
-        goals["policy_ratio_to_bound_mean"] = r[POLICY]["ratio_to_bound_mean"]
-        goals["bound_kind"] = "exact (single interface)" if bounds.is_exact(env_kwargs["scenario"]) \
-            else "loose (centre of mass)"
+        for name, spec in sets.items():
+            infos[name][BRAKING] = episode_infos(env_kwargs, baselines.emergency_braking(layout), spec, num_threads)
+    # The lower bound per episode, from an impact speed no controller can go below: in damping
+    # mode the approach does not depend on the controller (passive run); with braking, full
+    # braking from the start gives the lowest impact speed.
+    results = results_with_bounds(env_kwargs["scenario"], infos, BRAKING if braking else PASSIVE)
+    goals = goals_of(results, env_kwargs["scenario"])
     report = {
         "run": str(run_dir),
         "model": str(model_path),
@@ -227,7 +216,7 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
         "speed_range_kmh": [lo, hi],
         "random_set": {"episodes": episodes, "seeds": [seed, seed + episodes - 1]},
         "grid_kmh": [float(v) for v in grid],
-        "controllers": list(r),
+        "controllers": list(results["random"]),
         "results": results,
         "goals": goals,
         "baselines": extra,
@@ -282,9 +271,9 @@ def markdown(report: dict) -> str:
 
 
 def plot_peaks(results: dict, path: Path, title: str, bound_kind: str | None = None) -> None:
-    from crash_env.plotting import _plt
+    from crash_env.plotting import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
     for k, (label, s) in enumerate(results["grid"].items()):
         colour = "k" if label == BOUND else f"C{k}"

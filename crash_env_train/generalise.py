@@ -26,7 +26,8 @@ import numpy as np
 import crash_env
 from crash_env.tasks import Task, task
 
-from . import oracle, prog, reference
+from . import oracle, reference
+from .cli import command, prog
 from .runs import load_run, model_path_of, policy_fn, write_report
 from .scores import check_spaces, compare
 
@@ -60,7 +61,7 @@ def generalise(run: str | Path, budget_factor: float = 0.25, which: str = "best"
                variants: list[Task] | None = None, quiet: bool = False) -> dict[str, Any]:
     model, cfg, norm, _ = load_run(run, which)
     if not cfg.get("task"):
-        raise SystemExit(f"{run}: not trained on a task (train --task)")
+        raise ValueError(f"{run}: not trained on a task (train --task)")
     t = task(cfg["task"])
     policy = policy_fn(model, norm)
     settings = oracle.settings_for(t.id).scaled(budget_factor)
@@ -102,6 +103,7 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+@command("crash_env_train.generalise")
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=prog("crash_env_train.generalise"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--run", required=True, help="a run trained on a task (train --task)")

@@ -54,9 +54,6 @@ from crash_env.tasks import Task
 from . import baselines
 from .baselines import Layout
 
-#: Stroke margins of the feedback-law warm starts (as in crash_env_train.evaluation).
-MARGINS = (0.6, 0.7, 0.8, 0.9, 1.0)
-
 
 @dataclass(frozen=True)
 class OracleSettings:
@@ -142,28 +139,21 @@ class Episode:
         self.contact = kinds.index("contact") if "contact" in kinds else None
 
     def env(self, n: int) -> crash_env.TrainCollisionVectorEnv:
+        """The native batch of ``n`` lanes of the task, kept for the next call of that size."""
         if n not in self._envs:
-            self._envs[n] = crash_env.TrainCollisionVectorEnv(
-                num_envs=n, num_threads=1, autoreset_mode="next_step", **self.kwargs)
+            self._envs[n] = crash_env.episodes.make_batch(self.kwargs, n)
         return self._envs[n]
+
+    def run(self, policy: Any, n: int, **kw: Any) -> crash_env.Episodes:
+        """``n`` lanes of this episode under ``policy`` (see :func:`crash_env.run_episodes`)."""
+        return crash_env.run_episodes(self.env(n), policy, seeds=[self.seed] * n, speeds_kmh=self.speed_kmh, **kw)
 
     def peaks(self, schedules: np.ndarray) -> np.ndarray:
         """Peak deceleration (g) of the episode under each schedule ``[P, T, act_dim]`` (row ``t`` is
         the action of control step ``t``; the last row is held), all ``P`` stepped as one batch."""
         schedules = np.asarray(schedules, dtype=np.float32)
-        n, T = schedules.shape[:2]
-        env = self.env(n)
-        env.reset(seed=[self.seed] * n, options=self.options)
-        peak = np.full(n, np.nan)
-        running = np.ones(n, dtype=bool)
-        for t in range(self.max_steps):
-            _, _, term, trunc, infos = env.step(schedules[:, min(t, T - 1)])
-            ended = (term | trunc) & running
-            if ended.any():
-                peak[ended] = infos["peak_decel_g"][ended]
-                running &= ~ended
-                if not running.any():
-                    break
+        n = schedules.shape[0]
+        peak = self.run(schedules, n, summaries=False).peaks
         self.batch_sizes.append(n)
         self.evaluations += n
         return peak
@@ -172,26 +162,15 @@ class Episode:
         """Run ``controller`` on the episode (one lane): closed loop if it is a callable, else one
         constant action row or an action sequence ``[T, act_dim]`` (its last row held). Its action
         sequence, peak, the first step with the contact closed, the episode's length in steps and
-        its final info (the lane's entries), and the step at which the peak was reached."""
-        env = self.env(1)
-        peak, peak_step = -math.inf, 0
-        obs, _ = env.reset(seed=[self.seed], options=self.options)
-        seq = None if callable(controller) else np.atleast_2d(np.asarray(controller, dtype=np.float32))
-        acts, contact_step = [], None
-        for t in range(self.max_steps):
-            a = controller(obs) if seq is None else seq[min(t, len(seq) - 1)]
-            a = np.asarray(a, dtype=np.float32).reshape(1, -1)
-            acts.append(a[0])
-            obs, _, term, trunc, infos = env.step(a)
-            if contact_step is None and self.contact is not None and env.core.state(0)["deflection"][self.contact] > 0:
-                contact_step = t
-            if infos["peak_decel_g"][0] > peak:
-                peak, peak_step = float(infos["peak_decel_g"][0]), t
-            if term[0] or trunc[0]:
-                break
-        info = {k: v[0] for k, v in infos.items() if not k.startswith("_") and isinstance(v, np.ndarray)}
-        return {"actions": np.asarray(acts, dtype=np.float32), "peak": float(infos["peak_decel_g"][0]),
-                "contact_step": contact_step, "peak_step": peak_step, "steps": len(acts), "info": info}
+        its final info, and the step at which the peak was reached."""
+        policy = controller if callable(controller) else np.atleast_2d(np.asarray(controller, dtype=np.float32))[None]
+        ep = self.run(policy, 1, record=True)
+        contact_step = None
+        if self.contact is not None:
+            closed = np.flatnonzero(ep.states[0]["deflection"][1:, self.contact] > 0)
+            contact_step = int(closed[0]) if len(closed) else None
+        return {"actions": ep.actions[0], "peak": float(ep.peaks[0]), "contact_step": contact_step,
+                "peak_step": int(ep.peak_steps[0]), "steps": int(ep.steps[0]), "info": ep.infos[0]}
 
 
 # --------------------------------------------------------------------------------------------
@@ -296,7 +275,7 @@ def _warm_sequences(ep: Episode, settings: OracleSettings) -> dict[str, np.ndarr
         for c in np.geomspace(lo, hi, settings.n_constants):
             for b in brakes:
                 seqs[f"constant {c:.3g} N·s/m, brake {b:+g}"] = baselines.constant_damping(L, c, brake=b)[None]
-        for m in MARGINS:
+        for m in baselines.MARGINS:
             for b in brakes:
                 seqs[f"feedback law {m:g}, brake {b:+g}"] = ep.rollout(baselines.feedback_law(L, m, brake=b))["actions"]
     if mode == "braking":

@@ -6,7 +6,7 @@ For each task of :mod:`crash_env.tasks`: the passive dampers, the best global fi
 where braking is an action, full braking + the best fixed damping (``both`` tasks), the oracle
 (:mod:`crash_env_train.oracle`) and the physical lower bound where one is derived (damping tasks:
 :mod:`crash_env_train.bounds`, exact for the single interface). Episodes run through
-:func:`crash_env_train.evaluation.run_episodes`.
+:func:`crash_env.run_episodes`.
 
 The **normalised score** of a policy is ``(passive − policy) / (passive − oracle)``: 0 for the
 passive dampers, 1 for the oracle (:func:`normalised_score`).
@@ -37,12 +37,14 @@ from typing import Any
 
 import numpy as np
 
+import crash_env
 from crash_env.tasks import TASKS, Task, task
 
-from . import baselines, bounds, oracle, prog
+from . import baselines, bounds, oracle
 from .baselines import Layout
+from .cli import command, prog
 from .config import plain
-from .evaluation import C_GRID_SIZE, MARGINS, peaks, run_episodes
+from .evaluation import C_GRID_SIZE
 
 #: The shipped data file.
 REFERENCE_FILE = Path(__file__).resolve().parent / "data" / "reference_scores.json"
@@ -65,16 +67,10 @@ def normalised_score(passive: Any, policy: Any, oracle_: Any) -> Any:
 
 def eval_peaks(t: Task, controller: baselines.Controller | np.ndarray) -> tuple[np.ndarray, list[dict]]:
     """Peaks (g) and final infos of ``controller`` on the task's evaluation set, in its order
-    (the speed grid, then the seeded random episodes), through ``run_episodes``."""
+    (the speed grid, then the seeded random episodes), one native batch."""
     es = t.eval_set()
-    grid = [(s, v) for s, v in es if v is not None]
-    rand = [s for s, v in es if v is None]
-    infos: list[dict] = []
-    if grid:
-        infos += run_episodes(t.kwargs, controller, speeds_kmh=[v for _, v in grid], seeds=[s for s, _ in grid])
-    if rand:
-        infos += run_episodes(t.kwargs, controller, seeds=rand)
-    return peaks(infos), infos
+    ep = crash_env.run_episodes(t.kwargs, controller, seeds=[s for s, _ in es], speeds_kmh=[v for _, v in es])
+    return ep.peaks, ep.infos
 
 
 def _entry(p: np.ndarray, **extra: Any) -> dict[str, Any]:
@@ -103,7 +99,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     if mode in ("damping", "both"):
         c, p = _best_fixed(t, layout, -1.0)
         ctrl[FIXED] = _entry(p, damping_N_s_per_m=c)
-        scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m))[0])) for m in MARGINS}
+        scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m))[0])) for m in baselines.MARGINS}
         m_best = min(scores, key=scores.get)
         ctrl[FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, m_best))[0], margin=m_best)
     if mode in ("braking", "both"):
@@ -247,7 +243,7 @@ def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: f
     for r in runs:
         model, cfg, norm, _ = load_run(r)
         if cfg.get("task") != t.id:
-            raise SystemExit(f"{r}: trained on {cfg.get('task')}, not {t.id}")
+            raise ValueError(f"{r}: trained on {cfg.get('task')}, not {t.id}")
         pols[str(r)] = policy_fn(model, norm)
     t0 = time.perf_counter()
     changed = improve_entry(t, entry, pols, settings)
@@ -355,6 +351,7 @@ def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
     return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
+@command("crash_env_train.reference")
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=prog("crash_env_train.reference"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=[t.split("/", 1)[1] for t in TASKS])
@@ -452,7 +449,7 @@ def _each_entry(out: Path, names: list[str], what: str) -> Iterator[tuple[Task, 
         t = task(name)
         entry = data["tasks"][t.id]
         if entry.get("status") != "ok":
-            raise SystemExit(f"{t.id}: no oracle in {out} to {what}")
+            raise ValueError(f"{t.id}: no oracle in {out} to {what}")
         yield t, entry
         _write(out, data)
 

@@ -27,10 +27,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from . import prog
-from .config import plain
+from .cli import command, prog
+from .config import parse_pairs, plain
 
 #: Used until a task is named: the configurable env on the single-interface damping case.
 DEFAULT_TASK = "crash_env/Damping1v1-v0"
@@ -57,28 +56,9 @@ Policy = Callable[[np.ndarray], np.ndarray]
 # --------------------------------------------------------------------------------------------
 # Env ids and configs
 # --------------------------------------------------------------------------------------------
-def parse_value(text: str) -> Any:
-    """A command-line value: YAML (numbers, lists ``[20, 60]``, booleans, strings), with numbers
-    YAML 1.1 leaves as strings (``3e-4``, ``1e6``) read as numbers."""
-    v = yaml.safe_load(text)
-    if isinstance(v, str):
-        try:
-            return float(v)
-        except ValueError:
-            return v
-    return v
-
-
 def parse_env_config(items: Sequence[str] | None) -> dict[str, Any]:
-    """``key=value`` pairs (values parsed by :func:`parse_value`)."""
-    out: dict[str, Any] = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--env-config {item!r}: expected key=value")
-        v = parse_value(value)
-        out[key.strip()] = tuple(v) if isinstance(v, list) else v
-    return out
+    """``key=value`` pairs (values parsed by :func:`crash_env_train.config.parse_value`)."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in parse_pairs(items, "--env-config").items()}
 
 
 def bare_id(env_id: str) -> str:
@@ -130,35 +110,17 @@ def eval_grid(env_id: str) -> tuple[list[float], list[int]]:
 # --------------------------------------------------------------------------------------------
 def grid_peaks(policy: Policy | np.ndarray, env_id: str, env_config: dict[str, Any], speeds_kmh: Sequence[float],
                seeds: Sequence[int]) -> np.ndarray:
-    """Peak deceleration (g) of one episode per ``(speed, seed)``, all stepped as one batch of the
-    native vector env (``gymnasium.make_vec``): env ``i`` is reset with seed ``seeds[i]`` at speed
+    """Peak deceleration (g) of one episode per ``(speed, seed)``, all stepped as one native batch
+    (:func:`crash_env.run_episodes`): env ``i`` is reset with seed ``seeds[i]`` at speed
     ``speeds_kmh[i]``. ``policy`` maps observations ``(n, obs_dim)`` to actions, or is one
     constant action. An env's episodes do not depend on the other envs of the batch, so any
     split of the grid gives the same peaks."""
-    import gymnasium as gym
+    import crash_env
 
-    n = len(speeds_kmh)
-    if n == 0:
+    if len(speeds_kmh) == 0:
         return np.zeros(0)
-    env = gym.make_vec(worker_env_id(env_id), num_envs=n, vectorization_mode="vector_entry_point", **env_config)
-    try:
-        seeds = [int(s) for s in seeds]
-        obs, _ = env.reset(seed=seeds)
-        for i, v in enumerate(speeds_kmh):
-            obs, _ = env.reset(seed=seeds, options={"speed_kmh": float(v), "reset_mask": np.arange(n) == i})
-        act_shape = env.action_space.shape
-        peaks = np.full(n, np.nan)
-        done = np.zeros(n, dtype=bool)
-        while not done.all():
-            a = policy(obs) if callable(policy) else policy
-            a = np.broadcast_to(np.asarray(a, dtype=np.float32), act_shape)
-            obs, _, term, trunc, infos = env.step(a)
-            ended = (term | trunc) & ~done
-            peaks[ended] = infos["peak_decel_g"][ended]
-            done |= ended
-        return peaks
-    finally:
-        env.close()
+    return crash_env.run_episodes(bare_id(env_id), policy, seeds=seeds, speeds_kmh=speeds_kmh, summaries=False,
+                                  **env_config).peaks
 
 
 def passive_action(env_id: str, env_config: dict[str, Any]) -> np.ndarray:
@@ -401,9 +363,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
+@command("crash_env_train.rllib")
 def main(argv=None) -> None:
     run(parse_args(argv))
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

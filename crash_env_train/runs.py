@@ -16,12 +16,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from .config import env_kwargs_of, normalizes_obs
+from .config import ALGOS, env_kwargs_of, load_yaml, normalizes_obs
 
 
 def algo_class(algo: str):
+    if algo not in ALGOS:
+        raise ValueError(f"algo = {algo!r}: must be one of {', '.join(ALGOS)}")
     from stable_baselines3 import PPO, SAC, TD3
 
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
@@ -61,7 +62,7 @@ def resolve_run(path: str | os.PathLike) -> Path:
         p = p.parent / (p.parent / "latest.txt").read_text().strip()
     p = p.resolve()
     if not (p / "config.yml").exists():
-        raise SystemExit(f"{path}: not a run folder (no config.yml)")
+        raise ValueError(f"{path}: not a run folder (no config.yml)")
     return p
 
 
@@ -75,8 +76,29 @@ def is_run_or_model(path: Any) -> bool:
     return (p / "config.yml").exists() or (p.name == "latest" and (p.parent / "latest.txt").exists())
 
 
+#: What a run's ``config.yml`` must hold, and the type of each.
+CONFIG_KEYS = {"algo": str, "scenario": (str, dict), "action_mode": str}
+
+
 def read_config(run_dir: Path) -> dict[str, Any]:
-    return yaml.safe_load((Path(run_dir) / "config.yml").read_text())
+    """A run folder's ``config.yml``, checked to be a run config (a ``ValueError`` naming what
+    is missing or wrong otherwise)."""
+    path = Path(run_dir) / "config.yml"
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: cannot read the run config ({e})") from None
+    cfg = load_yaml(text, str(path))
+    if not isinstance(cfg, dict):
+        raise ValueError(f"{path}: a run config is a mapping, not {type(cfg).__name__}")
+    for key, kind in CONFIG_KEYS.items():
+        if not isinstance(cfg.get(key), kind):
+            raise ValueError(f"{path}: {key} is missing or not a {getattr(kind, '__name__', 'str or mapping')}")
+    if cfg["algo"] not in ALGOS:
+        raise ValueError(f"{path}: algo = {cfg['algo']!r}: must be one of {', '.join(ALGOS)}")
+    if cfg.get("env_kwargs") is not None and not isinstance(cfg["env_kwargs"], dict):
+        raise ValueError(f"{path}: env_kwargs must be a mapping of env keyword arguments")
+    return cfg
 
 
 def stats_path_for(model_path: Path) -> Path:
@@ -98,7 +120,7 @@ def model_path_of(run: str | os.PathLike, which: str = "best") -> tuple[Path, Pa
         for d in (p.parent, p.parent.parent):
             if (d / "config.yml").exists():
                 return d.resolve(), p.resolve()
-        raise SystemExit(f"{run}: model file outside a run folder (no config.yml beside it or above it)")
+        raise ValueError(f"{run}: model file outside a run folder (no config.yml beside it or above it)")
     if which not in ("best", "final"):
         raise ValueError(f"which = {which!r}: must be 'best' or 'final'")
     run_dir = resolve_run(p)
@@ -126,6 +148,8 @@ def load_run(run: str | os.PathLike, which: str = "best"):
     they are missing, ``ValueError`` (a policy fed raw observations gives wrong numbers)."""
     run_dir, model_path = model_path_of(run, which)
     cfg = read_config(run_dir)
+    if not model_path.is_file():
+        raise ValueError(f"{run}: no model file {model_path.name} in {run_dir}")
     model = algo_class(cfg["algo"]).load(str(model_path), device="cpu")
     stats = stats_path_for(model_path)
     norm = None
@@ -138,6 +162,16 @@ def load_run(run: str | os.PathLike, which: str = "best"):
                          f"{cfg['normalize']}) but its statistics {stats.name} are missing; refusing to run the "
                          "policy on raw observations")
     return model, cfg, norm, model_path
+
+
+def load_policy(run: str | os.PathLike, which: str = "best"):
+    """The deterministic policy of a training run as a batched ``obs (n, obs_dim) -> actions
+    (n, act_dim)`` function on raw observations, with the normalisation statistics saved with
+    its model (see :func:`load_run`): what :func:`crash_env.rollout`, :func:`crash_env.run_episodes`
+    and :func:`crash_env.plot_episode` take as a policy. ``run``: a run folder (``runs/ppo/latest``)
+    or a model file inside one."""
+    model, _, norm, _ = load_run(run, which)
+    return policy_fn(model, norm)
 
 
 def policy_fn(model, norm):

@@ -28,7 +28,7 @@ def check_spaces(trained: dict[str, Any], t: Task) -> None:
     entries and the action size are the same."""
     a, b = Layout(trained), Layout(t.kwargs)
     if a.names != b.names or a.act_dim != b.act_dim:
-        raise SystemExit(f"{t.id}: its observation ({len(b.names)} entries) or action ({b.act_dim}) space differs "
+        raise ValueError(f"{t.id}: its observation ({len(b.names)} entries) or action ({b.act_dim}) space differs "
                          f"from the policy's ({len(a.names)}, {a.act_dim})")
 
 
@@ -39,7 +39,7 @@ def policy_peaks(run: str | Path, t: Task | None = None, which: str = "best") ->
     model, cfg, norm, _ = load_run(run, which)
     if t is None:
         if not cfg.get("task"):
-            raise SystemExit(f"{run}: not trained on a task (train --task); give the task to evaluate on")
+            raise ValueError(f"{run}: not trained on a task (train --task); give the task to evaluate on")
         t = task(cfg["task"])
     check_spaces(env_kwargs_of(cfg), t)
     p, _ = reference.eval_peaks(t, policy_fn(model, norm))
@@ -106,9 +106,9 @@ def markdown(rep: dict[str, Any], title: str) -> str:
 def plot(t: Task, rep: dict[str, Any], ref: dict[str, Any] | None, path: Path, title: str) -> None:
     """Peak against speed on the task's grid: the reference controllers, the oracle (bold) and
     the policy."""
-    from crash_env.plotting import _plt
+    from crash_env.plotting import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     n = len(t.eval_speeds_kmh)
     v = np.asarray(t.eval_speeds_kmh)
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
@@ -143,7 +143,7 @@ def task_report(run: str | Path, task_id: str | None = None, which: str = "best"
     try:
         named = task(task_id) if task_id else None
     except ValueError as e:
-        raise SystemExit(f"--task: {e}") from None
+        raise ValueError(f"--task: {e}") from None
     t, p, cfg = policy_peaks(run, named, which)
     own = cfg.get("task") == t.id
     ref = reference.load(ref_file)["tasks"].get(t.id)

@@ -36,11 +36,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from crash_env.tasks import TASKS, Task, task
 
-from . import prog, reference
+from . import reference
+from .cli import command, prog
+from .config import load_yaml
 from .runs import write_report
 from .scores import compare, task_report
 
@@ -55,7 +56,10 @@ def suite_file() -> Any:
 
 def load_suite(path: str | Path | None = None) -> dict[str, Any]:
     src = Path(path) if path else suite_file()
-    return yaml.safe_load(src.read_text())
+    suite = load_yaml(src.read_text(), str(src))
+    if not isinstance(suite, dict) or not isinstance(suite.get("tasks"), dict):
+        raise ValueError(f"{src}: a suite file is a mapping with a 'tasks' mapping")
+    return suite
 
 
 def kind(t: Task) -> str:
@@ -81,8 +85,8 @@ def find_run(root: Path, algo: str, t: Task, seed: int) -> Path | None:
     for d in sorted((_slot(root, algo, t, seed) / algo).glob(f"{t.name}_*")):
         cfg_file, rep = d / "config.yml", d / "task_report.json"
         if cfg_file.exists() and rep.exists():
-            cfg = yaml.safe_load(cfg_file.read_text())
-            if cfg.get("algo") == algo and cfg.get("task") == t.id and cfg.get("seed") == seed:
+            cfg = load_yaml(cfg_file.read_text(), str(cfg_file))
+            if isinstance(cfg, dict) and cfg.get("algo") == algo and cfg.get("task") == t.id and cfg.get("seed") == seed:
                 return d
     return None
 
@@ -270,6 +274,7 @@ def markdown(board: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+@command("crash_env_train.suite")
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=prog("crash_env_train.suite"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--suite", default=None, help="suite file (default: the packaged hyperparams/suite.yml)")
@@ -294,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.tasks:
         missing = [n for n in args.tasks if n not in suite["tasks"]]
         if missing:
-            raise SystemExit(f"--tasks: not in the suite: {missing} (have {list(suite['tasks'])})")
+            raise ValueError(f"--tasks: not in the suite: {missing} (have {list(suite['tasks'])})")
         suite["tasks"] = {n: suite["tasks"][n] for n in args.tasks}
     if args.algos:
         suite["tasks"] = {n: [a for a in al if a in args.algos] for n, al in suite["tasks"].items()}

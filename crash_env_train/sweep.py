@@ -31,9 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from . import prog
 from . import rllib as rl
-from .config import plain
+from .cli import command, prog
+from .config import parse_value, plain
 
 METRIC = "mean_peak_g"
 STATE = "trial_state.json"
@@ -259,7 +259,7 @@ def parse_grid(items: Sequence[str] | None) -> dict[str, list[Any]]:
         key, sep, values = item.partition("=")
         if not sep or not key or not values:
             raise ValueError(f"--grid {item!r}: expected key=v1,v2,...")
-        out[key.strip()] = [rl.parse_value(v) for v in values.split(",")]
+        out[key.strip()] = [parse_value(v) for v in values.split(",")]
     return out
 
 
@@ -328,13 +328,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     trainable = tune.with_resources(trial, {"cpu": 1})
     if args.resume:
         if not tune.Tuner.can_restore(str(exp_dir)):
-            raise SystemExit(f"{exp_dir}: no sweep to resume")
+            raise ValueError(f"{exp_dir}: no sweep to resume")
         tuner = tune.Tuner.restore(str(exp_dir), trainable, resume_errored=True)
     else:
         if exp_dir.exists() and args.overwrite:
             shutil.rmtree(exp_dir)
         elif exp_dir.exists():
-            raise SystemExit(f"{exp_dir} exists: --resume it, --overwrite it, or pick another --name")
+            raise ValueError(f"{exp_dir} exists: --resume it, --overwrite it, or pick another --name")
         tuner = tune.Tuner(
             trainable,
             param_space=param_space(args),
@@ -423,11 +423,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def main(argv=None) -> None:
+@command("crash_env_train.sweep")
+def main(argv=None) -> int:
     out = run(parse_args(argv))
-    if any(r["error"] for r in out["trials"]):
-        raise SystemExit(1)
+    return 1 if any(r["error"] for r in out["trials"]) else 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

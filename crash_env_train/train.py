@@ -29,11 +29,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 import crash_env
 
-from . import agent, config, prog, runs
+from . import config, runs
+from .cli import command, prog
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -67,22 +67,31 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def train(args: argparse.Namespace) -> Path:
-    """Train as ``args`` say; returns the run folder."""
+    """Train as ``args`` say; returns the run folder. Everything that can refuse the run (the
+    config, the envs, the model) is built before the run folder is made, so a run that never
+    starts leaves nothing behind."""
+    import yaml
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from . import agent
+
     cfg = config.resolve_config(args)
-    run_dir = runs.new_run_dir(Path(args.runs), cfg["algo"], config.env_label(cfg))
-    cfg["run_dir"] = str(run_dir)
     env_kwargs = config.env_kwargs_of(cfg)
+    train_env = agent.make_train_env(cfg, env_kwargs)
+    eval_env = agent.make_eval_env(cfg, env_kwargs, train_env)
+    model = agent.make_model(cfg, train_env)
+    if cfg["n_timesteps"] < 1:
+        raise ValueError(f"n_timesteps = {cfg['n_timesteps']}: must be at least 1")
+    runs_root = Path(args.runs)
+    if runs_root.exists() and not runs_root.is_dir():
+        raise ValueError(f"--runs {args.runs}: exists and is not a folder")
+    run_dir = runs.new_run_dir(runs_root, cfg["algo"], config.env_label(cfg))
+    cfg["run_dir"] = str(run_dir)
     with open(run_dir / "config.yml", "w") as f:
         yaml.safe_dump(cfg, f, sort_keys=False)
     # The scenario in full, whatever named it (preset, file or dict), for reproducibility.
     (run_dir / "scenario.json").write_text(json.dumps(crash_env.as_scenario(env_kwargs["scenario"]).to_dict(), indent=1))
-
-    train_env = agent.make_train_env(cfg, env_kwargs)
-    eval_env = agent.make_eval_env(cfg, env_kwargs, train_env)
-    model = agent.make_model(cfg, train_env)
     # progress.csv (and TensorBoard event files with --tensorboard) in the run folder.
     model.set_logger(configure(str(run_dir), ["csv"] + (["tensorboard"] if args.tensorboard else [])))
     progress = not args.no_progress and _has_progress_deps()
@@ -120,9 +129,10 @@ def _has_progress_deps() -> bool:
     return sys.stderr.isatty() or os.environ.get("CRASH_ENV_PROGRESS") == "1"
 
 
+@command("crash_env_train.train")
 def main(argv=None) -> None:
     train(parse_args(argv))
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -8,13 +8,12 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from crash_env.sb3 import TrainCollisionVecEnv
-
-from .config import GRID_SEED
+from crash_env.tasks import EVAL_SEED
 
 
 class FixedSpeedVecEnv(TrainCollisionVecEnv):
     """A native SB3 VecEnv whose env ``i`` starts every ``reset()`` at ``speeds_kmh[i]`` (and
-    ``gap_m``, if given), seeded ``GRID_SEED + i``: a deterministic evaluation set for
+    ``gap_m``, if given), seeded ``EVAL_SEED + i``: a deterministic evaluation set for
     ``EvalCallback``. (The plain ``set_options`` lasts for one ``reset()`` only;
     ``evaluate_policy`` resets at every evaluation.) Episodes that auto-reset inside the batch draw
     random speeds, but ``evaluate_policy`` with ``n_eval_episodes = num_envs`` counts only the
@@ -28,7 +27,7 @@ class FixedSpeedVecEnv(TrainCollisionVecEnv):
     def reset(self):
         opts = [{"speed_kmh": v} | ({} if self.gap_m is None else {"gap_m": self.gap_m}) for v in self.speeds_kmh]
         self.set_options(opts)
-        self.seed(GRID_SEED)  # env i: GRID_SEED + i, so the gap (braking modes) repeats too
+        self.seed(EVAL_SEED)  # env i: EVAL_SEED + i, so the gap (braking modes) repeats too
         return super().reset()
 
     def __getstate__(self):

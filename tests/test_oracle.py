@@ -10,9 +10,9 @@ import pytest
 
 pytest.importorskip("cma")
 
+from crash_env import run_episodes  # noqa: E402
 from crash_env.tasks import TASKS  # noqa: E402
 from crash_env_train import baselines, bounds, oracle, reference  # noqa: E402
-from crash_env_train.evaluation import peaks, run_episodes  # noqa: E402
 
 #: The env reports peaks of 10 ms means, which may dip a few % below the continuous-time bound
 #: (crash_env_train/bounds.py); the allowance for the oracle on the single interface.
@@ -27,13 +27,10 @@ def _episode_baselines(t, seed, speed):
     layout = baselines.Layout(t.kwargs)
     lo, hi = layout.c_range[0]
     grid = np.geomspace(lo, hi, 41)
-    spec = {"seeds": [seed] * len(grid)}
-    if speed is not None:
-        spec["speeds_kmh"] = [speed] * len(grid)
-    fixed = peaks(run_episodes(t.kwargs, baselines.per_env_constant(layout, grid), **spec))
-    one = {"seeds": [seed]} | ({"speeds_kmh": [speed]} if speed is not None else {})
-    passive = peaks(run_episodes(t.kwargs, layout.passive, **one))[0]
-    return layout, passive, float(fixed.min()), run_episodes(t.kwargs, layout.passive, **one)[0]
+    fixed = run_episodes(t.kwargs, baselines.per_env_constant(layout, grid), seeds=[seed] * len(grid),
+                         speeds_kmh=speed).peaks
+    one = run_episodes(t.kwargs, layout.passive, seeds=[seed], speeds_kmh=speed)
+    return layout, float(one.peaks[0]), float(fixed.min()), one.infos[0]
 
 
 @pytest.mark.parametrize("task_id, k", [("crash_env/Damping1v1-v0", 8), ("crash_env/Damping2v2-v0", 30)])

@@ -84,9 +84,9 @@ def test_compare_without_reference_data(ref):
 def test_check_spaces():
     """check_spaces accepts the policy's own task and refuses one with other observations/actions."""
     scores.check_spaces(dict(T1.kwargs), T1)
-    with pytest.raises(SystemExit, match="Damping2v2-v0.*differs"):
+    with pytest.raises(ValueError, match="Damping2v2-v0.*differs"):
         scores.check_spaces(dict(T1.kwargs), task("Damping2v2-v0"))
-    with pytest.raises(SystemExit, match="differs"):  # same observations, other action size
+    with pytest.raises(ValueError, match="differs"):  # same observations, other action size
         scores.check_spaces(dict(task("Damping2v2-v0").kwargs), task("Braking2v2-v0"))
 
 
@@ -136,7 +136,7 @@ def test_task_eval_speeds_can_still_be_overridden():
 @pytest.mark.parametrize("extra", [["--speed-range", "20", "40"], ["--max-time", "2"]], ids=["speed-range", "max-time"])
 def test_task_refuses_speed_range_and_max_time(extra):
     """--task with --speed-range or --max-time exits with an error naming both."""
-    with pytest.raises(SystemExit, match="--task fixes.*--speed-range / --max-time"):
+    with pytest.raises(ValueError, match="--task fixes.*--speed-range / --max-time"):
         _cfg("--task", "Damping1v1-v0", *extra)
 
 
@@ -144,7 +144,7 @@ def test_task_refuses_speed_range_and_max_time(extra):
                          ids=["scenario", "action-mode"])
 def test_task_refuses_scenario_and_action_mode(extra):
     """--task with --scenario or --action-mode exits rather than ignoring them."""
-    with pytest.raises(SystemExit, match="--task fixes the scenario and the action mode"):
+    with pytest.raises(ValueError, match="--task fixes the scenario and the action mode"):
         _cfg("--task", "Damping1v1-v0", *extra)
 
 
@@ -155,7 +155,7 @@ def test_without_task_the_defaults_apply():
 
 def test_unknown_task_names_the_valid_ones():
     """An unknown --task exits with a message listing every task id."""
-    with pytest.raises(SystemExit) as e:
+    with pytest.raises(ValueError) as e:
         _cfg("--task", "Nope-v0")
     msg = str(e.value)
     assert msg.startswith("--task: ") and "Nope-v0" in msg
@@ -204,10 +204,18 @@ def test_evaluate_writes_the_task_report(task_run: Path):
     assert not (task_run / "report.json").exists(), "a task run gets the task report, not the classic one"
 
 
-def test_evaluate_refuses_a_task_with_other_spaces(task_run: Path, tmp_path: Path):
+def _exits_with(capsys, main, argv: list[str], text: str) -> None:
+    """``main(argv)`` exits with code 2 and one line on stderr naming ``text``."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and text in err and err.count("\n") == 1 and "Traceback" not in err, err
+
+
+def test_evaluate_refuses_a_task_with_other_spaces(task_run: Path, tmp_path: Path, capsys):
     """evaluate --task onto a task whose observation/action spaces differ exits, writing nothing."""
-    with pytest.raises(SystemExit, match="Damping2v2-v0"):
-        evaluate.main(["--run", str(task_run), "--task", "Damping2v2-v0", "--out", str(tmp_path)])
+    _exits_with(capsys, evaluate.main, ["--run", str(task_run), "--task", "Damping2v2-v0", "--out", str(tmp_path)],
+                "Damping2v2-v0")
     assert not list(tmp_path.iterdir())
 
 
@@ -272,10 +280,9 @@ def test_suite_end_to_end_reuse_and_missing_reference(tmp_path: Path):
     assert len(row) == 1 and "no reference data" in row[0]
 
 
-def test_suite_refuses_a_task_outside_it(tmp_path: Path):
+def test_suite_refuses_a_task_outside_it(tmp_path: Path, capsys):
     """--tasks naming a task that the suite file does not list exits with the list."""
-    with pytest.raises(SystemExit, match="Nope-v0"):
-        suite.main(["--tasks", "Nope-v0", "--out", str(tmp_path), "--leaderboard-only"])
+    _exits_with(capsys, suite.main, ["--tasks", "Nope-v0", "--out", str(tmp_path), "--leaderboard-only"], "Nope-v0")
 
 
 def _fake_run(root: Path, algo: str, t, seed: int, peaks: np.ndarray, ref: dict) -> None:
@@ -443,10 +450,9 @@ def test_generalise_scores_a_run_on_a_variant(task_run: Path, tmp_path: Path):
     assert json.loads((tmp_path / "generalisation.json").read_text())["variants"][0]["variant"] == v.id
 
 
-def test_evaluate_unknown_task_exits(task_run: Path):
+def test_evaluate_unknown_task_exits(task_run: Path, capsys):
     """evaluate --task with an unknown task exits with the list of tasks, not a traceback."""
-    with pytest.raises(SystemExit, match="Damping1v1-v0"):
-        evaluate.main(["--run", str(task_run), "--task", "Nope-v0", "--no-plots"])
+    _exits_with(capsys, evaluate.main, ["--run", str(task_run), "--task", "Nope-v0", "--no-plots"], "Damping1v1-v0")
 
 
 # --- the crashworthiness task judged by EN 15227 --------------------------------------------------

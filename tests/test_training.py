@@ -59,7 +59,7 @@ def test_run_numbers_increment(tmp_path: Path):
 def test_model_loads_and_evaluates(ppo_run: Path):
     model, cfg, norm, path = runs.load_run(ppo_run)
     assert path.name == "best_model.zip" and norm is not None and not norm.training
-    infos = evaluation.run_episodes(config.env_kwargs_of(cfg), runs.policy_fn(model, norm), speeds_kmh=SPEEDS)
+    infos = crash_env.run_episodes(config.env_kwargs_of(cfg), runs.policy_fn(model, norm), seeds=range(len(SPEEDS)), speeds_kmh=SPEEDS).infos
     assert [round(i["speed_kmh"], 6) for i in infos] == SPEEDS
     assert all(np.isfinite(i["peak_decel_g"]) and i["peak_decel_g"] > 0 for i in infos)
     out = enjoy.enjoy(str(ppo_run), episodes=1, speed_kmh=40.0, compare_passive=False)
@@ -107,9 +107,9 @@ def test_bound_below_baselines_over_speeds(scenario: str):
     layout = baselines.Layout(kw)
     speeds = list(np.linspace(20, 60, 9))
     ctrls = [layout.passive] + [baselines.constant_damping(layout, c) for c in np.geomspace(2e4, 3e6, 9)]
-    ctrls += [baselines.feedback_law(layout, m) for m in evaluation.MARGINS]
+    ctrls += [baselines.feedback_law(layout, m) for m in baselines.MARGINS]
     for ctl in ctrls:
-        infos = evaluation.run_episodes(kw, ctl, speeds_kmh=speeds)
+        infos = crash_env.run_episodes(kw, ctl, seeds=range(len(speeds)), speeds_kmh=speeds).infos
         b = bounds.lower_bounds_g(kw["scenario"], [i["impact_speed_kmh"] for i in infos])
         assert np.all(evaluation.peaks(infos) >= b)
 
@@ -132,10 +132,10 @@ def test_fixed_damping_search_returns_grid_minimum():
     kw = {"scenario": "default-2v2", "action_mode": "damping"}
     layout = baselines.Layout(kw)
     c_grid = np.geomspace(1e5, 2e6, 6)
-    sets = {"grid": {"speeds_kmh": [25.0, 55.0]}, "random": {"seeds": [1, 2, 3]}}
+    sets = {"grid": {"seeds": [0, 1], "speeds_kmh": [25.0, 55.0]}, "random": {"seeds": [1, 2, 3]}}
     tables = evaluation.fixed_damping_search(kw, layout, c_grid, sets)
     for name, spec in sets.items():
-        direct = np.array([evaluation.peaks(evaluation.run_episodes(kw, baselines.constant_damping(layout, c), **spec))
+        direct = np.array([crash_env.run_episodes(kw, baselines.constant_damping(layout, c), **spec).peaks
                            for c in c_grid])
         np.testing.assert_allclose(tables[name], direct)
         best, best_c = evaluation.best_per_episode(tables[name], c_grid)
@@ -147,7 +147,7 @@ def test_fixed_damping_search_returns_grid_minimum():
 
 def test_seeded_set_matches_single_env():
     kw = {"scenario": "default-2v2", "action_mode": "damping"}
-    infos = evaluation.run_episodes(kw, baselines.Layout(kw).passive, seeds=[1, 7])
+    infos = crash_env.run_episodes(kw, baselines.Layout(kw).passive, seeds=[1, 7]).infos
     env = crash_env.TrainCollisionEnv(**kw)
     for s, info in zip([1, 7], infos, strict=True):
         ref = crash_env.rollout(env, "passive", seed=s)["info"]
@@ -172,8 +172,8 @@ def test_fixed_speed_sets_repeat_in_braking_modes():
     kw = {"scenario": "default-2v2", "action_mode": "both"}
     layout = baselines.Layout(kw)
     act = baselines.constant_damping(layout, 5e5, brake=1.0)
-    a = evaluation.run_episodes(kw, act, speeds_kmh=[30.0, 50.0])
-    b = evaluation.run_episodes(kw, act, speeds_kmh=[30.0, 50.0])
+    a = crash_env.run_episodes(kw, act, seeds=[0, 1], speeds_kmh=[30.0, 50.0]).infos
+    b = crash_env.run_episodes(kw, act, seeds=[0, 1], speeds_kmh=[30.0, 50.0]).infos
     assert [i["gap_m"] for i in a] == [i["gap_m"] for i in b]
     assert [i["peak_decel_g"] for i in a] == [i["peak_decel_g"] for i in b]
     bound = bounds.lower_bounds_g(kw["scenario"], [i["impact_speed_kmh"] for i in a])

@@ -18,7 +18,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import crash_env
-from crash_env_train import enjoy, evaluation, runs, train
+from crash_env_train import enjoy, evaluation, load_policy, runs, train
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEEDS = [20.0, 40.0, 60.0]
@@ -88,16 +88,16 @@ def test_rollout_reproduces_evaluate(run: Path, grid_peaks: dict[float, float]):
     env = crash_env.TrainCollisionEnv(scenario="single-1v1")
     opts = {"speed_kmh": 40.0}
     ref = grid_peaks[40.0]
-    by_folder = crash_env.rollout(env, str(run), options=opts)["info"]["peak_decel_g"]
-    by_latest = crash_env.rollout(env, run.parent / "latest", options=opts)["info"]["peak_decel_g"]
+    by_folder = crash_env.rollout(env, load_policy(str(run)), options=opts)["info"]["peak_decel_g"]
+    by_latest = crash_env.rollout(env, load_policy(run.parent / "latest"), options=opts)["info"]["peak_decel_g"]
     by_object = crash_env.rollout(env, model, options=opts, vecnormalize=norm)["info"]["peak_decel_g"]
     by_path = crash_env.rollout(env, model, options=opts, vecnormalize=run / "vecnormalize_best.pkl")["info"]["peak_decel_g"]
-    by_file = crash_env.rollout(env, run / "best_model.zip", options=opts)["info"]["peak_decel_g"]
+    by_file = crash_env.rollout(env, load_policy(run / "best_model.zip"), options=opts)["info"]["peak_decel_g"]
     for got in (by_folder, by_latest, by_object, by_path, by_file):
         assert got == pytest.approx(ref, rel=1e-6)
     raw = crash_env.rollout(env, model, options=opts)["info"]["peak_decel_g"]  # without statistics: wrong
     assert raw != pytest.approx(ref, rel=1e-6)
-    _, runs_ = crash_env.plot_episode(env, str(run), options=opts, compare="passive")
+    _, runs_ = crash_env.plot_episode(env, load_policy(run), options=opts, compare="passive")
     assert runs_[0]["info"]["peak_decel_g"] == pytest.approx(ref, rel=1e-6)
     import matplotlib.pyplot as plt
 
@@ -109,7 +109,7 @@ def test_final_model_pairs_with_final_statistics(run: Path):
     opts = {"speed_kmh": 40.0}
     model, _, norm, path = runs.load_run(run, "final")
     assert path.name == "model.zip"
-    a = crash_env.rollout(env, run, options=opts, which="final")["info"]["peak_decel_g"]
+    a = crash_env.rollout(env, load_policy(run, which="final"), options=opts)["info"]["peak_decel_g"]
     b = crash_env.rollout(env, model, options=opts, vecnormalize=run / "vecnormalize.pkl")["info"]["peak_decel_g"]
     assert a == b
 
@@ -120,11 +120,13 @@ def test_run_without_its_statistics_is_refused(run: Path, tmp_path: Path):
     (broken / "vecnormalize_best.pkl").unlink()
     env = crash_env.TrainCollisionEnv(scenario="single-1v1")
     with pytest.raises(ValueError, match="normalised observations"):
-        crash_env.rollout(env, broken)
+        load_policy(broken)
     with pytest.raises(ValueError, match="normalised observations"):
         runs.load_run(broken)
-    with pytest.raises(ValueError, match="not 'passive', a run folder"):
-        crash_env.rollout(env, tmp_path / "nowhere")
+    with pytest.raises(ValueError, match="not a run folder"):
+        load_policy(tmp_path / "nowhere")
+    with pytest.raises(ValueError, match="crash_env_train.load_policy"):
+        crash_env.rollout(env, str(run))
 
 
 def test_gif_frames_and_durations(run: Path, tmp_path: Path, capsys):
