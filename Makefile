@@ -1,29 +1,41 @@
 # crash_env: `make train` runs the main job, `make test` runs every test. Both set themselves up
-# on a fresh machine (a .venv beside this file, reused when present).
-PY      ?= python3
-VENV    ?= .venv
-BIN     := $(VENV)/bin
-STAMP   := $(VENV)/.installed
-NATIVE  := $(wildcard src/*.rs src/python/*.rs) Cargo.toml pyproject.toml
+# on a fresh machine: .venv beside this file holds what `pip install 'crash_env[train,plot,test]'`
+# gives a user; .venv-ray the same plus Ray (`crash_env[train,ray]`), kept apart because Ray pins
+# an older gymnasium. Both are reused when present; uv installs them from its cache.
+PY       ?= python3
+VENV     ?= .venv
+RAY_VENV ?= .venv-ray
+BIN      := $(VENV)/bin
+UV       := $(BIN)/uv
+STAMP    := $(VENV)/.installed
+RAY_STAMP := $(RAY_VENV)/.installed
+NATIVE   := $(wildcard src/*.rs src/python/*.rs) Cargo.toml pyproject.toml
+# uv trusts the system's certificates, as pip does here.
+export UV_SYSTEM_CERTS := 1
 
-.PHONY: all install build train test test-rust test-python lint fmt bench bench-quick bench-rust bench-training benchmark-suite soak figures clean
+.PHONY: all install build train test test-rust test-python test-ray lint fmt bench bench-quick bench-rust bench-training benchmark-suite soak figures clean
 
 all: test
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install --upgrade pip
+	$(BIN)/pip install -q "uv>=0.5"
 
-# Dependencies (torch with SB3 is the big one): installed once per venv.
+# The dependencies, read from pyproject.toml (torch with SB3 is the big one): once per venv.
 $(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/pip install "maturin>=1.5,<2" "numpy>=1.24" "gymnasium>=1.0" "matplotlib>=3.7" "pyyaml>=6" \
-	  "stable-baselines3>=2.3" tqdm rich tensorboard imageio cma "pytest>=7" "hypothesis>=6" "ruff>=0.5" \
-	  "ray[rllib]==2.60.0"
+	$(UV) pip install --python $(BIN)/python -r pyproject.toml --extra train --extra plot --extra test "maturin>=1.5,<2"
 	touch $@
 
 # The extension: an editable install puts the release-built _core beside the sources.
 $(VENV)/.built: $(STAMP) $(NATIVE)
-	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release
+	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --uv
+	touch $@
+
+# The Ray venv runs the same sources and extension (a .pth file points at this checkout).
+$(RAY_STAMP): $(BIN)/python pyproject.toml
+	$(UV) venv --allow-existing --python $(BIN)/python $(RAY_VENV)
+	$(UV) pip install --python $(RAY_VENV)/bin/python -r pyproject.toml --extra train --extra ray --extra test
+	$(RAY_VENV)/bin/python -c "import site, pathlib; pathlib.Path(site.getsitepackages()[0], 'crash_env_checkout.pth').write_text('$(abspath .)\n')"
 	touch $@
 
 install: $(VENV)/.built
@@ -39,9 +51,13 @@ lint: $(STAMP)
 	$(BIN)/ruff check crash_env crash_env_train tests benchmarks docs
 
 test-python: $(VENV)/.built
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not ray"
 
-test: test-rust lint test-python
+# RLlib and Ray Tune: one local Ray instance for the whole run.
+test-ray: $(VENV)/.built $(RAY_STAMP)
+	$(RAY_VENV)/bin/python -m pytest -q -m ray
+
+test: test-rust lint test-python test-ray
 
 fmt:
 	cargo fmt
@@ -80,4 +96,4 @@ soak: $(VENV)/.built
 	$(BIN)/python benchmarks/soak.py
 
 clean:
-	rm -rf target $(VENV) build dist *.egg-info crash_env/*.so
+	rm -rf target $(VENV) $(RAY_VENV) build dist *.egg-info crash_env/*.so

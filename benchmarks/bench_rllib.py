@@ -121,6 +121,7 @@ def main(argv=None) -> None:
                   f"{100 * r['median_env_step_share']:4.1f} % of it in env.step",
                   flush=True)
     if not a.skip_sweep:
+        started = not ray.is_initialized()  # a caller's running instance is used and left running
         rl.init_ray(num_cpus=2, log_to_driver=False)
         try:
             for c in (1, 2):
@@ -129,7 +130,8 @@ def main(argv=None) -> None:
                 print(f"  sweep   {a.sweep_trials} trials x {a.sweep_timesteps} steps, max_concurrent_trials {c}: "
                       f"{r['median_wall_s']:.1f} s", flush=True)
         finally:
-            ray.shutdown()
+            if started:
+                ray.shutdown()
     if a.out:
         Path(a.out).write_text(json.dumps(res, indent=1))
 

@@ -1,3 +1,27 @@
+"""Shared test fixtures: a non-interactive matplotlib backend, and one local Ray instance for the
+whole run (the ``ray`` tests run in the Ray venv: ``make test-ray``)."""
+
+from __future__ import annotations
+
+import importlib.util
+
 import matplotlib
+import pytest
 
 matplotlib.use("Agg")
+
+# The Ray tests need Ray, which pins an older gymnasium and so lives in its own venv
+# (`make test-ray`); where Ray is not installed their module is not collected at all.
+collect_ignore = [] if importlib.util.find_spec("ray") else ["test_ray.py"]
+
+
+@pytest.fixture(scope="session")
+def ray_local():
+    """One local Ray instance (2 CPUs, no dashboard) for every test that needs one."""
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()

@@ -230,11 +230,14 @@ def test_base_document_loads_through_every_loader(tmp_path):
         assert load(loader, BASE, tmp_path) == want, loader
 
 
-@pytest.mark.parametrize("loader", LOADERS)
-@pytest.mark.parametrize("rid,doc,field,allowed", VALUE_ROWS, ids=[r[0] for r in VALUE_ROWS])
+#: Every loader x every out-of-range value, but JSON files with NaN/inf, which JSON cannot write
+#: (test_json_nan_literal_names_the_field covers those).
+VALUE_CASES = [(loader, *row) for row in VALUE_ROWS for loader in LOADERS
+               if not (loader == "from_file.json" and not finite_doc(row[1]))]
+
+
+@pytest.mark.parametrize("loader,rid,doc,field,allowed", VALUE_CASES, ids=[f"{c[1]}-{c[0]}" for c in VALUE_CASES])
 def test_scenario_value_out_of_range(loader, rid, doc, field, allowed, tmp_path):
-    if loader == "from_file.json" and not finite_doc(doc):
-        pytest.skip("JSON has no NaN/inf (see test_json_nan_literal_names_the_field)")
     raises_named(lambda: load(loader, doc, tmp_path), field, *allowed)
 
 
@@ -247,12 +250,14 @@ def test_scenario_unknown_field_or_wrong_type(loader, rid, doc, fragments, tmp_p
     raises_named(lambda: load(loader, doc, tmp_path), *fragments)
 
 
+#: The parse rows with a field path to name (a top-level missing field has none).
+PATH_ROWS = [r for r in PARSE_ROWS if "`" not in r[2][0]]
+
+
 @pytest.mark.parametrize("loader", ["from_toml", "from_file.toml"])
-@pytest.mark.parametrize("rid,doc,fragments", PARSE_ROWS, ids=[r[0] for r in PARSE_ROWS])
+@pytest.mark.parametrize("rid,doc,fragments", PATH_ROWS, ids=[r[0] for r in PATH_ROWS])
 def test_scenario_toml_parse_error_at_least_names_the_path(loader, rid, doc, fragments, tmp_path):
     """What the TOML path gives today: the field's path (the first fragment), no panic."""
-    if "`" in fragments[0]:
-        pytest.skip("no path to name (top-level missing field)")
     raises_named(lambda: load(loader, doc, tmp_path), fragments[0])
 
 

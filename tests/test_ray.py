@@ -4,40 +4,26 @@ single-interface task (its grid mean peak falls well below the passive dampers' 
 policy's), the grid evaluation spread over Ray tasks gives the local numbers, and a sweep with a
 trial lost mid-run completes from the trial's checkpoint with ``--resume``.
 
-One local Ray instance (2 CPUs, no dashboard) for the module, shut down at the end. About 2 min on
-2 vCPUs."""
+The run's one local Ray instance (``ray_local`` in conftest.py). About 2 min on 2 vCPUs."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-pytest.importorskip("ray.rllib")
-pytest.importorskip("stable_baselines3")
+from crash_env_train import rllib as rl
+from crash_env_train import sweep
 
-from crash_env_train import rllib as rl  # noqa: E402
-from crash_env_train import sweep  # noqa: E402
+pytestmark = pytest.mark.ray
 
 TASK = rl.DEFAULT_TASK
 SEED = 0
 ITERATIONS = 25  # x 4096 env steps; the grid mean peak is about 5 g after 25 (passive 12.5 g)
-
-
-@pytest.fixture(scope="module")
-def ray_local():
-    import ray
-
-    if ray.is_initialized():
-        ray.shutdown()
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ray
-    ray.shutdown()
 
 
 @pytest.fixture(scope="module")
@@ -142,12 +128,14 @@ def test_sweep_survives_a_lost_trial_and_resumes_from_its_checkpoint(ray_local, 
     assert env_spec[0] in md and "±" in md
 
 
-def test_bench_rllib_quick_produces_every_row(tmp_path):
+def test_bench_rllib_quick_produces_every_row(ray_local, tmp_path):
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "bench_rllib.json"
-    proc = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_rllib.py"), "--quick", "--out", str(out)],
-                          cwd=root, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    spec = importlib.util.spec_from_file_location("bench_rllib", root / "benchmarks" / "bench_rllib.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    bench.main(["--quick", "--out", str(out)])  # on the run's Ray instance, which it leaves running
+    assert ray_local.is_initialized()
     data = json.loads(out.read_text())
     rows = {(r["mode"], r["num_envs"]): r for r in data["sampling"]}
     assert set(rows) == {("vector_entry_point", 8), ("sync", 8)}

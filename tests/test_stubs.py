@@ -55,7 +55,17 @@ def test_class_members_match(cls):
     assert stub - runtime == set(), f"{cls}: in the stubs but not the module: {sorted(stub - runtime)}"
 
 
-def _functions():
+def _is_getter(obj) -> bool:
+    """A pyo3 ``#[getter]`` (a ``getset_descriptor``) or a Python property."""
+    return inspect.isdatadescriptor(obj) and not inspect.isroutine(obj)
+
+
+def _stub_is_property(node: ast.FunctionDef) -> bool:
+    return any(isinstance(d, ast.Name) and d.id == "property" for d in node.decorator_list)
+
+
+def _members():
+    """Every function and method of the stubs with the module's object: (name, object, stub node)."""
     tree = _stub_tree()
     for name, node in tree.items():
         if isinstance(node, ast.FunctionDef):
@@ -64,14 +74,45 @@ def _functions():
             for sub in node.body:
                 if isinstance(sub, ast.FunctionDef) and (not sub.name.startswith("__") or sub.name == "__init__"):
                     target = getattr(_core, name)
-                    obj = target if sub.name == "__init__" else getattr(target, sub.name, None)
-                    if obj is not None and not isinstance(inspect.getattr_static(target, sub.name, None), property):
+                    obj = target if sub.name == "__init__" else inspect.getattr_static(target, sub.name, None)
+                    if obj is not None:
                         yield f"{name}.{sub.name}", obj, sub
 
 
-@pytest.mark.parametrize(("name", "obj", "node"), list(_functions()), ids=lambda x: x if isinstance(x, str) else "")
+FUNCTIONS = [(n, o, s) for n, o, s in _members() if not _is_getter(o)]
+GETTERS = [(n, o, s) for n, o, s in _members() if _is_getter(o)]
+
+
+@pytest.mark.parametrize(("name", "obj", "node"), FUNCTIONS, ids=[n for n, _, _ in FUNCTIONS])
 def test_signatures_match(name, obj, node):
+    if isinstance(obj, (staticmethod, classmethod)):
+        obj = obj.__func__
     got = _runtime_params(obj)
-    if got is None:
-        pytest.skip(f"{name}: the module reports no signature")
+    assert got is not None, f"{name}: the module reports no signature (give it a text_signature)"
+    assert not _stub_is_property(node), f"{name}: a method in the module, a property in the stubs"
     assert _params(node) == got, f"{name}: stub parameters {_params(node)} != module {got}"
+
+
+@pytest.mark.parametrize(("name", "obj", "node"), GETTERS, ids=[n for n, _, _ in GETTERS])
+def test_getters_are_read_only_properties_in_the_stubs(name, obj, node):
+    """A getter is a ``@property`` taking only ``self`` in the stubs, with a return annotation,
+    and read-only in the module as in the stubs (no setter declared)."""
+    assert _stub_is_property(node), f"{name}: a getter in the module, a method in the stubs"
+    assert _params(node) == [] and node.returns is not None, f"{name}: a property takes self alone and says its type"
+    cls = name.split(".")[0]
+    with pytest.raises(AttributeError):
+        setattr(_instance(cls), node.name, None)
+
+
+def _instance(cls: str):
+    if cls == "Scenario":
+        return _core.Scenario.preset("default-2v2")
+    return _core.BatchEnv(scenario="default-2v2", num_envs=1)
+
+
+def test_every_getter_is_checked():
+    """The getter check covers the module's getters (it once matched none of them)."""
+    assert len(GETTERS) >= 10, [n for n, _, _ in GETTERS]
+    runtime = {f"{c}.{n}" for c in ("Scenario", "BatchEnv") for n, o in vars(getattr(_core, c)).items()
+               if not n.startswith("__") and _is_getter(o)}
+    assert runtime == {n for n, _, _ in GETTERS}
