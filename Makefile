@@ -42,7 +42,7 @@ install: $(VENV)/.built
 build: $(VENV)/.built
 
 test-rust:
-	cargo test --release
+	cargo test --profile ci
 	cargo clippy --all-targets -- -D warnings
 	cargo clippy --features python -- -D warnings
 	cargo fmt --check

@@ -13,18 +13,9 @@ from gymnasium import spaces
 
 from . import _core
 
-#: The env keyword arguments, all passed to the core; ``None`` means the core's default.
-ENV_KWARGS = (
-    "scenario",
-    "action_mode",
-    "speed_range_kmh",
-    "gap_range_m",
-    "control_dt",
-    "max_time",
-    "reward_runout",
-    "reward_jerk",
-    "observe_accel",
-)
+#: The env keyword arguments, as the core names them, all passed to it; ``None`` means the
+#: core's default.
+ENV_KWARGS: tuple[str, ...] = tuple(_core.ENV_KEYS)
 RENDER_MODES = ["rgb_array"]
 
 

@@ -9,6 +9,7 @@ import numpy.typing as npt
 
 __version__: str
 DEFAULT_SCENARIO: str
+ENV_KEYS: list[str]
 OBS_BOUND: float
 MAX_ENVS: int
 MAX_THREADS: int

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import numbers
 from typing import Any
 
 import gymnasium as gym
 
-from . import _core
 from ._common import RENDER_MODES, NativeFace
 
 
@@ -134,12 +132,6 @@ class TrainCollisionEnv(NativeFace, gym.Env):
         render_mode: str | None = None,
         num_threads: int | None = None,
     ):
-        if num_threads is not None and (
-            not isinstance(num_threads, numbers.Integral) or isinstance(num_threads, bool)
-            or not 0 <= num_threads <= _core.MAX_THREADS
-        ):
-            raise _core.invalid("config", "num_threads", repr(num_threads),
-                                f"must be an integer >= 0 (0: one per core) and <= {_core.MAX_THREADS}")
         kwargs = dict(
             scenario=scenario,
             action_mode=action_mode,
@@ -151,7 +143,9 @@ class TrainCollisionEnv(NativeFace, gym.Env):
             reward_jerk=reward_jerk,
             observe_accel=observe_accel,
         )
-        self._build(kwargs, autoreset="disabled", single=True, render_mode=render_mode)
+        # One env steps on the calling thread; num_threads is accepted (and checked by the core)
+        # so that the vector envs' keywords work here too.
+        self._build(kwargs, num_threads=num_threads, autoreset="disabled", single=True, render_mode=render_mode)
         self.action_space, self.observation_space = self._spaces()
         # Frames follow the control step, so a recorded video plays in real time.
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.core.control_dt)}

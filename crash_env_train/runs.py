@@ -150,13 +150,21 @@ def load_run(run: str | os.PathLike, which: str = "best"):
     cfg = read_config(run_dir)
     if not model_path.is_file():
         raise ValueError(f"{run}: no model file {model_path.name} in {run_dir}")
-    model = algo_class(cfg["algo"]).load(str(model_path), device="cpu")
+    cls = algo_class(cfg["algo"])
+    try:
+        model = cls.load(str(model_path), device="cpu")
+    except Exception as e:  # a file that is no SB3 model: a zip error, a pickle error, missing members, ...
+        raise ValueError(f"{model_path}: not a {cfg['algo'].upper()} model file ({type(e).__name__}: {e})") from None
     stats = stats_path_for(model_path)
     norm = None
     if stats.exists():
         from crash_env.sb3 import TrainCollisionVecEnv
 
-        norm = load_vecnormalize(stats, TrainCollisionVecEnv(1, 1, **env_kwargs_of(cfg)))
+        venv = TrainCollisionVecEnv(1, 1, **env_kwargs_of(cfg))
+        try:
+            norm = load_vecnormalize(stats, venv)
+        except Exception as e:  # not a pickle of VecNormalize statistics
+            raise ValueError(f"{stats}: not VecNormalize statistics ({type(e).__name__}: {e})") from None
     elif normalizes_obs(cfg):
         raise ValueError(f"{model_path}: the run trained on normalised observations (config.yml: normalize = "
                          f"{cfg['normalize']}) but its statistics {stats.name} are missing; refusing to run the "

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -99,7 +100,16 @@ def train(args: argparse.Namespace) -> Path:
           f"({cfg['n_envs']} envs) -> {run_dir}", flush=True)
     callbacks = agent.build_callbacks(cfg, train_env, eval_env, run_dir, progress)
     t0 = time.time()
-    model.learn(total_timesteps=cfg["n_timesteps"], callback=callbacks, progress_bar=False)
+    try:
+        model.learn(total_timesteps=cfg["n_timesteps"], callback=callbacks, progress_bar=False)
+    except Exception as e:
+        # A hyperparameter that SB3 only trips over once learning starts: the run never got
+        # anywhere, so nothing of it is kept (an interrupted run keeps its checkpoints).
+        shutil.rmtree(run_dir, ignore_errors=True)
+        if isinstance(e, (TypeError, ValueError, AssertionError, KeyError, AttributeError)):
+            raise ValueError(f"{cfg['algo']} stopped while learning ({type(e).__name__}: {e}); "
+                             f"check the hyperparameters {sorted(cfg['hyperparams'])}") from None
+        raise
     wall = time.time() - t0
     model.save(str(run_dir / "model.zip"))
     if isinstance(train_env, VecNormalize):

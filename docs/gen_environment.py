@@ -119,7 +119,17 @@ histories, optionally beside a second policy (dashed). Carriages are labelled `c
 (train t)` and interfaces by kind (`interface 0: coupler, striking train`, `interface 1:
 contact`, …); a negative deflection at a contact is the open gap before impact.
 `crash_env.rollout(env, policy, seed, options)` returns one episode's histories; `policy` is
-`None`/`"passive"`, a constant action, a callable `obs -> action` or an SB3 model.
+`None`/`"passive"`, a constant action, a callable `obs -> action` or an SB3 model; a training
+run's policy is `crash_env_train.load_policy("runs/ppo/latest")`.
+
+`crash_env.run_episodes(env, policy, seeds, speeds_kmh=None)` runs one episode per seed, all as
+lanes of one native vector env stepped together: `env` is a crash_env id (a task or the
+configurable env) or a dict of env keyword arguments, episode `i` is the one
+`reset(seed=seeds[i])` starts (at `speeds_kmh[i]` where given), and `policy` is a batched
+callable `(n, obs_dim) -> (n, act_dim)`, a constant action, or open-loop schedules `(n, T,
+act_dim)`. It returns the peaks, lengths, final infos and, with `record=True`, every episode's
+actions, rewards and state histories. Every evaluation, search and replay of crash_env and
+crash_env_train runs on it.
 
 ## Python API
 
@@ -132,6 +142,7 @@ contact`, …); a negative deflection at a contact is the open gap before impact
 | `crash_env.presets()` | the preset names |
 | `crash_env.simulate(scenario, duration=20, controls=None, sample_dt=0.01)` | the open-loop simulator → `Simulation`; see [scenarios.md](scenarios.md#the-open-loop-simulator) |
 | `crash_env.rollout(env, policy, seed, options)` | one episode's histories |
+| `crash_env.run_episodes(env, policy, seeds, speeds_kmh=None, record=False)` | batched episodes on one native batch → `Episodes` |
 | `crash_env.plot_episode(env, policy, ..., compare=None, path=None)` | the episode figure |
 
 Type stubs for the native module are in `crash_env/_core.pyi` (`py.typed` is shipped). The

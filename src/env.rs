@@ -79,6 +79,20 @@ pub struct EnvConfig {
 }
 
 impl EnvConfig {
+    /// The env keyword argument of each field, in the order of the fields; the env's keyword
+    /// arguments are `scenario` and these (what the binding's signatures, the Python faces and
+    /// the stubs are checked against).
+    pub const KEYS: [&'static str; 8] = [
+        "action_mode",
+        "speed_range_kmh",
+        "gap_range_m",
+        "control_dt",
+        "max_time",
+        "reward_runout",
+        "reward_jerk",
+        "observe_accel",
+    ];
+
     /// Defaults for an action mode.
     pub fn defaults(mode: ActionMode) -> Self {
         let braking = mode.braking();

@@ -2,12 +2,12 @@
 
 * A fresh install outside the checkout: a wheel built from a copy of the committed tree (``git
   archive HEAD``, so uncommitted edits are not part of it), installed into a new venv, and every
-  documented command run from a directory outside the checkout, importing crash_env and training
-  from the wheel and nothing from the checkout. The dependencies (numpy, gymnasium, matplotlib,
-  Stable-Baselines3, ...) come from the running interpreter's site-packages, listed after the new
-  venv's own in a ``.pth`` file, so nothing is downloaded. The wheel is built with the ``dev``
-  profile (no LTO, no debug info): about a minute and a half on 2 vCPUs, against several minutes
-  for the fat-LTO release profile.
+  documented command run from a directory outside the checkout that has a ``training/`` package
+  of its own (as many RL projects do), importing crash_env and crash_env_train from the wheel and
+  nothing from the checkout. The dependencies (numpy, gymnasium, matplotlib, Stable-Baselines3,
+  ...) come from the running interpreter's site-packages, listed after the new venv's own in a
+  ``.pth`` file, so nothing is downloaded. The wheel is built in the checkout's own ``target/``
+  with the release profile, so it reuses the dependencies the editable install compiled.
 * Gymnasium's own vectorisers (``make_vec`` in sync and async mode) with crash_env's vector
   keywords, and SB3's ``SubprocVecEnv`` in fresh worker processes.
 """
@@ -157,12 +157,10 @@ def installed(tmp_path_factory):
     src.mkdir()
     tar = subprocess.run([git, "archive", "--format=tar", "HEAD"], cwd=ROOT, capture_output=True, check=True).stdout
     subprocess.run(["tar", "-x", "-C", str(src)], input=tar, check=True)
-    env = dict(os.environ, CARGO_TARGET_DIR=str(tmp / "target"), CARGO_INCREMENTAL="0",
-               CARGO_PROFILE_DEV_DEBUG="0")
+    env = dict(os.environ, CARGO_TARGET_DIR=str(ROOT / "target"))
     env.pop("VIRTUAL_ENV", None)
-    _run([maturin, "build", "--profile", "dev", "--interpreter", sys.executable, "-o", str(wheels)],
+    _run([maturin, "build", "--release", "--interpreter", sys.executable, "-o", str(wheels)],
          cwd=src, env=env, timeout=1800)
-    shutil.rmtree(tmp / "target", ignore_errors=True)  # about 850 MB that pytest would keep
     (wheel,) = wheels.glob("crash_env-*.whl")
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
     _run([sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install",
@@ -177,7 +175,10 @@ def installed(tmp_path_factory):
     run_env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")}
     run_env.update(PATH=f"{bindir}{os.pathsep}{os.environ.get('PATH', '')}", MPLBACKEND="Agg")
     workdir = tmp / "elsewhere"
-    workdir.mkdir()
+    # A project of the user's with its own `training` package, beside which everything must work.
+    (workdir / "training").mkdir(parents=True)
+    (workdir / "training" / "__init__.py").write_text("OWNER = 'user'\n")
+    (workdir / "training" / "train.py").write_text("print('the user training script')\n")
     return bindir, run_env, workdir
 
 
@@ -191,9 +192,17 @@ COMMANDS = [
     ["crash-env-rllib", "--help"],
     ["crash-env-sweep", "--help"],
     ["python", "-m", "crash_env_train.train", "--help"],
+    ["python", "-m", "crash_env_train.reference", "--table"],
+    ["python", "-m", "crash_env_train.train", "--scenario", "single-1v1", "--n-envs", "4", "--n-timesteps", "256",
+     "--no-progress", "--hp", "n_steps=64", "--hp", "batch_size=128", "--hp", "n_epochs=1",
+     "--hp", "eval_speeds_kmh=[30, 50]"],
+    ["python", "-c", "import crash_env, crash_env_train, training; assert training.OWNER == 'user'; "
+     "e = crash_env.TrainCollisionEnv(scenario='single-1v1'); "
+     "print(crash_env.rollout(e, crash_env_train.load_policy('runs/ppo/latest'), seed=0)['info']['peak_decel_g'])"],
 ]
 
 
+@pytest.mark.install
 def test_the_wheel_is_what_runs(installed):
     bindir, env, cwd = installed
     r = _run([str(bindir / "python"), "-c", "import crash_env, crash_env_train; print(crash_env.__file__); print(crash_env_train.__file__)"],
@@ -204,8 +213,11 @@ def test_the_wheel_is_what_runs(installed):
         assert not path.is_relative_to(ROOT), f"{path} comes from the checkout"
 
 
-@pytest.mark.parametrize("cmd", COMMANDS, ids=lambda c: " ".join(c[:3]) if c[1] != "-c" else "python -c gym.make")
+@pytest.mark.install
+@pytest.mark.parametrize("cmd", COMMANDS, ids=[" ".join(c[:3]) if c[1] != "-c" else f"python -c {k}"
+                                               for k, c in enumerate(COMMANDS)])
 def test_documented_commands_run_from_a_fresh_install(installed, cmd):
+    """In order: the tiny training run writes the run folder the rollout after it loads."""
     bindir, env, cwd = installed
     r = _run([str(bindir / cmd[0]), *cmd[1:]], cwd=cwd, env=env, timeout=300)
     if cmd[-1] == "--version":

@@ -1,7 +1,8 @@
 """Ctrl-C reaches long native work: a SIGINT sent from outside during a long ``simulate()`` or a
 long batch ``step()`` raises ``KeyboardInterrupt`` in the calling thread, and the env is left
 clearly invalidated (it must be reset) rather than half-stepped. Each probe runs in its own
-process, so a hang or a crash fails the test instead of the run."""
+process, so a hang or a crash fails the test instead of the run, with SIGINT at its default
+disposition whatever the test run inherited."""
 
 from __future__ import annotations
 
@@ -43,9 +44,16 @@ except KeyboardInterrupt:
 }
 
 
+def _sigint_default() -> None:
+    """In the child: SIGINT as a terminal gives it. A process started in the background (``cmd &``)
+    inherits SIGINT ignored, and Python then installs no Ctrl-C handler at all."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("probe", sorted(PROBES))
 def test_sigint_interrupts_long_native_work(probe):
-    p = subprocess.Popen([sys.executable, "-c", PROBES[probe]], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-c", PROBES[probe]], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_sigint_default)
     try:
         assert p.stdout.readline().strip() == "ready"
         time.sleep(0.5)

@@ -116,3 +116,18 @@ def test_every_getter_is_checked():
     runtime = {f"{c}.{n}" for c in ("Scenario", "BatchEnv") for n, o in vars(getattr(_core, c)).items()
                if not n.startswith("__") and _is_getter(o)}
     assert runtime == {n for n, _, _ in GETTERS}
+
+
+def test_env_keywords_come_from_the_core():
+    """The env keyword names are the core's (``ENV_KEYS``): its config dict, the binding's
+    signature, the single env's signature and the faces' keyword check all name the same ones."""
+    import crash_env
+    from crash_env._common import ENV_KWARGS
+
+    keys = list(_core.ENV_KEYS)
+    assert keys[0] == "scenario" and keys[1:] == list(_core.env_defaults("damping"))
+    assert _runtime_params(_core.BatchEnv)[: len(keys)] == keys
+    assert list(inspect.signature(crash_env.TrainCollisionEnv).parameters)[: len(keys)] == keys
+    assert ENV_KWARGS == tuple(keys)
+    stub_init = next(n for n in _stub_tree()["BatchEnv"].body if isinstance(n, ast.FunctionDef) and n.name == "__init__")
+    assert _params(stub_init)[: len(keys)] == keys

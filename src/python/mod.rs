@@ -61,6 +61,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("OBS_BOUND", crate::env::OBS_BOUND)?;
     m.add("MAX_ENVS", crate::batch::MAX_ENVS)?;
     m.add("MAX_THREADS", crate::batch::MAX_THREADS)?;
+    m.add("ENV_KEYS", {
+        let mut keys = vec!["scenario"];
+        keys.extend(crate::env::EnvConfig::KEYS);
+        keys
+    })?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
