@@ -96,7 +96,7 @@ class NativeFace:
         from .render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self.scenario)
+            self._renderer = Renderer(self.scenario, self.core.max_time)
         return self._renderer.frame(self.core.state(index), self.core.info(index))
 
     # Pickling (SubprocVecEnv, checkpoints, deepcopy) rebuilds the face from its arguments and

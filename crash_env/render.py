@@ -1,5 +1,5 @@
 """Display-free ``rgb_array`` frames drawn with numpy: carriages coloured by deceleration, a
-stroke gauge under every interface, and a deceleration bar."""
+stroke gauge under every interface, a deceleration bar and a time bar."""
 
 from __future__ import annotations
 
@@ -8,6 +8,18 @@ from typing import Any
 import numpy as np
 
 WIDTH, HEIGHT = 640, 200
+#: Height of a full stroke gauge, px; a gauge draws up to ``GAUGE_CAP`` × the stroke.
+GAUGE_PX, GAUGE_CAP = 40, 1.2
+
+
+def gauge_fraction(deflection: float, stroke: float) -> float:
+    """How much of an interface's stroke its gauge shows: compression over the stroke, above 1
+    past the end stop. Only compression uses stroke: a coupler in tension and an open gap
+    before contact (a contact's deflection is minus the gap) show an empty gauge; an unlimited
+    stroke shows none."""
+    if not np.isfinite(stroke) or stroke <= 0:
+        return 0.0
+    return max(float(deflection), 0.0) / float(stroke)
 
 
 def decel_colour(a_g: float, full_g: float = 5.0) -> np.ndarray:
@@ -17,10 +29,11 @@ def decel_colour(a_g: float, full_g: float = 5.0) -> np.ndarray:
 
 
 class Renderer:
-    """Draws frames for one scenario."""
+    """Draws frames for one scenario; the time bar spans ``max_time`` (s), the episode's limit."""
 
-    def __init__(self, scenario):
+    def __init__(self, scenario, max_time: float):
         self.scenario = scenario
+        self.max_time = float(max_time)
         self.lengths = np.asarray(scenario.lengths)
         strokes = np.asarray(scenario.strokes)
         self.strokes = np.where(np.isfinite(strokes), strokes, np.nan)
@@ -49,12 +62,12 @@ class Renderer:
                 c = col(w)
                 if 3 <= c < WIDTH - 3:
                     img[126:132, c - 3:c + 3] = 30
-        # Stroke gauges: one bar per interface, filled by |deflection| / stroke, red past the stop.
+        # Stroke gauges: one bar per interface, filled by compression / stroke, red past the stop.
         d = np.asarray(state["deflection"])
         for j, dj in enumerate(d):
             c = col(x[j] + 0.5 * self.lengths[j])
-            frac = abs(dj) / self.strokes[j] if np.isfinite(self.strokes[j]) else 0.0
-            h = int(min(frac, 1.2) * 40)
+            frac = gauge_fraction(dj, self.strokes[j])
+            h = int(min(frac, GAUGE_CAP) * GAUGE_PX)
             if 4 <= c < WIDTH - 4:
                 img[140:182, c - 4:c + 4] = 210
                 img[182 - h:182, c - 4:c + 4] = (200, 30, 30) if frac > 1.0 else (40, 90, 200)
@@ -64,14 +77,7 @@ class Renderer:
         img[15:30, 10:WIDTH - 10] = 220
         img[15:30, 10:10 + w] = decel_colour(peak)
         t = float(state.get("time", 0.0))
-        tw = int(min(t / 10.0, 1.0) * (WIDTH - 20))
+        tw = int(min(t / self.max_time, 1.0) * (WIDTH - 20))
         img[40:46, 10:10 + tw] = 120
         return img
 
-
-def render_env(owner, index: int = 0) -> np.ndarray:
-    """Frame of env ``index`` of ``owner.core`` (a single, vector or SB3 env), drawing with the
-    owner's lazily made :class:`Renderer` (kept in ``owner._renderer``)."""
-    if owner._renderer is None:
-        owner._renderer = Renderer(owner.scenario)
-    return owner._renderer.frame(owner.core.state(index), owner.core.info(index))

@@ -12,9 +12,9 @@ import numpy as np
 #: What the env's frame shows (crash_env.render).
 LEGEND = (
     ("#19e619", "carriage: deceleration 0 g (green) to 5 g and more (red)"),
-    ("#2a5ac8", "gauge under each interface: stroke used (red: past the end stop)"),
+    ("#2a5ac8", "gauge under each interface: compression / stroke (empty: open gap; red: past the end stop)"),
     ("#dcdc00", "top bar: running peak deceleration (full width 10 g)"),
-    ("#787878", "thin bar: time (full width 10 s)"),
+    ("#787878", "thin bar: time (full width: the episode's time limit)"),
 )
 
 
