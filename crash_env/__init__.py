@@ -36,10 +36,7 @@ from .vector import TrainCollisionVectorEnv
 
 __version__ = "0.1.0"
 
-ENV_ID = "crash_env/TrainCollision-v0"
-
-#: Backstop on episode length for ``gymnasium.make``; the env truncates itself at ``max_time``.
-MAX_EPISODE_STEPS = 1000
+ENV_ID = tasks.CONFIGURABLE_ID
 
 __all__ = [
     "ENV_ID",
@@ -72,6 +69,7 @@ if ENV_ID not in gymnasium.registry:
         id=ENV_ID,
         entry_point="crash_env.envs:TrainCollisionEnv",
         vector_entry_point="crash_env.vector:TrainCollisionVectorEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
+        # No step limit: the env truncates itself at ``max_time``, whatever ``max_time`` and
+        # ``control_dt`` a caller passes (a fixed number would cut long episodes short).
     )
-tasks.register(MAX_EPISODE_STEPS)
+tasks.register()

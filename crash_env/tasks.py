@@ -2,7 +2,12 @@
 speed and gap distributions, a time limit and an evaluation set, so that results on a task
 compare across papers and code bases. ``crash_env/TrainCollision-v0`` stays the configurable
 env; every task is ``gymnasium.make(task_id)`` / ``gymnasium.make_vec(task_id, num_envs=N)`` with
-the task's arguments fixed (other keywords, e.g. ``render_mode`` or ``num_threads``, still pass).
+the task's arguments fixed: an env keyword that would change the task (its scenario, action
+mode, speed or gap range, control step, time limit, reward terms, observation) raises a
+``ValueError`` naming the configurable id; the keywords of how the env runs (``render_mode``,
+``num_threads``, ``num_envs``, ``autoreset_mode``) still pass. A task's registered
+``max_episode_steps`` is its own ``max_time / control_dt``, so ``gymnasium.make`` and the class
+end episodes at the same step.
 """
 
 from __future__ import annotations
@@ -11,6 +16,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+#: The configurable env's id: the way to change what a task fixes.
+CONFIGURABLE_ID = "crash_env/TrainCollision-v0"
 
 #: Base seed of every task's evaluation episodes: episode ``k`` of the evaluation set is reset
 #: with seed ``EVAL_SEED + k``.
@@ -133,16 +141,99 @@ def task(task_id: str) -> Task:
     return TASKS[full]
 
 
-def register(max_episode_steps: int) -> None:
-    """Register every task with Gymnasium (once)."""
+def _same(given: Any, fixed: Any) -> bool:
+    """Whether an env keyword's value equals the one a task fixes (pairs as tuples or lists)."""
+    if isinstance(given, (str, bool, type(None))) or isinstance(fixed, (str, bool, type(None))):
+        return type(given) is type(fixed) and given == fixed
+    try:
+        a, b = np.asarray(given, dtype=float), np.asarray(fixed, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.shape == b.shape and bool(np.all(a == b))
+
+
+def check_overrides(t: Task, kwargs: dict[str, Any]) -> None:
+    """Refuse any env keyword in ``kwargs`` that would change task ``t``: one the task sets, at
+    another value, or one it leaves at the core's default, at another value (``None`` is the
+    default). The refusal names the configurable env, where every keyword is free."""
+    from . import _core
+    from ._common import ENV_KWARGS
+
+    defaults = dict(_core.env_defaults(t.action_mode))
+    for key in ENV_KWARGS:
+        if key not in kwargs:
+            continue
+        given = kwargs[key]
+        if key in t.kwargs:
+            fixed = t.kwargs[key]
+        elif given is None:
+            continue
+        else:
+            fixed = defaults.get(key)
+        if not _same(given, fixed):
+            free = ", ".join(f"{k}={v!r}" for k, v in t.kwargs.items() if k != key)
+            raise _core.invalid(
+                "config", key, repr(given)[:80],
+                f"{t.name} fixes {key} = {fixed!r}: a task's definition cannot be overridden; to change it, "
+                f"make the configurable env {CONFIGURABLE_ID!r}, e.g. gymnasium.make({CONFIGURABLE_ID!r}, "
+                f"{free}, {key}=...)")
+
+
+class _TaskEntry:
+    """Gymnasium entry point of one task's single (``vector=False``) or vector env: the merged
+    keywords are checked against the task (:func:`check_overrides`), then passed to the env."""
+
+    def __init__(self, task_id: str, vector: bool):
+        self.task_id, self.vector = task_id, vector
+
+    @property
+    def _cls(self):
+        if self.vector:
+            from .vector import TrainCollisionVectorEnv
+
+            return TrainCollisionVectorEnv
+        from .envs import TrainCollisionEnv
+
+        return TrainCollisionEnv
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        # gymnasium.make reads the entry point's render modes.
+        return self._cls.metadata
+
+    def __call__(self, **kwargs: Any):
+        check_overrides(TASKS[self.task_id], kwargs)
+        return self._cls(**kwargs)
+
+
+def _entry_name(t: Task, vector: bool) -> str:
+    return ("vector_" if vector else "env_") + t.name.replace("-", "_")
+
+
+for _t in TASKS.values():
+    for _vector in (False, True):
+        globals()[_entry_name(_t, _vector)] = _TaskEntry(_t.id, _vector)
+del _t, _vector
+
+
+def max_episode_steps(t: Task) -> int:
+    """The control steps of one of the task's episodes at most: its ``max_time / control_dt``
+    as the core rounds it, where the env truncates itself."""
+    from . import _core
+
+    return int(_core.BatchEnv(**t.kwargs).max_steps)
+
+
+def register() -> None:
+    """Register every task with Gymnasium (once), each with its own step limit."""
     import gymnasium
 
     for t in TASKS.values():
         if t.id not in gymnasium.registry:
             gymnasium.register(
                 id=t.id,
-                entry_point="crash_env.envs:TrainCollisionEnv",
-                vector_entry_point="crash_env.vector:TrainCollisionVectorEnv",
-                max_episode_steps=max_episode_steps,
+                entry_point=f"crash_env.tasks:{_entry_name(t, False)}",
+                vector_entry_point=f"crash_env.tasks:{_entry_name(t, True)}",
+                max_episode_steps=max_episode_steps(t),
                 kwargs=dict(t.kwargs),
             )

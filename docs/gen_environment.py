@@ -35,8 +35,11 @@ FOOTER = """\
 
 `import crash_env` registers `crash_env/TrainCollision-v0` with `entry_point`
 (`crash_env.envs:TrainCollisionEnv`), `vector_entry_point`
-(`crash_env.vector:TrainCollisionVectorEnv`) and `max_episode_steps = 1000` as a backstop; the
-env truncates itself at `max_time`. The env's methods beyond Gymnasium's: `passive_action()` (the
+(`crash_env.vector:TrainCollisionVectorEnv`) and no `max_episode_steps`: the env truncates
+itself at `max_time`, whatever `max_time` and `control_dt` it is given, so `gymnasium.make` and
+the class end every episode at the same step. Each task id ([tasks](tasks.md)) registers its own
+`max_time / control_dt` as `max_episode_steps` and refuses keywords that would change the task.
+The env's methods beyond Gymnasium's: `passive_action()` (the
 action that holds every damper at its passive setting, brakes released), `state()` (physical
 state: `x`, `v`, `a` per carriage, `deflection`, `force`, `damping` per interface, `time`),
 `obs_names`, `action_names`, `scenario` and `core` (the native batch).

@@ -35,7 +35,7 @@ def test_registration_and_spaces():
     spec = gym.spec(ENV_ID)
     assert spec.entry_point == "crash_env.envs:TrainCollisionEnv"
     assert spec.vector_entry_point == "crash_env.vector:TrainCollisionVectorEnv"
-    assert spec.max_episode_steps == crash_env.MAX_EPISODE_STEPS
+    assert spec.max_episode_steps is None  # the env truncates itself at max_time
     env = gym.make(ENV_ID)
     assert env.action_space.shape == (3,) and env.action_space.dtype == np.float32
     assert env.observation_space.shape == (18,) and env.observation_space.dtype == np.float32
