@@ -24,6 +24,17 @@ def sb3_policy(model: Any, vecnormalize: Any = None) -> Callable[[np.ndarray], n
     return act
 
 
+def check_spaces(model: Any, env) -> None:
+    """A ``ValueError`` naming both sides when a model's observation or action space is not the
+    env's (a policy trained on another scenario, action mode or observation set)."""
+    pairs = [(getattr(model, "observation_space", None), env.observation_space),
+             (getattr(model, "action_space", None), env.action_space)]
+    if any(m is not None and getattr(m, "shape", None) != e.shape for m, e in pairs):
+        (mo, eo), (ma, ea) = pairs
+        raise ValueError(f"the policy's spaces (observation {mo}, action {ma}) differ from the env's "
+                         f"(observation {eo}, action {ea}): it was trained on another env configuration")
+
+
 def _load_vecnormalize(vecnormalize: Any, env) -> Any:
     """A ``VecNormalize`` object as is; a path to saved statistics loaded over ``env``."""
     if vecnormalize is None or hasattr(vecnormalize, "normalize_obs"):
@@ -47,8 +58,10 @@ def _as_policy(policy: Any, env, vecnormalize: Any = None, which: str = "best") 
         if not is_run_or_model(policy):
             raise ValueError(f"policy = {policy!r}: not 'passive', a run folder (with config.yml) or a model file in one")
         model, _, norm, _ = load_run(policy, which)
+        check_spaces(model, env)
         return sb3_policy(model, _load_vecnormalize(vecnormalize, env) if vecnormalize is not None else norm)
     if hasattr(policy, "predict"):  # a Stable-Baselines3 model
+        check_spaces(policy, env)
         return sb3_policy(policy, _load_vecnormalize(vecnormalize, env))
     if vecnormalize is not None:
         raise ValueError("vecnormalize is only for Stable-Baselines3 models and run folders")

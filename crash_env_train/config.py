@@ -152,6 +152,9 @@ def resolve_config(args: Any) -> dict[str, Any]:
         "noise_std": run.get("noise_std", 0.1),
         "hyperparams": hp,
     }
+    # At least one evaluation, so that the run has a best model: an evaluation interval beyond
+    # the whole run is cut to the run's length (evaluated once, at its end).
+    cfg["eval_freq"] = min(cfg["eval_freq"], cfg["n_timesteps"])
     if isinstance(cfg["normalize"], bool):
         cfg["normalize"] = {"norm_obs": cfg["normalize"], "norm_reward": False}
     return cfg

@@ -62,7 +62,11 @@ def main(argv=None) -> None:
     a = parse_args(argv)
     from .runs import model_path_of, read_config
 
-    if a.task or read_config(model_path_of(a.run, a.which)[0]).get("task"):
+    run_dir, model_path = model_path_of(a.run, a.which)
+    if a.which == "best" and Path(a.run).suffix != ".zip" and model_path.name == "model.zip":
+        print(f"{run_dir} has no best_model.zip (no evaluation ran during training): scoring the final model.zip",
+              flush=True)
+    if a.task or read_config(run_dir).get("task"):
         from .scores import task_report
 
         task_report(a.run, a.task, a.which, Path(a.out) if a.out else None, plots=not a.no_plots)

@@ -104,8 +104,10 @@ def train(args: argparse.Namespace) -> Path:
     }
     (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=1))
     runs.point_latest(run_dir)
-    print(f"done in {wall:.0f} s ({summary['steps_per_s']:.0f} steps/s); best eval mean peak "
-          f"{summary['best_eval_mean_peak_g']} g; run folder {run_dir}", flush=True)
+    best = summary["best_eval_mean_peak_g"]
+    best = (f"best eval mean peak {best:.3f} g" if best is not None
+            else "no evaluation ran, so no best model: evaluate and enjoy use the final model.zip")
+    print(f"done in {wall:.0f} s ({summary['steps_per_s']:.0f} steps/s); {best}; run folder {run_dir}", flush=True)
     train_env.close()
     eval_env.close()
     return run_dir

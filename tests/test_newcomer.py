@@ -1,0 +1,72 @@
+"""What a newcomer trips on in the first hour, each pinned: a policy whose spaces differ from the
+env's, ``enjoy --episodes 0``, an evaluation interval longer than the run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import crash_env
+
+
+class _Model:
+    """Enough of a Stable-Baselines3 model for ``rollout``: its spaces and ``predict``."""
+
+    def __init__(self, env):
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+
+    def predict(self, obs, deterministic=True):
+        return np.zeros(self.action_space.shape, dtype=np.float32), None
+
+    def get_vec_normalize_env(self):
+        return None
+
+
+def test_rollout_refuses_a_policy_of_other_spaces():
+    trained_on = crash_env.TrainCollisionEnv(scenario="single-1v1")
+    env = crash_env.TrainCollisionEnv()  # default-2v2: 18 observations, 3 actions
+    with pytest.raises(ValueError, match=r"observation Box.*\(10,\).*action Box.*\(1,\).*env's.*\(18,\).*\(3,\)"):
+        crash_env.rollout(env, _Model(trained_on))
+    assert crash_env.rollout(env, _Model(env))["info"]["peak_decel_g"] > 0  # same spaces run
+
+
+def test_enjoy_refuses_zero_episodes(capsys):
+    from crash_env_train import enjoy
+
+    with pytest.raises(SystemExit) as e:
+        enjoy.parse_args(["--run", "runs/ppo/latest", "--episodes", "0"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].endswith("--episodes 0: must be at least 1") and "Traceback" not in "".join(err)
+    with pytest.raises(ValueError, match="episodes = 0"):
+        enjoy.enjoy("runs/does/not/matter", episodes=0)
+
+
+def _config(*argv: str) -> dict:
+    from crash_env_train import config, train
+
+    return config.resolve_config(train.parse_args(["--runs", "unused", *argv]))
+
+
+def test_evaluation_interval_is_cut_to_the_run():
+    """An ``eval_freq`` beyond ``n_timesteps`` would never evaluate (no best model, "best eval
+    None"); the run is evaluated at its end instead."""
+    assert _config("--n-timesteps", "512", "--eval-freq", "1024")["eval_freq"] == 512
+    assert _config("--n-timesteps", "4096", "--eval-freq", "1024")["eval_freq"] == 1024
+
+
+def test_evaluate_says_when_it_scores_the_final_model(tmp_path: Path, monkeypatch, capsys):
+    from crash_env_train import evaluate
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yml").write_text(yaml.safe_dump({"algo": "ppo", "task": None, "scenario": "single-1v1",
+                                                    "action_mode": "damping"}))
+    (run / "model.zip").write_bytes(b"")
+    scored = []
+    monkeypatch.setattr(evaluate, "evaluate", lambda run, *a, **k: scored.append(run))
+    evaluate.main(["--run", str(run)])
+    assert "no best_model.zip" in capsys.readouterr().out and scored == [str(run)]
