@@ -13,7 +13,7 @@ import numpy as np
 import crash_env
 
 from . import prog
-from .config import env_kwargs_of, scenario_name
+from .config import env_kwargs_of, env_label
 from .runs import load_run, policy_fn
 
 #: How long the last frame of every episode is held in a GIF, ms.
@@ -26,12 +26,15 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
     info of each. With ``gif``, one frame every ``round(1 / (fps·control_dt))`` control steps,
     each shown for that much simulated time (rounded to the GIF's 10 ms), the last one of every
     episode held ``HOLD_MS`` longer."""
+    if episodes < 1:
+        raise ValueError(f"episodes = {episodes}: must be at least 1")
     model, cfg, norm, model_path = load_run(run, which)
     env_kwargs = env_kwargs_of(cfg)
     env = crash_env.TrainCollisionEnv(**env_kwargs, render_mode="rgb_array" if gif else None)
     passive = env.passive_action()
     policy = policy_fn(model, norm)
-    print(f"{model_path} on {scenario_name(cfg['scenario'])} ({cfg['action_mode']})")
+    name = env_label(cfg)  # the task's name for a task run, else the scenario and action mode
+    print(f"{model_path} on {name}")
     frames: list[np.ndarray] = []
     durations: list[int] = []
     every = max(1, round(1.0 / (fps * env.core.control_dt)))
@@ -52,7 +55,7 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
 
     for ep in range(episodes):
         obs, info = env.reset(seed=seed + ep, options=opts)
-        label = f"episode {ep}: {info['speed_kmh']:.1f} km/h, {cfg['algo'].upper()} policy"
+        label = f"{name}, episode {ep}: {info['speed_kmh']:.1f} km/h, {cfg['algo'].upper()} policy"
         done, k, ret = False, 0, 0.0
         while not done:
             if gif and k % every == 0:
@@ -95,7 +98,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--fps", type=int, default=25, help="GIF frames per simulated second")
     p.add_argument("--which", choices=("best", "final"), default="best")
     p.add_argument("--no-compare", action="store_true", help="skip the passive-damper comparison")
-    return p.parse_args(argv)
+    a = p.parse_args(argv)
+    if a.episodes < 1:
+        p.error(f"--episodes {a.episodes}: must be at least 1")
+    if a.fps < 1:
+        p.error(f"--fps {a.fps}: must be at least 1")
+    return a
 
 
 def main(argv=None) -> None:
