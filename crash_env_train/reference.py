@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import hashlib
 import json
 import os
 import platform
@@ -46,8 +47,11 @@ from .evaluation import C_GRID_SIZE, MARGINS, peaks, run_episodes
 
 #: The shipped data file.
 REFERENCE_FILE = Path(__file__).resolve().parent / "data" / "reference_scores.json"
-#: Format version of the data file.
-VERSION = 1
+#: The data file's ``version`` numbers its reference peaks: every write that changes any of them
+#: (an oracle pass above all) adds one (:func:`_write`), and ``peaks_sha256`` records the peaks it
+#: numbers, so a peak edited by hand without a new version is caught. Every report scored against
+#: the file names its version.
+DIGEST_KEY = "peaks_sha256"
 
 PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, ORACLE, BOUND = (
     "passive", "best fixed (global)", "feedback law", "full braking", "full braking + best fixed (global)",
@@ -355,6 +359,22 @@ def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
     return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
+def peaks_digest(data: dict[str, Any]) -> str:
+    """SHA-256 of every reference peak in ``data`` (per task and controller), what its
+    ``version`` numbers."""
+    h = hashlib.sha256()
+    for tid in sorted(data["tasks"]):
+        e = data["tasks"][tid]
+        for label in sorted(e.get("controllers") or {}):
+            h.update(json.dumps([tid, label, [float(x) for x in e["controllers"][label]["peaks_g"]]]).encode())
+    return h.hexdigest()
+
+
+def version_line(data: dict[str, Any]) -> str:
+    """The sentence every report scored against ``data`` carries."""
+    return f"Reference data version {data.get('version', 'unrecorded')} (crash_env_train/data/reference_scores.json)."
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=prog("crash_env_train.reference"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=[t.split("/", 1)[1] for t in TASKS])
@@ -379,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.table:
         data = load(args.out)
-        print(markdown(data) + "\n" + convergence_markdown(data) + "\n" + improvements_markdown(data), end="")
+        print(version_line(data) + "\n\n" + markdown(data) + "\n" + convergence_markdown(data) + "\n" + improvements_markdown(data), end="")
         return 0
     if args.improve_from:
         from .runs import model_path_of, read_config
@@ -459,14 +479,19 @@ def _each_entry(out: Path, names: list[str], what: str) -> Iterator[tuple[Task, 
 
 def _write(out: Path, data: dict[str, Any]) -> None:
     done = [tid for tid, e in data["tasks"].items() if e.get("status") == "ok"]
-    data["version"] = VERSION
+    digest = peaks_digest(data)
+    if digest != data.get(DIGEST_KEY):  # new peaks (an oracle pass, a task generated again): a new version
+        data["version"] = int(data.get("version", 0)) + 1
+    data[DIGEST_KEY] = digest
     data["description"] = ("Reference controllers of every crash_env task on its evaluation set: per-episode peak "
                            "decelerations (g) and their means; normalised score = (passive - policy) / "
-                           "(passive - oracle). Tasks with status 'missing' have not been generated.")
+                           "(passive - oracle). Tasks with status 'missing' have not been generated. 'version' "
+                           "goes up by one with every change of any peak (the oracle's above all); "
+                           f"'{DIGEST_KEY}' is the digest of the peaks it numbers.")
     data["command"] = "python -m crash_env_train.reference --tasks " + " ".join(t.split("/", 1)[1] for t in TASKS) \
         + " --out crash_env_train/data/reference_scores.json"
     data["total_wall_time_s"] = round(sum(data["tasks"][t]["wall_time_s"]["total"] for t in done), 1)
-    data = {k: data[k] for k in ("version", "description", "command", "total_wall_time_s", "tasks")}
+    data = {k: data[k] for k in ("version", DIGEST_KEY, "description", "command", "total_wall_time_s", "tasks")}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(data, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
 

@@ -82,7 +82,7 @@ def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[s
 
 
 def markdown(rep: dict[str, Any], title: str) -> str:
-    lines = [f"### {title}", "",
+    lines = [f"### {title}", "", reference.version_line({"version": rep.get("reference_version", "unrecorded")}), "",
              "| controller | mean peak (g) | normalised score | mean / oracle's mean | mean ratio to oracle | "
              "worst grid ratio |",
              "|---|---:|---:|---:|---:|---:|"]
@@ -146,8 +146,9 @@ def task_report(run: str | Path, task_id: str | None = None, which: str = "best"
         raise SystemExit(f"--task: {e}") from None
     t, p, cfg = policy_peaks(run, named, which)
     own = cfg.get("task") == t.id
-    ref = reference.load(ref_file)["tasks"].get(t.id)
-    rep = compare(t, p, ref) | {"run": str(run_dir), "algo": cfg["algo"], "trained_on": cfg.get("task") or cfg["scenario"],
+    data = reference.load(ref_file)
+    ref = data["tasks"].get(t.id)
+    rep = compare(t, p, ref) | {"reference_version": data.get("version"), "run": str(run_dir), "algo": cfg["algo"], "trained_on": cfg.get("task") or cfg["scenario"],
                                 "seed": cfg.get("seed")}
     out = Path(out) if out else run_dir
     stem = "task_report" if own else f"task_report_{t.name}"

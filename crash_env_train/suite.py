@@ -125,10 +125,11 @@ def _stats(xs: list[float]) -> dict[str, float]:
 
 def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = reference.REFERENCE_FILE) -> dict[str, Any]:
     """The leaderboard of the finished runs under ``root``."""
-    refs = reference.load(ref_file)["tasks"]
+    data = reference.load(ref_file)
+    refs = data["tasks"]
     seeds = [int(s) for s in suite["seeds"]]
     board: dict[str, Any] = {"date": datetime.date.today().isoformat(), "machine": reference.machine(),
-                             "seeds": seeds, "tasks": {}}
+                             "reference_version": data.get("version"), "seeds": seeds, "tasks": {}}
     per_grid: dict[tuple[str, str], np.ndarray] = {}
     for name, algos in suite["tasks"].items():
         t = task(name)
@@ -219,9 +220,12 @@ def rescore(board: dict[str, Any], refs: dict[str, Any]) -> dict[str, dict[str, 
     return out
 
 
-def rescore_markdown(board: dict[str, Any], refs: dict[str, Any]) -> str:
-    """:func:`rescore` as a table beside the board's own figures."""
-    lines = [f"Leaderboard of {board['date']} rescored against the reference data as it stands.", "",
+def rescore_markdown(board: dict[str, Any], refs: dict[str, Any], version: Any = None) -> str:
+    """:func:`rescore` as a table beside the board's own figures (``version``: that of the
+    reference data ``refs`` come from)."""
+    lines = [f"Leaderboard of {board['date']} (scored against reference data version "
+             f"{board.get('reference_version', 'unrecorded')}) rescored against the reference data as it stands "
+             f"(version {'unrecorded' if version is None else version}).", "",
              "| task | algorithm | oracle's mean then (g) | now (g) | normalised score then | now | "
              "mean / oracle's mean then | now |",
              "|---|---|---:|---:|---:|---:|---:|---:|"]
@@ -241,7 +245,8 @@ def _pm(s: dict[str, float] | None, fmt: str = ".3f") -> str:
 
 def markdown(board: dict[str, Any]) -> str:
     lines = [f"Leaderboard of {board['date']} on {board['machine']}; training seeds {board['seeds']}; "
-             "figures are mean ± standard deviation over the seeds.", "",
+             "figures are mean ± standard deviation over the seeds; scored against reference data version "
+             f"{board.get('reference_version', 'unrecorded')}.", "",
              "| task | controller | mean peak (g) | normalised score | mean / oracle's mean | worst grid ratio | "
              "target | train time (s) |",
              "|---|---|---:|---:|---:|---:|---|---:|"]
@@ -288,7 +293,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.rescore:
         board = json.loads(Path(args.rescore).read_text(encoding="utf-8"))
-        print(rescore_markdown(board, reference.load(args.reference)["tasks"]), end="")
+        data = reference.load(args.reference)
+        print(rescore_markdown(board, data["tasks"], data.get("version")), end="")
         return 0
     suite = load_suite(args.suite)
     if args.tasks:

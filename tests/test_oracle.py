@@ -84,7 +84,7 @@ def test_normalised_score():
 
 def test_data_file():
     data = reference.load()
-    assert data["version"] == reference.VERSION
+    assert data["version"] >= 1 and data[reference.DIGEST_KEY] == reference.peaks_digest(data)
     assert "python -m crash_env_train.reference" in data["command"]
     assert set(data["tasks"]) == set(TASKS)
     ok = [tid for tid, e in data["tasks"].items() if e["status"] == "ok"]
