@@ -89,7 +89,7 @@ TASKS: dict[str, Task] = {
         ),
         Task(
             "crash_env/Braking2v2-v0",
-            "two trains of two carriages 5-30 m apart; command the striking train's brakes",
+            "two trains of two carriages 5-30 m apart; command the brakes, one command per train",
             {"scenario": "default-2v2", "action_mode": "braking", "speed_range_kmh": (20.0, 60.0),
              "observe_accel": True},
             GRID_20_60,
