@@ -199,21 +199,25 @@ impl EnvSpec {
         )?;
         let model = Model::new(sc);
         let mode = cfg.action_mode;
-        if mode.damping() && model.semi.is_empty() {
+        let has_semi = !model.semi.is_empty();
+        let has_brakes = model.brake_max.iter().any(|&b| b > 0.0);
+        // Suggest the other mode only where it applies: a scenario with neither dampers nor
+        // brakes to command (the report's seed cases) must not send the caller back and forth.
+        let missing = match (mode.damping() && !has_semi, mode.braking() && !has_brakes) {
+            (false, false) => None,
+            (true, _) if has_brakes => Some("has no semi-active interface; use \"braking\"".to_string()),
+            (_, true) if has_semi => Some("has no brakes (every brake_force is 0); use \"damping\"".to_string()),
+            _ => Some(
+                "has no semi-active interface and no brakes (every brake_force is 0), so no action mode \
+                 applies: simulate it, or give it a semi-active interface or brakes"
+                    .to_string(),
+            ),
+        };
+        if let Some(why) = missing {
             return Err(Error::config(
                 "action_mode",
                 format!("{:?}", mode.as_str()),
-                format!("scenario {:?} has no semi-active interface; use \"braking\"", sc.name),
-            ));
-        }
-        if mode.braking() && model.brake_max.iter().all(|&b| b <= 0.0) {
-            return Err(Error::config(
-                "action_mode",
-                format!("{:?}", mode.as_str()),
-                format!(
-                    "scenario {:?} has no brakes (every brake_force is 0); use \"damping\"",
-                    sc.name
-                ),
+                format!("scenario {:?} {why}", sc.name),
             ));
         }
         let act_dim =

@@ -70,3 +70,26 @@ def test_evaluate_says_when_it_scores_the_final_model(tmp_path: Path, monkeypatc
     monkeypatch.setattr(evaluate, "evaluate", lambda run, *a, **k: scored.append(run))
     evaluate.main(["--run", str(run)])
     assert "no best_model.zip" in capsys.readouterr().out and scored == [str(run)]
+
+
+def test_crashworthiness_runs_as_a_module_without_warnings():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-W", "error", "-m", "crash_env.crashworthiness", "--help"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert "usage: python -m crash_env.crashworthiness" in r.stdout
+    assert crash_env.crashworthiness.report is not None  # still reached as an attribute of the package
+
+
+@pytest.mark.parametrize("mode", ["damping", "braking", "both"])
+def test_a_scenario_without_dampers_or_brakes_names_no_other_mode(mode):
+    """The report's seed cases have neither: the refusal must not send the caller to the other
+    mode (which is refused in turn); where the other mode applies it is named."""
+    with pytest.raises(crash_env.EnvConfigError, match="no action mode applies") as e:
+        crash_env.TrainCollisionEnv(scenario="seed-2v2", action_mode=mode)
+    assert "use " not in str(e.value)
+    with pytest.raises(crash_env.EnvConfigError, match='no brakes.*use "damping"'):
+        crash_env.TrainCollisionEnv(scenario="en15227-semiactive-36", action_mode="both")
+    crash_env.TrainCollisionEnv(scenario="en15227-semiactive-36", action_mode="damping")
