@@ -11,9 +11,11 @@ A Rust step function advances a one-dimensional lumped-mass model of a rear-end 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import gymnasium
 
-from . import crashworthiness, tasks
+from . import tasks
 from ._core import (
     ActionError,
     EnvConfigError,
@@ -37,6 +39,21 @@ from .vector import TrainCollisionVectorEnv
 __version__ = "0.1.0"
 
 ENV_ID = tasks.CONFIGURABLE_ID
+
+if TYPE_CHECKING:
+    from . import crashworthiness
+
+
+def __getattr__(name: str):
+    # crash_env.crashworthiness is imported on first use, not with the package, so that
+    # ``python -m crash_env.crashworthiness`` runs it as a fresh __main__ (runpy warns about a
+    # module the package has already imported).
+    if name == "crashworthiness":
+        import importlib
+
+        return importlib.import_module(f"{__name__}.crashworthiness")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ENV_ID",
