@@ -125,3 +125,20 @@ def test_task_passes_run_keywords_and_its_own_values():
     assert env.unwrapped.render_mode == "rgb_array" and env.unwrapped.core.max_time == 3.0
     venv = gym.make_vec(t.id, num_envs=2, num_threads=1, autoreset_mode="same_step", scenario="single-1v1")
     assert venv.core.config == env.unwrapped.core.config
+
+
+def test_docs_task_table_matches_the_tasks():
+    """docs/tasks.md's table: per id the action entries, whether it observes acceleration, and
+    the time limit in steps, as the env has them."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "tasks.md").read_text(encoding="utf-8")
+    rows = {m.group(1): m.group(0).split(" | ") for m in re.finditer(r"(?m)^\| `(crash_env/[^`]+)` \|.*$", text)}
+    assert set(rows) == set(TASKS)
+    for tid, cells in rows.items():
+        t, env = TASKS[tid], gym.make(tid)
+        entries = sum(int(n) for n in re.findall(r"(\d+)(?::| dampers| brakes|\))", cells[2].split("(", 1)[1]))
+        assert entries == env.action_space.shape[0], (tid, cells[2])
+        assert cells[3] == ("yes" if t.kwargs.get("observe_accel") else "no"), tid
+        assert f"({gym.spec(tid).max_episode_steps} steps)" in cells[6], (tid, cells[6])
