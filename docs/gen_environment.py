@@ -101,8 +101,9 @@ array keeps its block alive: one row of floats, flags or per-interface values pe
 ## Rendering and episode plots
 
 `render_mode="rgb_array"` gives 640×200 frames drawn with numpy (no display): carriages coloured
-green → red by deceleration (5 g = red), a stroke gauge under every interface (red past the end
-stop), the running peak as a bar. That is the only mode crash_env itself offers
+green → red by deceleration (5 g = red), a stroke gauge under every interface (compression over
+stroke: empty while a gap is open or a coupler in tension, red past the end stop), the running
+peak as a bar (full width 10 g) and the time as a thin bar (full width `max_time`). That is the only mode crash_env itself offers
 (`metadata["render_modes"] == ["rgb_array"]`; `TrainCollisionEnv(render_mode="human")` raises
 `EnvConfigError`). `gymnasium.make("crash_env/TrainCollision-v0", render_mode="human")` is
 nevertheless accepted: Gymnasium builds the env with `"rgb_array"` and wraps it in its
