@@ -141,8 +141,16 @@ def task(task_id: str) -> Task:
     return TASKS[full]
 
 
-def _same(given: Any, fixed: Any) -> bool:
-    """Whether an env keyword's value equals the one a task fixes (pairs as tuples or lists)."""
+def _same(given: Any, fixed: Any, key: str = "") -> bool:
+    """Whether an env keyword's value equals the one a task fixes (pairs as tuples or lists; a
+    scenario as a name, dict, file or ``Scenario`` equal to the task's preset)."""
+    if key == "scenario" and given is not None and not (isinstance(given, str) and given == fixed):
+        from .scenarios import as_scenario
+
+        try:
+            return as_scenario(given) == as_scenario(fixed)
+        except (TypeError, ValueError, OSError):
+            return False
     if isinstance(given, (str, bool, type(None))) or isinstance(fixed, (str, bool, type(None))):
         return type(given) is type(fixed) and given == fixed
     try:
@@ -170,7 +178,7 @@ def check_overrides(t: Task, kwargs: dict[str, Any]) -> None:
             continue
         else:
             fixed = defaults.get(key)
-        if not _same(given, fixed):
+        if not _same(given, fixed, key):
             free = ", ".join(f"{k}={v!r}" for k, v in t.kwargs.items() if k != key)
             raise _core.invalid(
                 "config", key, repr(given)[:80],

@@ -125,6 +125,9 @@ def test_task_passes_run_keywords_and_its_own_values():
     assert env.unwrapped.render_mode == "rgb_array" and env.unwrapped.core.max_time == 3.0
     venv = gym.make_vec(t.id, num_envs=2, num_threads=1, autoreset_mode="same_step", scenario="single-1v1")
     assert venv.core.config == env.unwrapped.core.config
+    preset = crash_env.Scenario.preset("single-1v1")  # the task's scenario in another form passes
+    for same in (preset, preset.to_dict()):
+        assert gym.make(t.id, scenario=same).unwrapped.scenario == preset
 
 
 def test_docs_task_table_matches_the_tasks():
