@@ -16,9 +16,11 @@ face ``crash_env.sb3`` takes Stable-Baselines3.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import gymnasium
 
-from . import crashworthiness, tasks
+from . import tasks
 from ._core import (
     ActionError,
     EnvConfigError,
@@ -41,10 +43,22 @@ from .simulate import Simulation, simulate
 from .tasks import TASKS, Task
 from .vector import TrainCollisionVectorEnv
 
-ENV_ID = "crash_env/TrainCollision-v0"
+ENV_ID = tasks.CONFIGURABLE_ID
 
-#: Backstop on episode length for ``gymnasium.make``; the env truncates itself at ``max_time``.
-MAX_EPISODE_STEPS = 1000
+if TYPE_CHECKING:
+    from . import crashworthiness
+
+
+def __getattr__(name: str):
+    # crash_env.crashworthiness is imported on first use, not with the package, so that
+    # ``python -m crash_env.crashworthiness`` runs it as a fresh __main__ (runpy warns about a
+    # module the package has already imported).
+    if name == "crashworthiness":
+        import importlib
+
+        return importlib.import_module(f"{__name__}.crashworthiness")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "__version__",
@@ -80,6 +94,7 @@ if ENV_ID not in gymnasium.registry:
         id=ENV_ID,
         entry_point="crash_env.envs:TrainCollisionEnv",
         vector_entry_point="crash_env.vector:TrainCollisionVectorEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
+        # No step limit: the env truncates itself at ``max_time``, whatever ``max_time`` and
+        # ``control_dt`` a caller passes (a fixed number would cut long episodes short).
     )
-tasks.register(MAX_EPISODE_STEPS)
+tasks.register()

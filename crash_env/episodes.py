@@ -59,6 +59,9 @@ def make_batch(env: str | Mapping[str, Any], num_envs: int, num_threads: int | N
         from .tasks import TASKS
 
         if env in TASKS:
+            from .tasks import check_overrides
+
+            check_overrides(TASKS[env], env_kwargs)
             kwargs = {**TASKS[env].kwargs, **env_kwargs}
         elif env.split("/")[-1] == "TrainCollision-v0":
             kwargs = dict(env_kwargs)

@@ -35,8 +35,11 @@ FOOTER = """\
 
 `import crash_env` registers `crash_env/TrainCollision-v0` with `entry_point`
 (`crash_env.envs:TrainCollisionEnv`), `vector_entry_point`
-(`crash_env.vector:TrainCollisionVectorEnv`) and `max_episode_steps = 1000` as a backstop; the
-env truncates itself at `max_time`. The env's methods beyond Gymnasium's: `passive_action()` (the
+(`crash_env.vector:TrainCollisionVectorEnv`) and no `max_episode_steps`: the env truncates
+itself at `max_time`, whatever `max_time` and `control_dt` it is given, so `gymnasium.make` and
+the class end every episode at the same step. Each task id ([tasks](tasks.md)) registers its own
+`max_time / control_dt` as `max_episode_steps` and refuses keywords that would change the task.
+The env's methods beyond Gymnasium's: `passive_action()` (the
 action that holds every damper at its passive setting, brakes released), `state()` (physical
 state: `x`, `v`, `a` per carriage, `deflection`, `force`, `damping` per interface, `time`),
 `obs_names`, `action_names`, `scenario` and `core` (the native batch).
@@ -98,8 +101,9 @@ array keeps its block alive: one row of floats, flags or per-interface values pe
 ## Rendering and episode plots
 
 `render_mode="rgb_array"` gives 640×200 frames drawn with numpy (no display): carriages coloured
-green → red by deceleration (5 g = red), a stroke gauge under every interface (red past the end
-stop), the running peak as a bar. That is the only mode crash_env itself offers
+green → red by deceleration (5 g = red), a stroke gauge under every interface (compression over
+stroke: empty while a gap is open or a coupler in tension, red past the end stop), the running
+peak as a bar (full width 10 g) and the time as a thin bar (full width `max_time`). That is the only mode crash_env itself offers
 (`metadata["render_modes"] == ["rgb_array"]`; `TrainCollisionEnv(render_mode="human")` raises
 `EnvConfigError`). `gymnasium.make("crash_env/TrainCollision-v0", render_mode="human")` is
 nevertheless accepted: Gymnasium builds the env with `"rgb_array"` and wraps it in its
