@@ -51,6 +51,7 @@ def run_digest(threads: int, mode: str, hashseed: str) -> tuple[str, int]:
     return digest, int(ended)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["damping", "both"])
 def test_same_seed_same_trajectories_across_processes_and_threads(mode):
     runs = {

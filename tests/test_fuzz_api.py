@@ -504,6 +504,7 @@ def scenario_case(draw) -> tuple:
     return case("scenario", (method, args, kwargs), bad_call=broken)
 
 
+@pytest.mark.slow
 def test_fuzz_scenario_entry_points():
     """Scenario.from_dict/from_json/from_toml/from_yaml/preset/replace/coerce_from and
     crash_env.as_scenario over mutated presets, their text and arbitrary values."""

@@ -118,6 +118,7 @@ SUBPROC = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_subproc_vec_env_with_the_module_prefixed_id(tmp_path):
     pytest.importorskip("stable_baselines3")
     script = tmp_path / "subproc.py"

@@ -50,6 +50,7 @@ def _sigint_default() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("probe", sorted(PROBES))
 def test_sigint_interrupts_long_native_work(probe):
     p = subprocess.Popen([sys.executable, "-c", PROBES[probe]], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -163,6 +163,7 @@ def test_improve_searches_around_given_sequences():
     assert float(ep.peaks(out["actions"][None])[0]) == pytest.approx(out["peak_g"], abs=1e-12)
 
 
+@pytest.mark.slow
 def test_improve_from_a_run_only_lowers_the_oracle(tmp_path):
     """--improve-from keeps the file consistent: oracle peaks never rise, scores are recomputed."""
     from crash_env_train import train
@@ -241,6 +242,7 @@ def test_pattern_search_descends(combine):
         assert f < 0.2 * q.peaks(single[None])[0]
 
 
+@pytest.mark.slow
 def test_resolve_only_lowers_the_oracle():
     """--resolve keeps the lower peak per episode and records the settings it solved with."""
     data = reference.load()
@@ -257,6 +259,7 @@ def test_resolve_only_lowers_the_oracle():
     assert entry["controllers"]["oracle"]["normalised_score"] == 1.0
 
 
+@pytest.mark.slow
 def test_resolve_with_a_seed_is_a_restart():
     """--resolve --seed runs the same settings with another search seed: the pass records that
     seed, the entry keeps the settings a convergence check doubles."""

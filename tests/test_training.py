@@ -154,6 +154,7 @@ def test_seeded_set_matches_single_env():
         assert info["speed_kmh"] == ref["speed_kmh"] and info["peak_decel_g"] == pytest.approx(ref["peak_decel_g"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_off_policy_smoke(tmp_path: Path, algo: str):
     run = train.train(train.parse_args([

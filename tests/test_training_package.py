@@ -1,5 +1,5 @@
-"""The training package: entry points (from another directory), an end-to-end train + evaluate
-through them, rollout / plot_episode with a run's normalisation statistics, and the GIF."""
+"""The training package: an end-to-end train + evaluate through the entry points from another
+directory (their --help: test_packages.py), rollout / plot_episode with a run's normalisation statistics, and the GIF."""
 
 from __future__ import annotations
 
@@ -27,13 +27,6 @@ SPEEDS = [20.0, 40.0, 60.0]
 def _python(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
     return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120)
-
-
-@pytest.mark.parametrize("module", ["train", "evaluate", "enjoy", "suite", "generalise", "en15227", "reference"])
-def test_entry_point_help_from_elsewhere(module: str, tmp_path: Path):
-    r = _python(["-m", f"crash_env_train.{module}", "--help"], tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert f"python -m crash_env_train.{module}" in r.stdout and "--" in r.stdout
 
 
 def test_entry_points_end_to_end(tmp_path: Path):
