@@ -138,3 +138,63 @@ def test_tampered_run_folders(tmp_path: Path):
         cases.append({"module": module, "argv": ["--run", str(run / target) if target else str(run), *rest],
                       "files": files})
     check(cases, run_cases(cases))
+
+
+# --- the cases that once printed tracebacks, one by one ------------------------------------------
+
+def _one_line_exit_2(capsys, main, argv: list[str], *fragments: str) -> str:
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    for f in fragments:
+        assert f in err, err
+    return err
+
+
+@pytest.mark.parametrize("hp, fragment", [
+    ("n_envs.x=1", "n_envs"), ("policy_kwargs=[1,2", "--hp policy_kwargs"),
+    ("policy_kwargs=!!python/object/apply:os.system ['true']", "--hp policy_kwargs"), ("noequals", "key=value"),
+])
+def test_bad_hp_values_are_one_line(hp: str, fragment: str, tmp_path: Path, capsys):
+    from crash_env_train import train
+
+    _one_line_exit_2(capsys, train.main, ["--runs", str(tmp_path / "runs"), "--hp", hp], fragment)
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("crash_env/TrainCollision-v0: {damping: [1,", "not valid YAML"), ("x: *nowhere", "not valid YAML"),
+    ("42", "a mapping of env ids"), ("", "no entry for env id"),
+])
+def test_bad_hyperparameter_files_are_one_line(text: str, fragment: str, tmp_path: Path, capsys):
+    from crash_env_train import train
+
+    f = tmp_path / "hp.yml"
+    f.write_text(text)
+    _one_line_exit_2(capsys, train.main, ["--runs", str(tmp_path / "runs"), "--hyperparams", str(f)], fragment)
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("config, target, fragment", [
+    ("- a\n- b\n", "", "a run config is a mapping"), ("", "", "a run config is a mapping"),
+    ("{algo: nope, scenario: single-1v1, action_mode: damping}", "", "algo = 'nope'"),
+    ("{algo: ppo, scenario: single-1v1, action_mode: damping}", "", "no model file"),
+    ("{algo: ppo, scenario: single-1v1, action_mode: damping}", "model.zip.zip", "not a run folder"),
+])
+def test_tampered_run_folders_are_one_line(config: str, target: str, fragment: str, tmp_path: Path, capsys):
+    from crash_env_train import evaluate
+
+    (tmp_path / "config.yml").write_text(config)
+    _one_line_exit_2(capsys, evaluate.main, ["--run", str(tmp_path / target)], fragment)
+
+
+@pytest.mark.parametrize("gif, fragment", [("/nonexistent/dir/x.gif", "does not exist"), ("out.mp4", "end in .gif")])
+def test_enjoy_checks_the_gif_path_before_any_episode(gif: str, fragment: str, tmp_path: Path, capsys, monkeypatch):
+    from crash_env_train import enjoy
+
+    def no_run(*_a, **_k):
+        raise AssertionError("the run was loaded before the GIF path was checked")
+
+    monkeypatch.setattr(enjoy, "load_run", no_run)
+    _one_line_exit_2(capsys, enjoy.main, ["--run", str(tmp_path), "--gif", gif], fragment)
