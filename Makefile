@@ -26,9 +26,12 @@ $(STAMP): $(BIN)/python pyproject.toml
 	$(UV) pip install --python $(BIN)/python -r pyproject.toml --extra train --extra plot --extra test "maturin>=1.5,<2"
 	touch $@
 
-# The extension: an editable install puts the release-built _core beside the sources.
-$(VENV)/.built: $(STAMP) $(NATIVE)
-	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --uv
+# The extension: an editable install puts _core beside the sources, built with a cargo profile:
+# `release` (fat LTO: the fast step) for training, benchmarks and figures; `ci` (release without
+# fat LTO, sharing the Rust tests' build) for the tests. Building one profile forgets the other.
+$(VENV)/.built-%: $(STAMP) $(NATIVE)
+	VIRTUAL_ENV=$(abspath $(VENV)) PATH=$(abspath $(BIN)):$$PATH $(BIN)/maturin develop --profile $* --uv
+	rm -f $(VENV)/.built-*
 	touch $@
 
 # The Ray venv runs the same sources and extension (a .pth file points at this checkout).
@@ -38,23 +41,26 @@ $(RAY_STAMP): $(BIN)/python pyproject.toml
 	$(RAY_VENV)/bin/python -c "import site, pathlib; pathlib.Path(site.getsitepackages()[0], 'crash_env_checkout.pth').write_text('$(abspath .)\n')"
 	touch $@
 
-install: $(VENV)/.built
-build: $(VENV)/.built
+BUILT    := $(VENV)/.built-release
+BUILT_CI := $(VENV)/.built-ci
+
+install: $(BUILT)
+build: $(BUILT)
 
 test-rust:
 	cargo test --profile ci
-	cargo clippy --all-targets -- -D warnings
-	cargo clippy --features python -- -D warnings
+	cargo clippy --all-targets --features python -- -D warnings
 	cargo fmt --check
 
 lint: $(STAMP)
 	$(BIN)/ruff check crash_env crash_env_train tests benchmarks docs
 
-test-python: $(VENV)/.built
-	$(BIN)/python -m pytest -q -m "not ray"
+# Two pytest workers, each taking whole files (so module fixtures are built once).
+test-python: $(BUILT_CI)
+	$(BIN)/python -m pytest -q -m "not ray" -n 2 --dist loadfile
 
 # RLlib and Ray Tune: one local Ray instance for the whole run.
-test-ray: $(VENV)/.built $(RAY_STAMP)
+test-ray: $(BUILT_CI) $(RAY_STAMP)
 	$(RAY_VENV)/bin/python -m pytest -q -m ray
 
 test: test-rust lint test-python test-ray
@@ -65,34 +71,34 @@ fmt:
 
 # The seed-reproduction figures of docs/scenarios.md (preset:duration in s, the --duration shown there).
 FIGURES := seed-1v1-frictionless:3 seed-1v1:20 seed-extra-cart:3 seed-2v1:20 seed-2v2:20 default-2v2:3
-figures: $(VENV)/.built
+figures: $(BUILT)
 	for f in $(FIGURES); do p=$${f%%:*}; d=$${f##*:}; \
 	  $(BIN)/python -m crash_env simulate $$p --duration $$d --plot docs/$$p.png > /dev/null || exit 1; done
 
-train: $(VENV)/.built
+train: $(BUILT)
 	$(BIN)/python -m crash_env_train.train --algo ppo --action-mode damping
 	$(BIN)/python -m crash_env_train.evaluate --run runs/ppo/latest
 	$(BIN)/python -m crash_env_train.train --algo ppo --action-mode damping --scenario single-1v1
 	$(BIN)/python -m crash_env_train.evaluate --run runs/ppo/latest
 
-bench: $(VENV)/.built
+bench: $(BUILT)
 	$(BIN)/python benchmarks/bench_envs.py
 
-bench-quick: $(VENV)/.built
+bench-quick: $(BUILT)
 	$(BIN)/python benchmarks/bench_envs.py --quick
 
 bench-rust:
 	cargo bench --bench step
 
-bench-training: $(VENV)/.built
+bench-training: $(BUILT)
 	$(BIN)/python benchmarks/bench_training.py
 
 # Every task's baselines over three seeds, evaluated against the reference scores: one
 # leaderboard, runs/suite/leaderboard.md and .json (see docs/tasks.md).
-benchmark-suite: $(VENV)/.built
+benchmark-suite: $(BUILT)
 	$(BIN)/python -m crash_env_train.suite --out runs/suite --jobs 2
 
-soak: $(VENV)/.built
+soak: $(BUILT)
 	$(BIN)/python benchmarks/soak.py
 
 clean:

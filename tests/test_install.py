@@ -7,7 +7,8 @@
   nothing from the checkout. The dependencies (numpy, gymnasium, matplotlib, Stable-Baselines3,
   ...) come from the running interpreter's site-packages, listed after the new venv's own in a
   ``.pth`` file, so nothing is downloaded. The wheel is built in the checkout's own ``target/``
-  with the release profile, so it reuses the dependencies the editable install compiled.
+  with the `ci` profile, so it reuses the dependencies the Rust tests and `make test`'s editable
+  install compiled.
 * Gymnasium's own vectorisers (``make_vec`` in sync and async mode) with crash_env's vector
   keywords, and SB3's ``SubprocVecEnv`` in fresh worker processes.
 """
@@ -160,7 +161,7 @@ def installed(tmp_path_factory):
     subprocess.run(["tar", "-x", "-C", str(src)], input=tar, check=True)
     env = dict(os.environ, CARGO_TARGET_DIR=str(ROOT / "target"))
     env.pop("VIRTUAL_ENV", None)
-    _run([maturin, "build", "--release", "--interpreter", sys.executable, "-o", str(wheels)],
+    _run([maturin, "build", "--profile", "ci", "--interpreter", sys.executable, "-o", str(wheels)],
          cwd=src, env=env, timeout=1800)
     (wheel,) = wheels.glob("crash_env-*.whl")
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
