@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -464,24 +465,45 @@ def improve(ep: Episode, sequences: dict[str, np.ndarray], settings: OracleSetti
 
 
 def oracle_peaks(task: Task, settings: OracleSettings = OracleSettings(), episodes: list[int] | None = None,
-                 layout: Layout | None = None, progress: bool = False) -> list[dict[str, Any]]:
+                 layout: Layout | None = None, progress: bool = False, address: str | None = None
+                 ) -> list[dict[str, Any]]:
     """:func:`solve` on every evaluation episode of ``task`` (or the indices ``episodes`` of its
-    evaluation set); one result per episode, without the best action sequences."""
-    layout = layout or Layout(task.kwargs)
+    evaluation set); one result per episode, without the best action sequences. With a Ray
+    ``address`` (``local`` for a new local instance) every episode is a Ray task: the same
+    results, bit for bit."""
     es = task.eval_set()
-    idx = range(len(es)) if episodes is None else episodes
-    out = []
-    for i in idx:
-        seed, speed = es[i]
-        res = solve(Episode(task, seed, speed, layout), settings)
-        res.pop("actions")
-        res.pop("history")
-        res["seed"], res["speed_kmh"] = seed, speed
-        out.append(res)
-        if progress:
-            print(f"  {task.name} episode {i} (seed {seed}, speed {speed}): {res['peak_g']:.4f} g "
-                  f"[{res['source']}, {res['evaluations']} evals, {res['wall_time_s']:.1f} s]", flush=True)
+    idx = list(range(len(es)) if episodes is None else episodes)
+    if address is None:
+        layout = layout or Layout(task.kwargs)
+        out = []
+        for i in idx:
+            out.append(_solve_one(task, settings, es[i], layout))
+            if progress:
+                _report(task, i, out[-1])
+        return out
+    from .distributed import run_all
+
+    out = run_all(partial(_solve_one, task, settings), [es[i] for i in idx], address)
+    if progress:
+        for i, res in zip(idx, out, strict=True):
+            _report(task, i, res)
     return out
+
+
+def _solve_one(task: Task, settings: OracleSettings, episode: tuple[int, float | None],
+               layout: Layout | None = None) -> dict[str, Any]:
+    """The oracle of one evaluation episode ``(seed, speed)``, without its action sequences."""
+    seed, speed = episode
+    res = solve(Episode(task, seed, speed, layout), settings)
+    res.pop("actions")
+    res.pop("history")
+    res["seed"], res["speed_kmh"] = seed, speed
+    return res
+
+
+def _report(task: Task, i: int, res: dict[str, Any]) -> None:
+    print(f"  {task.name} episode {i} (seed {res['seed']}, speed {res['speed_kmh']}): {res['peak_g']:.4f} g "
+          f"[{res['source']}, {res['evaluations']} evals, {res['wall_time_s']:.1f} s]", flush=True)
 
 
 def settings_dict(settings: OracleSettings) -> dict[str, Any]:

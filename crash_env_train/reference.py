@@ -91,8 +91,10 @@ def _best_fixed(t: Task, layout: Layout, brake: float) -> tuple[float, np.ndarra
     return float(grid[k]), table[k]
 
 
-def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = True) -> dict[str, Any]:
-    """Every reference controller of task ``t`` on its evaluation set."""
+def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = True,
+                    address: str | None = None) -> dict[str, Any]:
+    """Every reference controller of task ``t`` on its evaluation set (the oracle's episodes as
+    Ray tasks given a Ray ``address``)."""
     t0 = time.perf_counter()
     layout = Layout(t.kwargs)
     mode = layout.action_mode
@@ -113,7 +115,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
         c, p = _best_fixed(t, layout, 1.0)
         ctrl[BRAKING_FIXED] = _entry(p, damping_N_s_per_m=c)
     t_ref = time.perf_counter() - t0
-    res = oracle.oracle_peaks(t, settings, layout=layout, progress=progress)
+    res = oracle.oracle_peaks(t, settings, layout=layout, progress=progress, address=address)
     p_oracle = np.array([r["peak_g"] for r in res])
     ctrl[ORACLE] = _entry(p_oracle, evaluations=[r["evaluations"] for r in res],
                           source=[r["source"] for r in res])
@@ -146,14 +148,15 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     }
 
 
-def convergence(t: Task, entry: dict[str, Any], factor: float, episodes: list[int] | None = None) -> dict[str, Any]:
+def convergence(t: Task, entry: dict[str, Any], factor: float, episodes: list[int] | None = None,
+                address: str | None = None) -> dict[str, Any]:
     """The oracle at ``factor`` × the budget of ``entry`` on ``episodes`` of the evaluation set
     (default all), against the entry's oracle peaks there: the means and their relative change
     (the better of the two runs per episode is what a larger budget would keep)."""
     settings = oracle.OracleSettings(**entry["oracle_settings"])
     idx = list(range(len(t.eval_set()))) if episodes is None else [int(i) for i in episodes]
     t0 = time.perf_counter()
-    res = oracle.oracle_peaks(t, settings.scaled(factor), episodes=idx)
+    res = oracle.oracle_peaks(t, settings.scaled(factor), episodes=idx, address=address)
     at_b = np.asarray(entry["controllers"][ORACLE]["peaks_g"])[idx]
     at_f = np.array([r["peak_g"] for r in res])
     best = np.minimum(at_b, at_f)
@@ -211,7 +214,7 @@ def _add_wall_time(entry: dict[str, Any], key: str, t0: float) -> float:
 
 
 def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSettings,
-                  progress: bool = False, seed: int | None = None) -> dict[str, Any]:
+                  progress: bool = False, seed: int | None = None, address: str | None = None) -> dict[str, Any]:
     """Solve the oracle of every evaluation episode of ``t`` again with ``settings`` and keep, per
     episode, the lower of that and ``entry``'s peak; the entry's oracle settings become
     ``settings`` (the ones a convergence check then doubles). With ``seed``, the pass is an
@@ -219,7 +222,7 @@ def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSetting
     settings, not in the entry's). Returns the pass's record."""
     t0 = time.perf_counter()
     run = settings if seed is None else replace(settings, seed=int(seed))
-    res = oracle.oracle_peaks(t, run, progress=progress)
+    res = oracle.oracle_peaks(t, run, progress=progress, address=address)
     o = entry["controllers"][ORACLE]
     p_oracle = np.asarray(o["peaks_g"], dtype=float)
     changed = []
@@ -393,6 +396,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --resolve: the search's seed instead of the settings' one (an independent restart)")
     ap.add_argument("--episodes", type=int, nargs="+", default=None,
                     help="with --convergence: indices into the evaluation set (default: all)")
+    ap.add_argument("--address", default=None, metavar="RAY_ADDRESS",
+                    help="solve the oracle's episodes as Ray tasks on this cluster (host:6379, ray://host:10001, "
+                         "or 'local' for a new local instance): the same results as the local run")
     args = ap.parse_args(argv)
     if args.table:
         data = load(args.out)
@@ -414,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.resolve:
         for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
             res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet,
-                                args.seed)
+                                args.seed, args.address)
             res["command"] = (f"python -m crash_env_train.reference --resolve --tasks {t.name}"
                               + ("" if args.seed is None else f" --seed {args.seed}")
                               + _factor_flag(args.budget_factor) + " --out crash_env_train/data/reference_scores.json")
@@ -422,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.convergence is not None:
         for t, entry in _each_entry(Path(args.out), args.tasks, "compare with"):
-            conv = convergence(t, entry, args.convergence, args.episodes)
+            conv = convergence(t, entry, args.convergence, args.episodes, args.address)
             conv["command"] = (f"python -m crash_env_train.reference --convergence {args.convergence:g} --tasks {t.name}"
                                + ("" if args.episodes is None else " --episodes " + " ".join(map(str, args.episodes)))
                                + " --out crash_env_train/data/reference_scores.json")
@@ -438,7 +444,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.tasks:
         t = task(name)
         print(f"{t.id} ...", flush=True)
-        entry = task_references(t, oracle.settings_for(t.id).scaled(args.budget_factor), progress=not args.quiet)
+        entry = task_references(t, oracle.settings_for(t.id).scaled(args.budget_factor), progress=not args.quiet,
+                                address=args.address)
         entry["date"] = datetime.date.today().isoformat()
         entry["machine"] = machine()
         entry["command"] = ("python -m crash_env_train.reference --tasks " + t.name

@@ -30,7 +30,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -42,6 +42,7 @@ from crash_env.tasks import TASKS, Task, task
 from . import reference
 from .cli import command, prog
 from .config import load_yaml
+from .distributed import run_all
 from .runs import write_report
 from .scores import compare, task_report
 
@@ -110,6 +111,12 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
     (run_dir,) = set((slot / algo).glob(f"{t.name}_*")) - before
     task_report(run_dir, ref_file=ref_file, quiet=True)
     return run_dir
+
+
+def _train_job(root: Path, extra: list[str], ref_file: str, job: tuple[str, Task, int]) -> Path:
+    """:func:`train_one` of one ``(algo, task, seed)`` (what a local worker or a Ray task runs)."""
+    algo, t, seed = job
+    return train_one(root, algo, t, seed, extra, ref_file)
 
 
 def _rel(path: str) -> str:
@@ -286,7 +293,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tasks", nargs="+", default=None, help="only these tasks of the suite")
     ap.add_argument("--algos", nargs="+", default=None, help="only these algorithms")
     ap.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the suite's)")
-    ap.add_argument("--jobs", type=int, default=2, help="runs trained at once (one core each)")
+    ap.add_argument("--jobs", type=int, default=2, help="runs trained at once here (one core each)")
+    ap.add_argument("--address", default=None, metavar="RAY_ADDRESS",
+                    help="train the runs as Ray tasks (one CPU each) on this cluster (host:6379, ray://host:10001, or "
+                         "'local'); --out must be on a file system every node shares")
     ap.add_argument("--out", default="runs/suite", help="output folder: runs/ and the leaderboard files")
     ap.add_argument("--reference", default=str(reference.REFERENCE_FILE), help="reference data file")
     ap.add_argument("--leaderboard-only", action="store_true", help="only rewrite the leaderboard from finished runs")
@@ -311,19 +321,18 @@ def main(argv: list[str] | None = None) -> int:
         suite["tasks"] = {n: [a for a in al if a in args.algos] for n, al in suite["tasks"].items()}
     if args.seeds:
         suite["seeds"] = args.seeds
-    out = Path(args.out)
+    out = Path(args.out).resolve()
     root = out / "runs"
     if not args.leaderboard_only:
         jobs = [(algo, task(n), int(s)) for n, al in suite["tasks"].items() for algo in al for s in suite["seeds"]]
         t0 = time.time()
-        print(f"{len(jobs)} runs, {args.jobs} at a time -> {root}", flush=True)
-        with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            futs = {pool.submit(train_one, root, a, t, s, args.train_arg, args.reference): (a, t.name, s)
-                    for a, t, s in jobs}
-            for f in futs:
-                a, n, s = futs[f]
-                d = f.result()
-                print(f"  {a} {n} seed {s}: {d}  [{time.time() - t0:.0f} s]", flush=True)
+        where = f"as Ray tasks on {args.address}" if args.address else f"{args.jobs} at a time"
+        print(f"{len(jobs)} runs, {where} -> {root}", flush=True)
+        dirs = run_all(partial(_train_job, root, args.train_arg, str(Path(args.reference).resolve())), jobs,
+                       args.address, jobs=max(1, args.jobs))
+        for (a, t, s), d in zip(jobs, dirs, strict=True):
+            print(f"  {a} {t.name} seed {s}: {d}", flush=True)
+        print(f"{len(jobs)} runs in {time.time() - t0:.0f} s", flush=True)
     board = leaderboard(root, suite, args.reference)
     board["command"] = "python -m crash_env_train.suite " + " ".join(argv if argv is not None else sys.argv[1:])
     write_report(out, "leaderboard", board, markdown(board))

@@ -158,3 +158,36 @@ def test_command_line_errors_are_usage_errors(module, argv, message, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert f"python -m {module.__name__}: error:" in err and message in err
+
+
+# --- the oracle and the suite as Ray tasks -------------------------------------------------------
+
+
+def test_oracle_episodes_as_ray_tasks_are_the_local_results(ray_local):
+    """``reference --address``: each evaluation episode's oracle is a Ray task; the same results
+    as the local run, bit for bit (all but the wall time)."""
+    from crash_env.tasks import task
+    from crash_env_train import oracle
+
+    t = task("Damping1v1-v0")
+    tiny = oracle.OracleSettings(budget=120, refine_budget=60, n_constants=5, restarts=1)
+    local = oracle.oracle_peaks(t, tiny, episodes=[0, 9, 20])
+    remote = oracle.oracle_peaks(t, tiny, episodes=[0, 9, 20], address="local")
+    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in local]
+    assert [{k: v for k, v in r.items() if k != "wall_time_s"} for r in remote] == strip
+    assert ray_local.is_initialized()  # "local" joined the run's instance
+
+
+def test_suite_runs_as_ray_tasks_give_the_local_leaderboard(ray_local, tmp_path):
+    """``suite --address``: every (task, algorithm, seed) run is a Ray task; the leaderboard's
+    scores are the local run's."""
+    from crash_env_train import suite
+
+    tiny = ["--n-timesteps=1024", "--n-envs=4", "--eval-freq=512", "--hp=n_steps=64", "--hp=batch_size=128",
+            "--hp=n_epochs=1", "--torch-threads=1"]
+    common = ["--tasks", "Damping1v1-v0", "--algos", "ppo", "--seeds", "0", *[f"--train-arg={a}" for a in tiny]]
+    assert suite.main([*common, "--out", str(tmp_path / "local"), "--jobs", "1"]) == 0
+    assert suite.main([*common, "--out", str(tmp_path / "ray"), "--address", "local"]) == 0
+    a, b = (json.loads((tmp_path / d / "leaderboard.json").read_text())["tasks"]["Damping1v1-v0"]["algos"]["ppo"]
+            for d in ("local", "ray"))
+    assert a["mean_peak_g"] == b["mean_peak_g"] and a["normalised_score"] == b["normalised_score"]
