@@ -30,5 +30,11 @@ def run_all(fn: Callable[[Any], T], items: Iterable[Any], address: str | None = 
     from .rllib import init_ray
 
     ray = init_ray(None if address == "local" else address)
-    remote = ray.remote(num_cpus=num_cpus)(fn)
-    return ray.get([remote.remote(x) for x in items])
+    remote = ray.remote(num_cpus=num_cpus)(_call)
+    ref = ray.put(fn)
+    return ray.get([remote.remote(ref, x) for x in items])
+
+
+def _call(fn: Callable[[Any], T], x: Any) -> T:
+    """What a Ray task runs: ``fn(x)`` (Ray takes functions, not ``functools.partial`` objects)."""
+    return fn(x)
