@@ -99,10 +99,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--which", choices=("best", "final"), default="best")
     p.add_argument("--no-compare", action="store_true", help="skip the passive-damper comparison")
     a = p.parse_args(argv)
-    if a.episodes < 1:
-        p.error(f"--episodes {a.episodes}: must be at least 1")
-    if a.fps < 1:
-        p.error(f"--fps {a.fps}: must be at least 1")
+    for flag, value in (("--episodes", a.episodes), ("--fps", a.fps)):
+        if value < 1:  # one line, exit status 2 as argparse's own errors
+            p.exit(2, f"{p.prog}: error: {flag} {value}: must be at least 1\n")
     return a
 
 

@@ -40,7 +40,7 @@ def test_enjoy_refuses_zero_episodes(capsys):
         enjoy.parse_args(["--run", "runs/ppo/latest", "--episodes", "0"])
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].endswith("--episodes 0: must be at least 1") and "Traceback" not in "".join(err)
+    assert len(err) == 1 and err[0].endswith("error: --episodes 0: must be at least 1")
     with pytest.raises(ValueError, match="episodes = 0"):
         enjoy.enjoy("runs/does/not/matter", episodes=0)
 
