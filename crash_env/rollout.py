@@ -66,6 +66,7 @@ def _as_policy(policy: Any, env, vecnormalize: Any = None, which: str = "best") 
     if vecnormalize is not None:
         raise ValueError("vecnormalize is only for Stable-Baselines3 models and run folders")
     if callable(policy):
+        check_spaces(policy, env)  # a loaded run's policy carries its model's spaces
         return policy
     a = np.asarray(policy, dtype=np.float32)
     return lambda obs: a

@@ -33,6 +33,18 @@ def test_rollout_refuses_a_policy_of_other_spaces():
     assert crash_env.rollout(env, _Model(env))["info"]["peak_decel_g"] > 0  # same spaces run
 
 
+def test_rollout_refuses_a_loaded_policy_of_other_spaces():
+    """A run's policy loaded as a function (``policy_fn``, what loading a run folder gives)
+    carries its model's spaces, and rollout checks them."""
+    from crash_env_train.runs import policy_fn
+
+    trained_on = crash_env.TrainCollisionEnv(scenario="single-1v1")
+    act = policy_fn(_Model(trained_on), None)
+    assert act.observation_space == trained_on.observation_space
+    with pytest.raises(ValueError, match=r"policy's spaces .*\(10,\).*differ from the env's.*\(18,\)"):
+        crash_env.rollout(crash_env.TrainCollisionEnv(), act)
+
+
 def test_enjoy_refuses_zero_episodes(capsys):
     from crash_env_train import enjoy
 
