@@ -62,6 +62,7 @@ def _as_policy(policy: Any, env, vecnormalize: Any = None) -> Any:
     if vecnormalize is not None:
         raise ValueError("vecnormalize is only for Stable-Baselines3 models")
     if callable(policy):
+        check_spaces(policy, env)  # a loaded run's policy carries its model's spaces
         return policy
     return np.asarray(policy, dtype=np.float32)
 
