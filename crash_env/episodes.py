@@ -183,7 +183,11 @@ def _actions_of(policy: Policy, n: int, act_dim: int) -> Callable[[np.ndarray, i
     """``(obs, step) -> actions (n, act_dim)`` of a policy as :data:`Policy` describes it."""
     if callable(policy):
         def closed(obs: np.ndarray, _t: int) -> np.ndarray:
-            return np.asarray(policy(obs), dtype=np.float32).reshape(n, act_dim)
+            a = np.asarray(policy(obs), dtype=np.float32)
+            if a.size != n * act_dim:
+                raise ValueError(f"policy: gave actions of shape {a.shape} for {n} observations of shape "
+                                 f"{obs.shape[1:]}; the env takes ({n}, {act_dim}) (is the policy for another task?)")
+            return a.reshape(n, act_dim)
 
         return closed
     a = np.asarray(policy, dtype=np.float32)

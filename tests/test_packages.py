@@ -127,3 +127,11 @@ def test_the_reference_tables_need_no_extra(tmp_path: Path):
     r = _run_without("reference", ["--table"], ("stable_baselines3", "torch", "yaml", "cma", "matplotlib"), tmp_path)
     assert r.returncode == 0, r.stderr
     assert "| oracle |" in r.stdout or "oracle" in r.stdout
+
+
+def test_a_policy_for_other_spaces_is_named():
+    """A batched policy whose actions do not fit the env (another task's) is refused by shape."""
+    import crash_env
+
+    with pytest.raises(ValueError, match=r"actions of shape \(2, 3\).*takes \(2, 1\)"):
+        crash_env.run_episodes("crash_env/Damping1v1-v0", lambda obs: [[0.0] * 3] * len(obs), seeds=[0, 1])
