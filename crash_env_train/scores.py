@@ -83,17 +83,16 @@ def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[s
 
 def markdown(rep: dict[str, Any], title: str) -> str:
     lines = [f"### {title}", "", reference.version_line({"version": rep.get("reference_version", "unrecorded")}), "",
-             "| controller | mean peak (g) | normalised score | mean / oracle's mean | mean ratio to oracle | "
-             "worst grid ratio |",
+             "| controller | mean / oracle's mean | mean ratio to oracle | worst grid ratio | mean peak (g) | "
+             "normalised score |",
              "|---|---:|---:|---:|---:|---:|"]
     if rep["reference"] is None:
-        lines.append(f"| {POLICY} | {rep['policy']['mean_g']:.3f} | – | – | – | – |")
+        lines.append(f"| {POLICY} | – | – | – | {rep['policy']['mean_g']:.3f} | – |")
         return "\n".join(lines) + "\n\n(no reference data for this task)\n"
     for label, s in list(rep["reference"].items()) + [(POLICY, rep["policy"])]:
         name = f"**{label}**" if label == POLICY else label
-        lines.append(f"| {name} | {s['mean_g']:.3f} | {s['normalised_score']:.3f} | {s['over_oracle']:.3f} | "
-                     f"{s['ratio_to_oracle_mean']:.3f} | "
-                     f"{s['ratio_to_oracle_grid_worst']:.3f} |")
+        lines.append(f"| {name} | {s['over_oracle']:.3f} | {s['ratio_to_oracle_mean']:.3f} | "
+                     f"{s['ratio_to_oracle_grid_worst']:.3f} | {s['mean_g']:.3f} | {s['normalised_score']:.3f} |")
     p = rep["policy"]
     lines += ["", f"- policy / oracle: {p['over_oracle']:.3f} (means); {p['ratio_to_oracle_mean']:.3f} on average per "
               f"episode, worst on the grid "
