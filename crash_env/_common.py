@@ -26,6 +26,9 @@ ENV_KWARGS = (
     "observe_accel",
 )
 RENDER_MODES = ["rgb_array"]
+#: Snapshots' worth of memory pickling an env takes at its peak: the snapshot, and pickle's
+#: stream, which copies it and grows by half when full (so up to 1.5 more).
+PICKLE_COPIES = 3
 
 
 def check_kwargs(cls: type, kwargs: dict[str, Any], allowed: tuple[str, ...]) -> None:
@@ -102,6 +105,10 @@ class NativeFace:
     # Pickling (SubprocVecEnv, checkpoints, deepcopy) rebuilds the face from its arguments and
     # restores the native state exactly; a thread count of 0 is resolved again where it loads.
     def __getstate__(self):
+        # pickle copies the snapshot into its stream, growing it by half each time: admit that
+        # too, under the same memory limit as the snapshot itself.
+        size = self.core.snapshot_size()
+        _core.check_memory("state", f"{size} bytes", size * PICKLE_COPIES, "pickling the env's state")
         return {"kwargs": self._kwargs, "face": self._face_kwargs, "core_state": self.core.snapshot()}
 
     def __setstate__(self, state):
@@ -123,23 +130,25 @@ class Recycler:
     An array whose only remaining reference is the recycler's own is taken back and overwritten.
     That covers every other holder: a variable, a dict, a list, a view (which holds its base), a
     memoryview. An array anyone still holds is never touched; it is dropped from the slot and a
-    new one is made.
+    new one is made. Nothing is ever read back from an array handed out: the caller may have
+    written into it, so a reused array is overwritten in full (``copy``) or blanked in full
+    (``blanked``, ``scatter``) before it is handed out again.
     """
 
     def __init__(self, depth: int = 3):
         self._depth = depth
-        # Per slot: [array, indices set since its last `blanked` (None: anything may be set)].
+        # Per slot: [array] entries (a list, so that its reference count is the array's).
         self._slots: dict[str, list[list[Any]]] = {}
         # What an unreferenced pooled array counts, measured rather than assumed (the count of
         # a borrowed reference differs between Python versions).
-        self._free = _refcount([np.empty(0), None])
+        self._free = _refcount([np.empty(0)])
 
     def _entry(self, slot: str, shape: tuple[int, ...], dtype: Any) -> list[Any]:
         pool = self._slots.setdefault(slot, [])
         for entry in pool:
             if _refcount(entry) == self._free and entry[0].shape == shape and entry[0].dtype == dtype:
                 return entry
-        entry = [np.empty(shape, dtype=dtype), None]
+        entry = [np.empty(shape, dtype=dtype)]
         if len(pool) >= self._depth:
             pool.pop(0)  # held by the caller, which now owns it alone
         pool.append(entry)
@@ -147,9 +156,7 @@ class Recycler:
 
     def take(self, slot: str, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
         """An array of ``shape`` and ``dtype`` that nobody else references, contents undefined."""
-        entry = self._entry(slot, shape, np.dtype(dtype))
-        entry[1] = None
-        return entry[0]
+        return self._entry(slot, shape, np.dtype(dtype))[0]
 
     def copy(self, slot: str, src: np.ndarray, dtype: Any = None) -> np.ndarray:
         """A copy of ``src`` (cast to ``dtype`` if given) in a recycled array."""
@@ -157,22 +164,15 @@ class Recycler:
         np.copyto(out, src, casting="unsafe")
         return out
 
-    def blanked(self, slot: str, shape: tuple[int, ...], dtype: Any, idx: np.ndarray, axis: int = 0,
-                blank: Any = 0) -> np.ndarray:
-        """An array that nobody else references, ``blank`` everywhere but, along ``axis``, at
-        indices ``idx``, which the caller is about to fill. They are remembered, so a reused array
-        only has those blanked again, not all of it."""
-        entry = self._entry(slot, shape, np.dtype(dtype))
-        out, dirty = entry
-        if dirty is None:
-            out.fill(blank)
-        else:
-            out[(slice(None),) * axis + (dirty,)] = blank
-        entry[1] = idx
+    def blanked(self, slot: str, shape: tuple[int, ...], dtype: Any, blank: Any = 0) -> np.ndarray:
+        """An array that nobody else references, ``blank`` everywhere. Blanked in full, never
+        just where it was filled before: whoever held it may have written anywhere."""
+        out = self._entry(slot, shape, np.dtype(dtype))[0]
+        out.fill(blank)
         return out
 
     def scatter(self, slot: str, rows: int, idx: np.ndarray, values: np.ndarray, blank: Any = 0) -> np.ndarray:
         """``rows`` rows of ``blank`` but rows ``idx``, which hold ``values`` (one row each)."""
-        out = self.blanked(slot, (rows, *values.shape[1:]), values.dtype, idx, 0, blank)
+        out = self.blanked(slot, (rows, *values.shape[1:]), values.dtype, blank)
         out[idx] = values
         return out

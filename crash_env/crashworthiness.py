@@ -46,11 +46,20 @@ from typing import Any
 
 import numpy as np
 
+from . import _core
 from .scenarios import as_scenario
 from .simulate import Simulation, simulate
 
 #: EN 15227's limit on the mean longitudinal deceleration in the survival spaces, g.
 LIMIT_G = 5.0
+#: Fewest sample intervals an impact window must span when sampled more coarsely than the
+#: substep: coarser sampling cannot resolve the impact (it may even fall between two samples).
+MIN_WINDOW_SAMPLES = 10
+#: The report's working arrays at their peak, in simulations' worth of memory: the series, and
+#: the temporaries of the window, peaks and energy integrals (each at most one series' worth).
+REPORT_COPIES = 2
+#: Longest run of the automatic duration, s (doubled from 1 s until the impact has ended).
+MAX_AUTO_DURATION = 16.0
 
 
 @dataclass
@@ -206,6 +215,39 @@ def _assessed_trains(sc) -> set[int]:
     return {i for i, t in enumerate(d["trains"]) if key(t) == first}
 
 
+def _positive(field: str, x: Any, allowed: str) -> float:
+    """``x`` as a float if it is a finite real number > 0 (not a bool or text), else the core's
+    ``EnvConfigError`` naming ``field``."""
+    ok = isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+    try:
+        v = float(x) if ok else math.nan
+    except OverflowError:
+        v = math.inf
+    if not (math.isfinite(v) and v > 0.0):
+        raise _core.invalid("config", field, repr(x)[:60], allowed)
+    return v
+
+
+def _assessed(sc, assess_trains: Any) -> set[int]:
+    """The trains judged: the default (see :func:`_assessed_trains`), or the given train indices,
+    each an integer in ``[0, n_trains)``, at least one."""
+    if assess_trains is None:
+        return _assessed_trains(sc)
+    n = sc.n_trains
+    allowed = f"must be None or a non-empty list of train indices, integers >= 0 and < {n}"
+    bad = _core.invalid("config", "assess_trains", repr(assess_trains)[:60], allowed)
+    if isinstance(assess_trains, (str, bytes, dict)) or not hasattr(assess_trains, "__iter__"):
+        raise bad
+    out = set()
+    for i in list(assess_trains):
+        if not isinstance(i, (int, np.integer)) or isinstance(i, (bool, np.bool_)) or not 0 <= i < n:
+            raise bad
+        out.add(int(i))
+    if not out:
+        raise bad
+    return out
+
+
 def _absorbed(force: np.ndarray, delta: np.ndarray, scheme_rule: bool) -> np.ndarray:
     """``∫ F dδ`` per column of ``(n, m)`` series (see the module docstring for the two rules)."""
     if len(force) < 2:
@@ -255,25 +297,37 @@ def report(
         duration: simulated time, s. ``None``: 1 s, doubled (up to 16 s) until every contact force
             is back at zero by the end of the run.
         sample_dt: sampling interval, s; ``None``: the scenario's substep (energies then match the
-            ledger; see the docstring).
-        limit_g: the mean-deceleration limit, g (EN 15227: 5 g).
-        assess_trains: trains whose carriages are judged; ``None``: the striking train and every
-            identical unit (wagons and obstacles are listed but not judged).
+            ledger; see the docstring). A coarser one must resolve the impact: its window must
+            span at least ``MIN_WINDOW_SAMPLES`` samples, else ``EnvConfigError`` (an impact
+            between two samples would otherwise pass with 0 g).
+        limit_g: the mean-deceleration limit, g (EN 15227: 5 g), a finite number > 0.
+        assess_trains: trains whose carriages are judged (at least one; integers in
+            ``[0, n_trains)``); ``None``: the striking train and every identical unit (wagons and
+            obstacles are listed but not judged).
+
+    Bad arguments raise ``EnvConfigError`` (a ``ValueError``) naming the field and its range.
+    The run is admitted under the memory limit with room for the report's own arrays
+    (``REPORT_COPIES`` simulations' worth), before it starts.
     """
+    limit_g = _positive("limit_g", limit_g, "must be a finite number > 0 (g)")
     if isinstance(scenario_or_sim, Simulation):
         sim = scenario_or_sim
     else:
         sc = as_scenario(scenario_or_sim)
-        dt = sc.substep if sample_dt is None else float(sample_dt)
-        if duration is None:
-            dur = 1.0
-            while True:
-                sim = simulate(sc, duration=dur, sample_dt=dt)
-                if not np.any(sim.force[-1, sc.contact_interfaces] > 0.0) or dur >= 16.0:
-                    break
-                dur *= 2.0
-        else:
-            sim = simulate(sc, duration=float(duration), sample_dt=dt)
+        dt = sc.substep if sample_dt is None else _positive(
+            "sample_dt", sample_dt, "must be a finite number > 0 (s), a whole multiple of the substep")
+        _assessed(sc, assess_trains)  # refused before anything is simulated
+        dur = 1.0 if duration is None else duration
+        while True:
+            # The previous run is let go first, so that the memory admitted is the peak.
+            sim = None
+            need = REPORT_COPIES * _core.simulation_bytes(sc, dur, dt)
+            _core.check_memory("duration", f"{float(dur):g}", need, "the crashworthiness report")
+            sim = simulate(sc, duration=dur, sample_dt=dt)
+            if duration is not None or not np.any(sim.force[-1, sc.contact_interfaces] > 0.0) \
+                    or dur >= MAX_AUTO_DURATION:
+                break
+            dur *= 2.0
     sc = sim.scenario
     g = sc.g
     t, v, force, delta = sim.t, sim.v, sim.force, sim.deflection
@@ -292,8 +346,18 @@ def report(
         ended = not touching[-1]
     t0, t1 = float(t[k0]), float(t[k1])
     window = t1 - t0
+    if not scheme_rule and (len(on) == 0 or k1 - k0 < MIN_WINDOW_SAMPLES):
+        # Only the substep sees every contact: sampled more coarsely, an impact may fall between
+        # samples (no contact force at any sample) or be smeared over a few.
+        got = "no contact force at any sample" if len(on) == 0 else f"an impact window of {k1 - k0} samples"
+        raise _core.invalid(
+            "config", "sample_dt", f"{dt:g}",
+            f"must resolve the impact: at least {MIN_WINDOW_SAMPLES} samples over the impact window, or the "
+            f"scenario's substep {sc.substep:g} s (the default), which sees every contact",
+            f"sample_dt = {dt:g} cannot resolve the impact ({got}): use at most a tenth of the impact's "
+            f"duration, or the substep {sc.substep:g} s (the default), which sees every contact")
 
-    assessed = _assessed_trains(sc) if assess_trains is None else {int(i) for i in assess_trains}
+    assessed = _assessed(sc, assess_trains)
     peak = np.max(np.abs(sim.a), axis=0)
     peak_k = np.argmax(np.abs(sim.a), axis=0)
     carriages = []

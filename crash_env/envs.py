@@ -164,9 +164,10 @@ class TrainCollisionEnv(NativeFace, gym.Env):
         train's speed (km/h, at most 1000) or the gap at the contacts (m) instead of drawing
         them. Nothing changes when an argument is rejected.
         """
-        self.core.reset(self._obs, seed=seed, options=options)
-        super().reset(seed=None if seed is None else int(seed))
-        return self._obs[0].copy(), self.core.info(0)
+        with self.core:  # one call to other threads (see BatchEnv.__enter__)
+            self.core.reset(self._obs, seed=seed, options=options)
+            super().reset(seed=None if seed is None else int(seed))
+            return self._obs[0].copy(), self.core.info(0)
 
     def step(self, action):
         """Advance one control step; returns ``(observation, reward, terminated, truncated, info)``.
@@ -175,14 +176,15 @@ class TrainCollisionEnv(NativeFace, gym.Env):
         inf raise ``ActionError`` and leave the state as it was). See the class docstring for
         what the entries command, the reward and the episode end.
         """
-        self._step_core(action)
-        return (
-            self._obs[0].copy(),
-            float(self._rew[0]),
-            bool(self._term[0]),
-            bool(self._trunc[0]),
-            self.core.info(0),
-        )
+        with self.core:  # the step and the copies out of its buffers: one call to other threads
+            self._step_core(action)
+            return (
+                self._obs[0].copy(),
+                float(self._rew[0]),
+                bool(self._term[0]),
+                bool(self._trunc[0]),
+                self.core.info(0),
+            )
 
     def state(self) -> dict[str, Any]:
         """Physical state: x, v, a, brake per carriage; deflection, force, damping per interface; time."""

@@ -48,9 +48,10 @@ class EnvView:
         mask = np.arange(self._vec.num_envs) == self.index
         # A non-dict `options` goes to the core as it is, which refuses it by name.
         opts = {**options, "reset_mask": mask} if isinstance(options, dict) else options
-        self._vec.core.reset(self._vec._obs, seed=seeds, options={"reset_mask": mask} if opts is None else opts,
-                             allow_mask=True)
-        return self._vec._obs[self.index].copy()
+        with self._vec.core:  # one call to other threads (see BatchEnv.__enter__)
+            self._vec.core.reset(self._vec._obs, seed=seeds, options={"reset_mask": mask} if opts is None else opts,
+                                 allow_mask=True)
+            return self._vec._obs[self.index].copy()
 
 
 class TrainCollisionVecEnv(NativeFace, VecEnv):
@@ -105,7 +106,7 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
         else:
             seeds = seed
         # The core checks them (an integer each, in range) without touching any env.
-        self.core.reset(self._obs.copy(), seed=seeds, options={"reset_mask": np.zeros(self.num_envs, bool)},
+        self.core.reset(np.empty_like(self._obs), seed=seeds, options={"reset_mask": np.zeros(self.num_envs, bool)},
                         allow_mask=True)
         self._seeds = [int(s) for s in seeds]
         return list(self._seeds)
@@ -120,10 +121,14 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
         for o in per_env:
             if o is not None and not isinstance(o, dict):
                 raise _core.invalid("config", "options", repr(o), "must be a dict with keys ['speed_kmh', 'gap_m']")
-            self.core.reset(self._obs.copy(), options={**(o or {}), **none}, allow_mask=True)
+            self.core.reset(np.empty_like(self._obs), options={**(o or {}), **none}, allow_mask=True)
         super().set_options(options)
 
     def reset(self):
+        with self.core:  # one call to other threads (see BatchEnv.__enter__)
+            return self._reset()
+
+    def _reset(self):
         seeds, opts = self._seeds, self._options
         uniform = all(s is None for s in seeds) or all(s is not None for s in seeds)
         if not any(opts) and uniform:
@@ -139,10 +144,20 @@ class TrainCollisionVecEnv(NativeFace, VecEnv):
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return self._obs.copy()
 
+    def step(self, actions: np.ndarray) -> VecEnvStepReturn:
+        # step_async and step_wait as one call to other threads (see BatchEnv.__enter__).
+        with self.core:
+            return super().step(actions)
+
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
+        with self.core:
+            self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
+        with self.core:
+            return self._step_wait()
+
+    def _step_wait(self) -> VecEnvStepReturn:
         if self._actions is _NO_ACTIONS:
             raise RuntimeError("step_wait() called without step_async()")
         a = self._actions

@@ -85,12 +85,18 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
         ``seed``: one integer (env ``i`` gets ``seed + i``) or one per env. ``options``:
         ``speed_kmh``, ``gap_m`` (applied to every env reset) and ``reset_mask``.
         """
-        self.core.reset(self._obs, seed=seed, options=options, allow_mask=True)
-        return self._obs.copy(), {"peak_decel_g": self.core.peak_decel_g(),
-                                  "_peak_decel_g": np.ones(self.num_envs, dtype=bool)}
+        with self.core:  # one call to other threads: they get StateError (see BatchEnv.__enter__)
+            self.core.reset(self._obs, seed=seed, options=options, allow_mask=True)
+            return self._obs.copy(), {"peak_decel_g": self.core.peak_decel_g(),
+                                      "_peak_decel_g": np.ones(self.num_envs, dtype=bool)}
 
     def step(self, actions):
         """Step every env; what happens to envs whose episode ends depends on ``autoreset_mode``."""
+        # The native step and every copy out of the shared buffers are one call to other threads.
+        with self.core:
+            return self._step(actions)
+
+    def _step(self, actions):
         self._step_core(actions)
         rec, n = self._recycler, self.num_envs
         done = np.logical_or(self._term, self._trunc)
@@ -139,11 +145,9 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
         rec, n, n_if = self._recycler, self.num_envs, self.scenario.n_interfaces
         rows = self._info_rows
         blocks = {
-            "float": rec.blanked("final_info float", (rows["float"], n), np.float64, idx, axis=1),
-            "flag": rec.blanked("final_info flag", (rows["flag"], n), np.bool_, idx, axis=1),
-            "per_interface": rec.blanked(
-                "final_info per_interface", (rows["per_interface"], n, n_if), np.float64, idx, axis=1
-            ),
+            "float": rec.blanked("final_info float", (rows["float"], n), np.float64),
+            "flag": rec.blanked("final_info flag", (rows["flag"], n), np.bool_),
+            "per_interface": rec.blanked("final_info per_interface", (rows["per_interface"], n, n_if), np.float64),
         }
         self.core.infos_into(idx.tolist(), blocks["float"], blocks["flag"], blocks["per_interface"], final_episode=True)
         out: dict[str, Any] = {}
@@ -158,7 +162,7 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
 
     def info(self, i: int, final_episode: bool = False) -> dict[str, Any]:
         """Full episode summary of env ``i`` (its current episode, or the one that just ended)."""
-        return self.core.info(int(i), final_episode=final_episode)
+        return self.core.info(i, final_episode=final_episode)
 
     def render(self):
         """An ``rgb_array`` frame of env 0 (``render_mode="rgb_array"``), else ``None``."""

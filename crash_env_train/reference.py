@@ -351,8 +351,51 @@ def improvements_markdown(data: dict[str, Any]) -> str:
 
 
 def load(path: str | Path = REFERENCE_FILE) -> dict[str, Any]:
-    """The reference data file (default: the shipped one)."""
-    return json.loads(Path(path).read_text(encoding="utf-8"))
+    """The reference data file (default: the shipped one), validated (:func:`validate`)."""
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    validate(data, str(path))
+    return data
+
+
+def validate(data: Any, where: str = "reference data") -> None:
+    """A ``ValueError`` naming the file, task, controller and field unless every finished task
+    (``status`` "ok") has, for every controller, a finite positive ``mean_g`` and finite positive
+    ``peaks_g`` (one per episode), and the oracle's peaks are nowhere above the passive ones
+    (the search starts from the passive dampers; NaN or a worse oracle would pass into every
+    normalised score)."""
+    def bad(field: str, value: Any, allowed: str) -> ValueError:
+        return ValueError(f"{where}: {field} = {str(value)[:60]}: {allowed}")
+
+    tasks = data.get("tasks") if isinstance(data, dict) else None
+    if not isinstance(tasks, dict):
+        raise bad("tasks", type(tasks).__name__, "must be a dict of task id -> entry")
+    for tid, e in tasks.items():
+        if not isinstance(e, dict) or e.get("status") != "ok":
+            continue
+        ctrl = e.get("controllers")
+        if not isinstance(ctrl, dict) or PASSIVE not in ctrl or ORACLE not in ctrl:
+            raise bad(f"tasks[{tid!r}].controllers", ctrl, f"must hold {PASSIVE!r} and {ORACLE!r}")
+        n = None
+        for name, c in ctrl.items():
+            at = f"tasks[{tid!r}].controllers[{name!r}]"
+            try:
+                mean = float(c["mean_g"])
+                p = np.asarray(c["peaks_g"], dtype=float)
+            except (KeyError, TypeError, ValueError):
+                raise bad(at, c, "must hold a number mean_g and a list of numbers peaks_g") from None
+            if not (np.isfinite(mean) and mean > 0):
+                raise bad(f"{at}.mean_g", mean, "must be a finite number > 0 (g)")
+            if p.ndim != 1 or len(p) == 0 or (n is not None and len(p) != n):
+                raise bad(f"{at}.peaks_g", f"{p.shape} values", f"must be one peak per episode ({n})")
+            n = len(p)
+            if not np.all(np.isfinite(p) & (p > 0)):
+                raise bad(f"{at}.peaks_g", p[~(np.isfinite(p) & (p > 0))][0], "must be finite numbers > 0 (g)")
+        passive = np.asarray(ctrl[PASSIVE]["peaks_g"], dtype=float)
+        orc = np.asarray(ctrl[ORACLE]["peaks_g"], dtype=float)
+        if np.any(orc > passive + 1e-6):
+            k = int(np.argmax(orc - passive))
+            raise bad(f"tasks[{tid!r}].controllers[{ORACLE!r}].peaks_g[{k}]", orc[k],
+                      f"must be <= the passive peak {passive[k]} (the oracle is never above the passive dampers)")
 
 
 def main(argv: list[str] | None = None) -> int:

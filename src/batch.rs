@@ -601,14 +601,45 @@ impl Batch {
 
     /// The whole mutable state (every lane's physics, episode statistics and generator) as
     /// bytes; [`Batch::restore`] puts it back exactly, also into a batch with another number of
-    /// threads.
-    pub fn snapshot(&self) -> Vec<u8> {
-        serde_json::to_vec(&self.chunks).expect("finite state serialises")
+    /// threads. Refused beyond the memory limit (the text's size is counted first).
+    pub fn snapshot(&self) -> Result<Vec<u8>> {
+        let len = self.snapshot_len()?;
+        let mut out = limits::try_vec(len, "a state snapshot")?;
+        serde_json::to_writer(&mut out, &self.chunks).map_err(|e| Error::Internal(e.to_string()))?;
+        Ok(out)
+    }
+
+    /// The size of [`Batch::snapshot`], bytes, counted without building it, and checked against
+    /// the memory limit.
+    pub fn snapshot_len(&self) -> Result<usize> {
+        let t = self.tally();
+        limits::check_bytes("state", format!("{} bytes", t.bytes), t.bytes, "a state snapshot")?;
+        usize::try_from(t.bytes).map_err(|_| Error::Internal("snapshot size".into()))
+    }
+
+    /// Write [`Batch::snapshot`] into `out`, which holds exactly [`Batch::snapshot_len`] bytes
+    /// (so that a caller can build it in its own memory, without a copy).
+    pub fn snapshot_into(&self, out: &mut [u8]) -> Result<()> {
+        let len = out.len();
+        let mut w = &mut *out;
+        serde_json::to_writer(&mut w, &self.chunks).map_err(|e| Error::Internal(e.to_string()))?;
+        if !w.is_empty() {
+            return Err(Error::Internal(format!("snapshot shorter than its {len} bytes")));
+        }
+        Ok(())
+    }
+
+    fn tally(&self) -> limits::JsonTally {
+        let mut t = limits::JsonTally::default();
+        serde_json::to_writer(&mut t, &self.chunks).expect("finite state serialises");
+        t
     }
 
     /// Restore a [`Batch::snapshot`] taken from a batch of the same scenario, configuration and
     /// number of envs. Every array's length and every value's range is checked first; nothing
-    /// changes when the snapshot does not fit.
+    /// changes when the snapshot does not fit. What parsing allocates is bounded before it
+    /// starts: a snapshot holds no more scalars than twice this batch's own (chunking differs
+    /// with the thread count), and at most 16 bytes each (8 per value, growth) are admitted.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
         let misfit = |why: String| {
             Error::rejected(
@@ -619,7 +650,20 @@ impl Batch {
                 format!("state snapshot does not fit this batch: {why}"),
             )
         };
-        limits::check_bytes("state", bytes.len(), bytes.len() as u64, "a state snapshot")?;
+        let given = limits::JsonTally::of(bytes);
+        let own = self.tally();
+        if given.scalars > 2 * own.scalars + 1024 {
+            return Err(misfit(format!(
+                "it holds {} values; a snapshot of this batch holds {}",
+                given.scalars, own.scalars
+            )));
+        }
+        limits::check_bytes(
+            "state",
+            format!("{} bytes", bytes.len()),
+            given.scalars.saturating_mul(16),
+            "restoring a state snapshot",
+        )?;
         let chunks: Vec<EnvChunk> = serde_json::from_slice(bytes).map_err(|e| misfit(e.to_string()))?;
         let lanes: Vec<usize> = chunks.iter().map(|c| c.lanes()).collect();
         let lpc = lanes.first().copied().unwrap_or(0);

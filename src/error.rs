@@ -35,6 +35,15 @@ pub enum Error {
     /// Long work stopped because the caller asked (a signal, in Python: Ctrl-C).
     #[error("interrupted")]
     Interrupted,
+    /// An allocation the memory limit admitted was refused by the system (an address-space
+    /// limit, an overcommitted machine): in Python, `MemoryError`. Nothing changed.
+    #[error("out of memory: {what} needs {bytes} bytes more, which the system refused")]
+    OutOfMemory {
+        /// What was being allocated.
+        what: String,
+        /// How much, bytes.
+        bytes: u64,
+    },
     /// A bug: something the core guarantees did not hold. Never expected.
     #[error("internal error: {0}")]
     Internal(String),

@@ -67,6 +67,36 @@ pub struct Controls {
     pub brake: Option<(usize, Vec<f64>)>,
 }
 
+/// Memory the series of `n` samples of model `m` take, bytes: per sample, time, x, v, a and
+/// brake per carriage; force, deflection, damping and crush per interface; seven ledger terms.
+/// Each is allocated once at its final size, so this is the simulation's peak too.
+pub fn series_bytes(m: &Model, n: usize) -> u64 {
+    let per_sample = 8 * (1 + 4 * m.n_car + 4 * m.n_if + 7) as u64;
+    per_sample.saturating_mul(n as u64)
+}
+
+/// `(substeps per sample, samples after the first)` of a simulation of `duration` seconds
+/// sampled every `sample_dt`, both checked.
+fn sampling(sc: &ValidScenario, duration: f64, sample_dt: f64) -> Result<(usize, usize)> {
+    check_between(Domain::Config, "duration", duration, 0.0, false, MAX_DURATION, "s")?;
+    let n_sub = substeps_per("sample_dt", sample_dt, sc.substep)?;
+    let steps = (duration / sample_dt).round().max(1.0);
+    if steps > MAX_SAMPLES as f64 {
+        return Err(Error::config(
+            "duration",
+            num(duration),
+            format!("at most {} samples (duration / sample_dt)", num(MAX_SAMPLES as f64)),
+        ));
+    }
+    Ok((n_sub, steps as usize))
+}
+
+/// Memory [`simulate`] would take for these arguments, bytes (checked as it checks them).
+pub fn simulation_bytes(sc: &ValidScenario, duration: f64, sample_dt: f64) -> Result<u64> {
+    let (_, steps) = sampling(sc, duration, sample_dt)?;
+    Ok(series_bytes(&Model::new(sc), steps + 1))
+}
+
 /// Simulate `duration` seconds, sampling every `sample_dt` (a whole multiple of the substep).
 /// Refused when the series would pass the memory limit ([`crate::limits::max_bytes`]).
 pub fn simulate(sc: &ValidScenario, duration: f64, sample_dt: f64, controls: &Controls) -> Result<Series> {
@@ -82,28 +112,10 @@ pub fn simulate_with(
     controls: &Controls,
     interrupt: &mut dyn FnMut() -> bool,
 ) -> Result<Series> {
-    check_between(Domain::Config, "duration", duration, 0.0, false, MAX_DURATION, "s")?;
-    let n_sub = substeps_per("sample_dt", sample_dt, sc.substep)?;
-    let steps = (duration / sample_dt).round().max(1.0);
-    if steps > MAX_SAMPLES as f64 {
-        return Err(Error::config(
-            "duration",
-            num(duration),
-            format!("at most {} samples (duration / sample_dt)", num(MAX_SAMPLES as f64)),
-        ));
-    }
-    let steps = steps as usize;
+    let (n_sub, steps) = sampling(sc, duration, sample_dt)?;
     let m = Model::new(sc);
     let n = steps + 1;
-    // Per sample: time, x, v, a, brake per carriage; force, deflection, damping per interface;
-    // six ledger terms.
-    let per_sample = 8 * (1 + 4 * m.n_car + 4 * m.n_if + 7) as u64;
-    limits::check_bytes(
-        "duration",
-        num(duration),
-        per_sample.saturating_mul(n as u64),
-        "the time series",
-    )?;
+    limits::check_bytes("duration", num(duration), series_bytes(&m, n), "the time series")?;
     let check = |name: &str, c: &Option<(usize, Vec<f64>)>, cols: usize| -> Result<()> {
         if let Some((rows, d)) = c {
             let field = format!("controls[{name:?}]");
@@ -135,12 +147,30 @@ pub fn simulate_with(
     check("brake", &controls.brake, m.n_trains)?;
 
     let mut ch = Chunk::new(&m, 1);
+    // Every series at its final size, allocated once (no growth) and fallibly.
+    let what = "the time series";
+    let (nc, ni) = (n * m.n_car, n * m.n_if);
     let mut s = Series {
         n,
         n_car: m.n_car,
         n_if: m.n_if,
+        t: limits::try_vec(n, what)?,
+        x: limits::try_vec(nc, what)?,
+        v: limits::try_vec(nc, what)?,
+        a: limits::try_vec(nc, what)?,
+        force: limits::try_vec(ni, what)?,
+        deflection: limits::try_vec(ni, what)?,
+        damping: limits::try_vec(ni, what)?,
+        brake: limits::try_vec(nc, what)?,
+        kinetic: limits::try_vec(n, what)?,
+        spring: limits::try_vec(n, what)?,
+        e_damper: limits::try_vec(n, what)?,
+        e_friction: limits::try_vec(n, what)?,
+        e_brake: limits::try_vec(n, what)?,
+        e_plastic: limits::try_vec(n, what)?,
+        crush: limits::try_vec(ni, what)?,
+        balance_error: limits::try_vec(n, what)?,
         initial_energy: ch.e_initial[0],
-        ..Default::default()
     };
     let record = |s: &mut Series, ch: &Chunk, t: f64| {
         s.t.push(t);
@@ -188,7 +218,7 @@ pub fn simulate_with(
             }
         }
     }
-    s.a = vec![0.0; n * m.n_car];
+    s.a.resize(nc, 0.0);
     for k in 1..n {
         for i in 0..m.n_car {
             s.a[k * m.n_car + i] = (s.v[k * m.n_car + i] - s.v[(k - 1) * m.n_car + i]) / sample_dt;

@@ -117,3 +117,47 @@ def test_recycled_final_info_has_no_stale_rows():
                 np.testing.assert_array_equal(v, done, err_msg=k)
         assert all(info["final_obs"][i] is None for i in np.flatnonzero(~done))
     assert steps_with_ends >= 5
+
+
+def _scribble(out) -> None:
+    """Write over every array of a step's outputs, as a caller that owns them may."""
+    obs, rew, _, _, info = out
+    obs[:] = 999.0
+    rew[:] = 999.0
+    for _, v in _leaves(info):
+        if isinstance(v, np.ndarray):
+            v[...] = True if v.dtype == bool else ("scribbled" if v.dtype == object else 999.0)
+
+
+def _stale(out) -> list[str]:
+    """Entries of a step's outputs that hold something where no episode ended."""
+    obs, rew, te, tr, info = out
+    done = te | tr
+    bad = [] if np.all(np.abs(obs) < 1e3) and np.all(np.abs(rew) < 1e3) else ["obs/reward"]
+    if done.any():
+        for k, v in _leaves(info.get("final_info", info)):
+            name = k.rsplit(".", 1)[-1]
+            if name.startswith("_") or name == "peak_decel_g" or v.dtype == object:
+                continue
+            if v[~done].any():
+                bad.append(k)
+    if "final_obs" in info and not all(info["final_obs"][i] is None for i in np.flatnonzero(~done)):
+        bad.append("final_obs")
+    return bad
+
+
+def test_values_written_into_handed_out_arrays_never_come_back():
+    """A caller may write into the arrays it was handed (they are its own). Once it lets them go
+    and they are reused, nothing it wrote may reappear: not in final_info rows of envs that did
+    not end, not in final_obs, not in the observations or rewards."""
+    for mode in ("same_step", "next_step"):
+        venv = TrainCollisionVectorEnv(autoreset_mode=mode, num_envs=N, speed_range_kmh=(20.0, 60.0))
+        venv.reset(seed=5)
+        ends = 0
+        for _ in range(400):
+            out = venv.step(np.zeros((N, 3), np.float32))
+            assert _stale(out) == [], mode
+            ends += bool((out[2] | out[3]).any())
+            _scribble(out)
+            del out
+        assert ends >= 5, mode

@@ -3,9 +3,11 @@
 //! numpy buffers without copies.
 
 use std::sync::{Mutex, MutexGuard, TryLockError};
+use std::thread::ThreadId;
 
+use numpy::ndarray::Dimension;
 use numpy::{
-    IntoPyArray, PyArray1, PyArrayMethods, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3,
+    Element, IntoPyArray, PyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadwriteArray,
     PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
@@ -19,10 +21,13 @@ use crate::env::{ActionMode, Autoreset, EnvConfig, EnvSpec, InfoEntry, INFO_ENTR
 use crate::error::{Domain, Error};
 
 /// The native batch of environments (the core of `TrainCollisionEnv` and both vector envs).
-/// Not thread-safe: a call while another thread is inside one raises `StateError`.
+/// Not thread-safe: a call while another thread is inside one, or holds the env in a `with`
+/// block, raises `StateError`.
 #[pyclass(name = "BatchEnv", module = "crash_env._core")]
 pub struct PyBatch {
     inner: Mutex<Batch>,
+    /// The thread that holds the env for a `with` block, and how many blocks deep.
+    held: Mutex<Option<(ThreadId, usize)>>,
     /// A batch of one serving a single env: actions have shape `(act_dim,)`.
     single: bool,
 }
@@ -142,6 +147,7 @@ impl PyBatch {
         let inner = guarded("BatchEnv", || Batch::new(spec, n, t, autoreset))?;
         Ok(PyBatch {
             inner: Mutex::new(inner),
+            held: Mutex::new(None),
             single,
         })
     }
@@ -258,16 +264,56 @@ impl PyBatch {
     }
 
     /// Damping (N·s/m) of interface `j` for a normalised command `a` (a float or an array).
-    fn damping_of_action<'py>(&self, py: Python<'py>, j: usize, a: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    fn damping_of_action<'py>(
+        &self,
+        py: Python<'py>,
+        j: &Bound<'py, PyAny>,
+        a: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
         let b = self.lock()?;
-        check_if(&b, j)?;
+        let j = check_if(&b, j)?;
         map_elementwise(py, a, "a", |x| b.spec.damping_of_action(j, x))
     }
     /// Normalised command for damping `c` (N·s/m) of interface `j` (a float or an array).
-    fn action_of_damping<'py>(&self, py: Python<'py>, j: usize, c: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    fn action_of_damping<'py>(
+        &self,
+        py: Python<'py>,
+        j: &Bound<'py, PyAny>,
+        c: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
         let b = self.lock()?;
-        check_if(&b, j)?;
+        let j = check_if(&b, j)?;
         map_elementwise(py, c, "c", |x| b.spec.action_of_damping(j, x))
+    }
+
+    /// Hold the env for the calling thread over a `with` block: until it ends, a call from any
+    /// other thread raises `StateError` (as a call while another is inside one does), so that a
+    /// face's step and its copies out of the shared buffers are one call to other threads.
+    /// Blocks nest on one thread.
+    fn __enter__(slf: PyRef<'_, Self>) -> PyResult<PyRef<'_, Self>> {
+        {
+            let _batch = slf.lock()?;
+            let me = std::thread::current().id();
+            let mut held = slf.held.lock().unwrap_or_else(|p| p.into_inner());
+            *held = match *held {
+                None => Some((me, 1)),
+                Some((t, depth)) if t == me => Some((t, depth + 1)),
+                Some(_) => return Err(in_use().into()),
+            };
+        }
+        Ok(slf)
+    }
+
+    /// End a `with` block (see `__enter__`); never suppresses an exception.
+    fn __exit__(&self, _kind: &Bound<'_, PyAny>, _value: &Bound<'_, PyAny>, _tb: &Bound<'_, PyAny>) -> bool {
+        let me = std::thread::current().id();
+        let mut held = self.held.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some((t, depth)) = *held {
+            if t == me {
+                *held = if depth > 1 { Some((t, depth - 1)) } else { None };
+            }
+        }
+        false
     }
 
     /// Reset envs into `obs` (`[num_envs, obs_dim]` float32, written in place). `seed`: None, one
@@ -277,7 +323,7 @@ impl PyBatch {
     #[pyo3(signature = (obs, seed=None, options=None, allow_mask=false))]
     fn reset(
         &self,
-        mut obs: PyReadwriteArray2<'_, f32>,
+        obs: &Bound<'_, PyArray2<f32>>,
         seed: Option<&Bound<'_, PyAny>>,
         options: Option<&Bound<'_, PyAny>>,
         allow_mask: bool,
@@ -285,6 +331,7 @@ impl PyBatch {
         let mut b = self.lock()?;
         let seeds = convert::seeds(seed, b.num_envs, self.single)?;
         let (opt, only) = convert::reset_options(options, b.num_envs, allow_mask)?;
+        let mut obs = writable(obs, "obs")?;
         let obs = obs.as_slice_mut().map_err(|_| contiguous("obs"))?;
         let b = &mut *b;
         guarded("reset", || b.reset(&seeds, &opt, only.as_deref(), obs))?;
@@ -300,14 +347,21 @@ impl PyBatch {
         &self,
         py: Python<'_>,
         actions: &Bound<'_, PyAny>,
-        mut obs: PyReadwriteArray2<'_, f32>,
-        mut reward: PyReadwriteArray1<'_, f32>,
-        mut terminated: PyReadwriteArray1<'_, bool>,
-        mut truncated: PyReadwriteArray1<'_, bool>,
-        mut final_obs: PyReadwriteArray2<'_, f32>,
+        obs: &Bound<'_, PyArray2<f32>>,
+        reward: &Bound<'_, PyArray1<f32>>,
+        terminated: &Bound<'_, PyArray1<bool>>,
+        truncated: &Bound<'_, PyArray1<bool>>,
+        final_obs: &Bound<'_, PyArray2<f32>>,
     ) -> PyResult<()> {
+        // The lock first, then the buffers: a second thread gets StateError, never numpy's
+        // "already borrowed".
         let mut guard = self.lock()?;
         convert::load_actions(&mut guard, actions, self.single)?;
+        let mut obs = writable(obs, "obs")?;
+        let mut reward = writable(reward, "reward")?;
+        let mut terminated = writable(terminated, "terminated")?;
+        let mut truncated = writable(truncated, "truncated")?;
+        let mut final_obs = writable(final_obs, "final_obs")?;
         let slices = (
             obs.as_slice_mut(),
             reward.as_slice_mut(),
@@ -323,8 +377,17 @@ impl PyBatch {
     }
 
     /// The complete mutable state (physics, episode statistics, generators) as bytes.
+    /// Built in the bytes object itself (no copy), refused beyond the memory limit.
     fn snapshot<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
-        Ok(PyBytes::new(py, &self.lock()?.snapshot()))
+        let b = self.lock()?;
+        let len = b.snapshot_len()?;
+        PyBytes::new_with(py, len, |buf| Ok(b.snapshot_into(buf)?))
+    }
+
+    /// The size of `snapshot()`, bytes, counted without building it (refused beyond the memory
+    /// limit as `snapshot()` would be).
+    fn snapshot_size(&self) -> PyResult<usize> {
+        Ok(self.lock()?.snapshot_len()?)
     }
 
     /// Restore a `snapshot()` of a batch built with the same arguments (any thread count);
@@ -348,9 +411,9 @@ impl PyBatch {
 
     /// Episode summary of env `e` (the one that just ended when `final_episode`).
     #[pyo3(signature = (e, final_episode=false))]
-    fn info<'py>(&self, py: Python<'py>, e: usize, final_episode: bool) -> PyResult<Bound<'py, PyDict>> {
+    fn info<'py>(&self, py: Python<'py>, e: &Bound<'py, PyAny>, final_episode: bool) -> PyResult<Bound<'py, PyDict>> {
         let b = self.lock()?;
-        b.check_env(e)?;
+        let e = env_index(&b, e)?;
         let i = b.info(e, final_episode);
         let d = PyDict::new(py);
         for (name, entry) in INFO_ENTRIES {
@@ -379,13 +442,27 @@ impl PyBatch {
     #[pyo3(signature = (envs, floats, flags, per_interface, final_episode=false))]
     fn infos_into(
         &self,
-        envs: Vec<usize>,
-        mut floats: PyReadwriteArray2<'_, f64>,
-        mut flags: PyReadwriteArray2<'_, bool>,
-        mut per_interface: PyReadwriteArray3<'_, f64>,
+        envs: &Bound<'_, PyAny>,
+        floats: &Bound<'_, PyArray2<f64>>,
+        flags: &Bound<'_, PyArray2<bool>>,
+        per_interface: &Bound<'_, PyArray3<f64>>,
         final_episode: bool,
     ) -> PyResult<()> {
         let b = self.lock()?;
+        let envs: Vec<i64> = envs
+            .extract()
+            .map_err(|_| Error::config("envs", show(envs), "must be a list of env indices"))?;
+        let envs: Vec<usize> = envs
+            .iter()
+            .map(|&e| {
+                usize::try_from(e).map_err(|_| {
+                    Error::config("envs", e, format!("env indices must be >= 0 and < num_envs = {}", b.num_envs))
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        let mut floats = writable(floats, "floats")?;
+        let mut flags = writable(flags, "flags")?;
+        let mut per_interface = writable(per_interface, "per_interface")?;
         let (n, n_if) = (b.num_envs, b.spec.model.n_if);
         let (nf, nb, nr) = Batch::info_rows();
         for (name, got, want) in [
@@ -433,8 +510,12 @@ impl PyBatch {
 
     /// Physical state of env `e`: positions, velocities, last-step accelerations, brake
     /// application (per carriage), deflections, forces, damping (per interface), time.
-    fn state<'py>(&self, py: Python<'py>, e: usize) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.lock()?.lane_state(e)?;
+    fn state<'py>(&self, py: Python<'py>, e: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+        let s = {
+            let b = self.lock()?;
+            let e = env_index(&b, e)?;
+            b.lane_state(e)?
+        };
         let d = PyDict::new(py);
         d.set_item("x", s.x.into_pyarray(py))?;
         d.set_item("v", s.v.into_pyarray(py))?;
@@ -449,28 +530,63 @@ impl PyBatch {
 }
 
 impl PyBatch {
-    /// The batch, or `StateError` if another thread is inside a call on it.
+    /// The batch, or `StateError` if another thread is inside a call on it or holds it in a
+    /// `with` block (checked while holding the lock, so that `__enter__` cannot race a call).
     fn lock(&self) -> Result<MutexGuard<'_, Batch>, Error> {
-        match self.inner.try_lock() {
-            Ok(b) => Ok(b),
-            Err(TryLockError::Poisoned(p)) => Ok(p.into_inner()),
-            Err(TryLockError::WouldBlock) => Err(Error::rejected(
-                Domain::State,
-                "env",
-                "in use",
-                "one call at a time",
-                "this env is in use by another thread: an env is not thread-safe; use one env per thread",
-            )),
+        let b = match self.inner.try_lock() {
+            Ok(b) => b,
+            Err(TryLockError::Poisoned(p)) => p.into_inner(),
+            Err(TryLockError::WouldBlock) => return Err(in_use()),
+        };
+        let held = *self.held.lock().unwrap_or_else(|p| p.into_inner());
+        match held {
+            Some((t, _)) if t != std::thread::current().id() => Err(in_use()),
+            _ => Ok(b),
         }
     }
 }
 
-fn check_if(b: &Batch, j: usize) -> Result<(), Error> {
-    let n_if = b.spec.model.n_if;
-    if j >= n_if {
-        return Err(Error::config("interface", j, format!("must be < {n_if}")));
+fn in_use() -> Error {
+    Error::rejected(
+        Domain::State,
+        "env",
+        "in use",
+        "one call at a time",
+        "this env is in use by another thread: an env is not thread-safe; use one env per thread",
+    )
+}
+
+/// A caller's output buffer, borrowed for writing (after the lock: see `step`).
+fn writable<'py, T: Element, D: Dimension>(
+    a: &Bound<'py, PyArray<T, D>>,
+    name: &str,
+) -> Result<PyReadwriteArray<'py, T, D>, Error> {
+    a.try_readwrite().map_err(|_| {
+        Error::rejected(
+            Domain::State,
+            name,
+            "in use",
+            "a writeable array nobody else is using",
+            format!("the {name} buffer is read-only or in use elsewhere (passed twice, or by another env)"),
+        )
+    })
+}
+
+/// An env index: an integer in `[0, num_envs)`.
+fn env_index(b: &Batch, e: &Bound<'_, PyAny>) -> Result<usize, Error> {
+    let n = b.num_envs as u64;
+    let i = count(e, "env index", 0, n - 1, &format!("must be an integer >= 0 and < num_envs = {n}"))?;
+    Ok(i as usize)
+}
+
+/// An interface index: an integer in `[0, n_if)`.
+fn check_if(b: &Batch, j: &Bound<'_, PyAny>) -> Result<usize, Error> {
+    let n_if = b.spec.model.n_if as u64;
+    let allowed = format!("must be an integer >= 0 and < {n_if} (the scenario's interfaces)");
+    if n_if == 0 {
+        return Err(Error::config("interface", show(j), allowed));
     }
-    Ok(())
+    Ok(count(j, "interface", 0, n_if - 1, &allowed)? as usize)
 }
 
 fn contiguous(name: &str) -> Error {

@@ -167,21 +167,33 @@ pub(crate) fn reset_options(
     Ok((opt, only))
 }
 
-/// `reset_mask`: booleans, one per env; the indices that are set.
+/// `reset_mask`: what numpy reads as an array of dtype bool and shape `(num_envs,)` (a bool
+/// array, or a list of bools); integers, floats, objects or another shape are refused rather
+/// than read for their truth. The indices that are set.
 fn mask(v: &Bound<'_, PyAny>, num_envs: usize) -> Result<Vec<usize>, Error> {
     let allowed = format!("must be a boolean array of shape ({num_envs},)");
     let bad = || Error::config("options[\"reset_mask\"]", show(v), &allowed);
-    if v.is_instance_of::<PyString>() || v.len().map_err(|_| bad())? != num_envs {
+    let arr = match v.cast::<PyUntypedArray>() {
+        Ok(a) => a.clone(),
+        Err(_) => {
+            if !(v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>()) {
+                return Err(bad());
+            }
+            v.py()
+                .import("numpy")
+                .and_then(|np| np.getattr("asarray"))
+                .and_then(|f| f.call1((v,)))
+                .ok()
+                .and_then(|a| a.cast_into::<PyUntypedArray>().ok())
+                .ok_or_else(bad)?
+        }
+    };
+    if arr.dtype().kind() != b'b' || arr.shape() != [num_envs] {
         return Err(bad());
     }
-    let mut only = vec![];
-    for i in 0..num_envs {
-        let x = v.get_item(i).map_err(|_| bad())?;
-        if x.is_truthy().map_err(|_| bad())? {
-            only.push(i);
-        }
-    }
-    Ok(only)
+    let arr = arr.cast::<PyArrayDyn<bool>>().map_err(|_| bad())?;
+    let ro = arr.try_readonly().map_err(|_| bad())?;
+    Ok(ro.as_array().iter().enumerate().filter(|(_, &m)| m).map(|(i, _)| i).collect())
 }
 
 /// Whether numpy's dtype kind is a real number or bool (or objects, which are converted if they
@@ -217,9 +229,11 @@ pub(crate) fn load_actions(b: &mut Batch, obj: &Bound<'_, PyAny>, single: bool) 
         if aligned {
             let ro = a.try_readonly().map_err(|e| not_numeric(e.to_string()))?;
             b.check_action_shape(ro.shape(), single)?;
+            // Memory order is the logical order only for a C-contiguous array (`as_slice` also
+            // takes a Fortran-ordered one, whose memory order is the transpose's).
             match ro.as_slice() {
-                Ok(contiguous) => b.set_actions_f32(contiguous)?,
-                Err(_) => b.set_actions(ro.as_array().iter().map(|&x| x as f64))?,
+                Ok(contiguous) if a.is_c_contiguous() => b.set_actions_f32(contiguous)?,
+                _ => b.set_actions(ro.as_array().iter().map(|&x| x as f64))?,
             }
             return Ok(());
         }

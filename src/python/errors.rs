@@ -4,7 +4,7 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use pyo3::create_exception;
-use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::error::{Domain, Error};
@@ -67,6 +67,7 @@ impl From<Error> for PyErr {
                 err
             }
             Error::Interrupted => PyKeyboardInterrupt::new_err(msg),
+            Error::OutOfMemory { .. } => PyMemoryError::new_err(msg),
             Error::Internal(_) => PyRuntimeError::new_err(msg),
         }
     }

@@ -31,16 +31,32 @@ fn presets() -> Vec<&'static str> {
 /// The memory limit in force, bytes: batches, simulations, files and snapshots are refused
 /// beyond it, before anything is allocated.
 #[pyfunction]
-fn memory_limit() -> u64 {
-    crate::limits::max_bytes()
+fn memory_limit() -> PyResult<u64> {
+    Ok(crate::limits::max_bytes()?)
 }
 
-/// Set the memory limit, bytes (at least 1 MiB); returns the previous one.
+/// Set the memory limit, bytes (an integer >= 1 MiB and < 2**64); returns the previous one
+/// (None if `CRASH_ENV_MAX_BYTES` was invalid).
 #[pyfunction]
-fn set_memory_limit(max_bytes: u64) -> PyResult<u64> {
-    let old = crate::limits::max_bytes();
-    crate::limits::set_max_bytes(max_bytes)?;
+fn set_memory_limit(max_bytes: &Bound<'_, PyAny>) -> PyResult<Option<u64>> {
+    use crate::limits::{set_max_bytes, MIN_MAX_BYTES};
+    let bytes = convert::count(
+        max_bytes,
+        "max_bytes",
+        MIN_MAX_BYTES,
+        u64::MAX,
+        "must be a whole number of bytes >= 1048576 (1 MiB) and < 2**64",
+    )?;
+    let old = crate::limits::max_bytes().ok();
+    set_max_bytes(bytes)?;
     Ok(old)
+}
+
+/// Refuse `bytes` of `what` beyond the memory limit, naming `field = value` (for the Python
+/// faces' own work, such as the crashworthiness report's, under the same rule as the core's).
+#[pyfunction]
+fn check_memory(field: &str, value: &str, bytes: u64, what: &str) -> PyResult<()> {
+    Ok(crate::limits::check_bytes(field, value, bytes, what)?)
 }
 
 /// The native module.
@@ -54,6 +70,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(batch::env_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(memory_limit, m)?)?;
     m.add_function(wrap_pyfunction!(set_memory_limit, m)?)?;
+    m.add_function(wrap_pyfunction!(check_memory, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate::simulation_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_self_test, m)?)?;
     m.add("DEFAULT_SCENARIO", preset_lib::DEFAULT)?;
     m.add("SETTLED_RATE", crate::env::SETTLED_RATE)?;

@@ -43,28 +43,48 @@ pub(crate) fn simulate<'py>(
     let s = interruptible(py, "simulate", |stop| {
         simulate_with(sc, duration, sample_dt, &controls, stop)
     })?;
+    // The vectors become the arrays' memory (no copies): the peak is what the core estimated.
+    let (n, n_car, n_if) = (s.n, s.n_car, s.n_if);
     let d = PyDict::new(py);
     let mat = |v: Vec<f64>, cols: usize| -> PyResult<Bound<'py, PyArray2<f64>>> {
-        PyArray1::from_vec(py, v).reshape([s.n, cols])
+        PyArray1::from_vec(py, v).reshape([n, cols])
     };
-    d.set_item("t", PyArray1::from_vec(py, s.t.clone()))?;
-    d.set_item("x", mat(s.x.clone(), s.n_car)?)?;
-    d.set_item("v", mat(s.v.clone(), s.n_car)?)?;
-    d.set_item("a", mat(s.a.clone(), s.n_car)?)?;
-    d.set_item("force", mat(s.force.clone(), s.n_if)?)?;
-    d.set_item("deflection", mat(s.deflection.clone(), s.n_if)?)?;
-    d.set_item("damping", mat(s.damping.clone(), s.n_if)?)?;
-    d.set_item("crush", mat(s.crush.clone(), s.n_if)?)?;
-    d.set_item("brake", mat(s.brake.clone(), s.n_car)?)?;
+    let vec = |v: Vec<f64>| PyArray1::from_vec(py, v);
+    d.set_item("t", vec(s.t))?;
+    d.set_item("x", mat(s.x, n_car)?)?;
+    d.set_item("v", mat(s.v, n_car)?)?;
+    d.set_item("a", mat(s.a, n_car)?)?;
+    d.set_item("force", mat(s.force, n_if)?)?;
+    d.set_item("deflection", mat(s.deflection, n_if)?)?;
+    d.set_item("damping", mat(s.damping, n_if)?)?;
+    d.set_item("crush", mat(s.crush, n_if)?)?;
+    d.set_item("brake", mat(s.brake, n_car)?)?;
     let e = PyDict::new(py);
-    e.set_item("kinetic", PyArray1::from_vec(py, s.kinetic.clone()))?;
-    e.set_item("spring", PyArray1::from_vec(py, s.spring.clone()))?;
-    e.set_item("damper", PyArray1::from_vec(py, s.e_damper.clone()))?;
-    e.set_item("friction", PyArray1::from_vec(py, s.e_friction.clone()))?;
-    e.set_item("brake", PyArray1::from_vec(py, s.e_brake.clone()))?;
-    e.set_item("plastic", PyArray1::from_vec(py, s.e_plastic.clone()))?;
-    e.set_item("balance_error", PyArray1::from_vec(py, s.balance_error.clone()))?;
+    e.set_item("kinetic", vec(s.kinetic))?;
+    e.set_item("spring", vec(s.spring))?;
+    e.set_item("damper", vec(s.e_damper))?;
+    e.set_item("friction", vec(s.e_friction))?;
+    e.set_item("brake", vec(s.e_brake))?;
+    e.set_item("plastic", vec(s.e_plastic))?;
+    e.set_item("balance_error", vec(s.balance_error))?;
     e.set_item("initial", s.initial_energy)?;
     d.set_item("energy", e)?;
     Ok(d)
+}
+
+/// Memory `simulate` would take for these arguments, bytes (checked as `simulate` checks them).
+#[pyfunction]
+pub(crate) fn simulation_bytes(
+    scenario: &PyScenario,
+    duration: &Bound<'_, PyAny>,
+    sample_dt: &Bound<'_, PyAny>,
+) -> PyResult<u64> {
+    let duration = number(duration, Domain::Config, "duration", "must be a finite number > 0 (s)")?;
+    let sample_dt = number(
+        sample_dt,
+        Domain::Config,
+        "sample_dt",
+        "must be a finite number > 0 (s), a whole multiple of the substep",
+    )?;
+    Ok(crate::sim::simulation_bytes(&scenario.inner, duration, sample_dt)?)
 }
