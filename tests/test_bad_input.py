@@ -871,3 +871,145 @@ def test_wrong_keyword_names_the_class_and_the_closest():
         TrainCollisionVecEnv(n_envs=2)
     with pytest.raises(TypeError, match=r"TrainCollisionVectorEnv\(\).*'actionmode'.*action_mode"):
         TrainCollisionVectorEnv(actionmode="damping")
+
+
+# --------------------------------------------------------------------------------------------
+# Actions in any memory order, index and limit arguments, reset masks, the report's arguments.
+# --------------------------------------------------------------------------------------------
+
+
+def layouts(a: np.ndarray) -> list[tuple[str, np.ndarray]]:
+    """``a`` (C-contiguous) in every memory layout numpy can give it, the same logical values."""
+    out = [("C", a), ("float64", a.astype(np.float64)), ("F", np.asfortranarray(a)),
+           ("F float64", np.asfortranarray(a.astype(np.float64)))]
+    if a.ndim == 2:
+        out.append(("transpose of a C array", np.ascontiguousarray(a.T).T))
+        out.append(("stack of columns .T", np.stack([a[:, j] for j in range(a.shape[1])]).T))
+    big = np.zeros((*a.shape[:-1], 2 * a.shape[-1]), a.dtype)
+    big[..., ::2] = a
+    out.append(("strided", big[..., ::2]))
+    out.append(("negative strides", np.ascontiguousarray(a[::-1, ::-1] if a.ndim == 2 else a[::-1])[::-1, ::-1]
+                if a.ndim == 2 else np.ascontiguousarray(a[::-1])[::-1]))
+    raw = np.zeros(a.nbytes + 1, np.uint8)[1:].view(a.dtype).reshape(a.shape)
+    raw[...] = a
+    out.append(("unaligned", raw))
+    raw_f = np.zeros(a.nbytes + 1, np.uint8)[1:].view(a.dtype).reshape(a.shape[::-1]).T
+    raw_f[...] = a
+    out.append(("unaligned F", raw_f))
+    for name, x in out:
+        assert np.array_equal(x, a), name
+    return out
+
+
+def clone(face: Face) -> Face:
+    """An exact copy of a face and its env (through the env's pickling)."""
+    c = copy.copy(face)
+    c.env = copy.deepcopy(face.env)
+    c.core = c.env.unwrapped.core if hasattr(c.env, "unwrapped") else c.env.core
+    return c
+
+
+@pytest.mark.parametrize("face", FACES + ["make_vec"])
+def test_actions_in_any_memory_order_act_as_their_c_copy(face):
+    if face == "make_vec":
+        a, b = Face("vector"), Face("vector")
+        a.env, b.env = gym.make_vec(ENV_ID, num_envs=N), gym.make_vec(ENV_ID, num_envs=N)
+        a.core, b.core = a.env.unwrapped.core, b.env.unwrapped.core
+        a.reset(), b.reset()
+    else:
+        a, b = twins(face)
+    for k in range(8):
+        act = np.random.default_rng(k).uniform(-1, 1, a.shape).astype(np.float32)
+        want = b.step(act)
+        for name, x in layouts(act):
+            got = clone(a).step(x)
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_array_equal(g, w, err_msg=f"{face}: {name}")
+        a.step(act)
+    assert_same_state(a, b)
+
+
+@pytest.mark.parametrize("call,fragments", [
+    (lambda v: crash_env.set_memory_limit(-1), ("max_bytes", ">= 1048576", "2**64")),
+    (lambda v: crash_env.set_memory_limit(2**64), ("max_bytes", "< 2**64")),
+    (lambda v: crash_env.set_memory_limit(1.5e9), ("max_bytes",)),
+    (lambda v: crash_env.set_memory_limit("1000000000"), ("max_bytes",)),
+    (lambda v: v.info(-1), ("env index", "num_envs = 3")),
+    (lambda v: v.info(2**70), ("env index", "num_envs = 3")),
+    (lambda v: v.info(1.9), ("env index",)),
+    (lambda v: v.info(3), ("env index", "< num_envs = 3")),
+    (lambda v: v.core.state(-1), ("env index",)),
+    (lambda v: v.core.state(2**64), ("env index",)),
+    (lambda v: v.core.info(-1), ("env index",)),
+    (lambda v: v.core.damping_of_action(-1, 0.0), ("interface", "< 3")),
+    (lambda v: v.core.damping_of_action(2**70, 0.0), ("interface",)),
+    (lambda v: v.core.action_of_damping(3, 1e5), ("interface", "< 3")),
+    (lambda v: v.core.action_of_damping(0.5, 1e5), ("interface",)),
+    (lambda v: v.core.infos_into([-1], np.zeros((1, 3)), np.zeros((1, 3), bool), np.zeros((1, 3, 3))),
+     ("envs",)),
+], ids=lambda x: "" if callable(x) else None)
+def test_index_and_limit_arguments_are_value_errors(call, fragments):
+    """Never OverflowError, never a float silently truncated to an index."""
+    venv = TrainCollisionVectorEnv(num_envs=N)
+    venv.reset(seed=0)
+    limit = crash_env.memory_limit()
+    try:
+        msg = raises_named(lambda: call(venv), *fragments)
+    finally:
+        crash_env.set_memory_limit(limit)
+    assert "Overflow" not in msg
+
+
+@pytest.mark.parametrize("mask", [
+    np.ones(N, int), np.ones(N, float), np.array([1.0, np.nan, 0.0]), np.array([True, False, True], dtype=object),
+    np.ones((N, 1), bool), np.ones((1, N), bool), [1, 0, 1], [1.0, 0.0, 1.0], "TFT", 1, True, 0,
+    np.ones(N + 1, bool), np.ones(N - 1, bool), np.bool_(True),
+], ids=repr)
+def test_reset_mask_must_be_a_boolean_array_of_shape_n(mask):
+    a, b = twins("vector")
+    raises_named(lambda: a.env.reset(options={"reset_mask": mask}), "reset_mask", f"boolean array of shape ({N},)")
+    assert_twins(a, b)
+
+
+def test_reset_mask_of_booleans_resets_just_those():
+    for mask in (np.array([True, False, True]), [True, False, True], (True, False, True)):
+        a, b = twins("vector")
+        a.env.reset(seed=SEED, options={"reset_mask": mask})
+        b.env.reset(seed=SEED, options={"reset_mask": np.array([True, False, True])})
+        assert_twins(a, b)
+
+
+@pytest.mark.parametrize("kwargs,fragments", [
+    ({"sample_dt": 0.25}, ("sample_dt = 0.25", "cannot resolve the impact", "substep")),
+    ({"sample_dt": 0.05}, ("sample_dt = 0.05", "cannot resolve the impact")),
+    ({"sample_dt": NAN}, ("sample_dt", "finite number > 0")),
+    ({"sample_dt": -1e-3}, ("sample_dt", "> 0")),
+    ({"assess_trains": [5]}, ("assess_trains = [5]", "< 2")),
+    ({"assess_trains": [-1]}, ("assess_trains", ">= 0")),
+    ({"assess_trains": []}, ("assess_trains", "non-empty")),
+    ({"assess_trains": [0.5]}, ("assess_trains",)),
+    ({"assess_trains": "0"}, ("assess_trains",)),
+    ({"assess_trains": 0}, ("assess_trains",)),
+    ({"limit_g": NAN}, ("limit_g = nan", "finite number > 0 (g)")),
+    ({"limit_g": -5.0}, ("limit_g = -5.0", "> 0")),
+    ({"limit_g": 0.0}, ("limit_g", "> 0")),
+    ({"limit_g": INF}, ("limit_g = inf", "finite")),
+    ({"limit_g": "5"}, ("limit_g",)),
+    ({"limit_g": True}, ("limit_g",)),
+    ({"duration": -1.0}, ("duration",)),
+    ({"duration": NAN}, ("duration",)),
+])
+def test_crashworthiness_report_arguments(kwargs, fragments):
+    """A report cannot pass by accident: an impact between samples, a train that is not there, a
+    limit that is not a number."""
+    from crash_env.crashworthiness import report
+
+    raises_named(lambda: report("en15227-wagon-36", **kwargs), *fragments)
+
+
+def test_crashworthiness_cli_refuses_a_nan_limit(capsys):
+    from crash_env.crashworthiness import main
+
+    with pytest.raises(SystemExit) as ei:
+        main(["en15227-wagon-36", "--limit-g", "nan"])
+    assert ei.value.code == 2 and "limit_g" in capsys.readouterr().err
