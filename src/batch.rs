@@ -97,7 +97,10 @@ impl Batch {
         // The system may still refuse what the limit admits (an address-space limit): ask for
         // the memory once, fallibly, so that a refusal is an error (MemoryError) rather than an
         // abort part-way through building the chunks. Never touched, so never paged in.
-        drop(limits::try_vec::<u8>(usize::try_from(bytes).unwrap_or(usize::MAX), "a batch of that many envs")?);
+        drop(limits::try_vec::<u8>(
+            usize::try_from(bytes).unwrap_or(usize::MAX),
+            "a batch of that many envs",
+        )?);
         let threads = resolve_threads(num_threads)?;
         // The calling thread is one of the `threads`: the pool holds the others.
         let pool = if threads > 1 {

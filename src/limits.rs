@@ -188,9 +188,24 @@ mod tests {
         assert_eq!(parse_max_bytes("1048576").unwrap(), 1 << 20);
         assert_eq!(parse_max_bytes(" 536870912\n").unwrap(), 512 << 20);
         assert_eq!(parse_max_bytes("18446744073709551615").unwrap(), u64::MAX);
-        for bad in ["", " ", "abc", "-1", "+5000000", "1e9", "512MiB", "1_000_000_000", "0x100000", "1048575", "1",
-            "0", "18446744073709551616", "99999999999999999999999", "1.5e6", "2097152.0"]
-        {
+        for bad in [
+            "",
+            " ",
+            "abc",
+            "-1",
+            "+5000000",
+            "1e9",
+            "512MiB",
+            "1_000_000_000",
+            "0x100000",
+            "1048575",
+            "1",
+            "0",
+            "18446744073709551616",
+            "99999999999999999999999",
+            "1.5e6",
+            "2097152.0",
+        ] {
             let e = parse_max_bytes(bad).unwrap_err();
             match &e {
                 Error::Invalid { field, allowed, .. } => {
@@ -215,7 +230,10 @@ mod tests {
         assert_eq!(t.scalars, 5);
         let mut w = JsonTally::default();
         serde_json::to_writer(&mut w, &vec![1.0f64, 2.5, 1e300]).unwrap();
-        assert_eq!((w.scalars, w.bytes), (3, serde_json::to_vec(&vec![1.0f64, 2.5, 1e300]).unwrap().len() as u64));
+        assert_eq!(
+            (w.scalars, w.bytes),
+            (3, serde_json::to_vec(&vec![1.0f64, 2.5, 1e300]).unwrap().len() as u64)
+        );
     }
 
     #[test]

@@ -456,7 +456,11 @@ impl PyBatch {
             .iter()
             .map(|&e| {
                 usize::try_from(e).map_err(|_| {
-                    Error::config("envs", e, format!("env indices must be >= 0 and < num_envs = {}", b.num_envs))
+                    Error::config(
+                        "envs",
+                        e,
+                        format!("env indices must be >= 0 and < num_envs = {}", b.num_envs),
+                    )
                 })
             })
             .collect::<Result<_, _>>()?;
@@ -575,7 +579,13 @@ fn writable<'py, T: Element, D: Dimension>(
 /// An env index: an integer in `[0, num_envs)`.
 fn env_index(b: &Batch, e: &Bound<'_, PyAny>) -> Result<usize, Error> {
     let n = b.num_envs as u64;
-    let i = count(e, "env index", 0, n - 1, &format!("must be an integer >= 0 and < num_envs = {n}"))?;
+    let i = count(
+        e,
+        "env index",
+        0,
+        n - 1,
+        &format!("must be an integer >= 0 and < num_envs = {n}"),
+    )?;
     Ok(i as usize)
 }
 

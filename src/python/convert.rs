@@ -193,7 +193,13 @@ fn mask(v: &Bound<'_, PyAny>, num_envs: usize) -> Result<Vec<usize>, Error> {
     }
     let arr = arr.cast::<PyArrayDyn<bool>>().map_err(|_| bad())?;
     let ro = arr.try_readonly().map_err(|_| bad())?;
-    Ok(ro.as_array().iter().enumerate().filter(|(_, &m)| m).map(|(i, _)| i).collect())
+    Ok(ro
+        .as_array()
+        .iter()
+        .enumerate()
+        .filter(|(_, &m)| m)
+        .map(|(i, _)| i)
+        .collect())
 }
 
 /// Whether numpy's dtype kind is a real number or bool (or objects, which are converted if they
