@@ -125,11 +125,13 @@ TASKS: dict[str, Task] = {
 
 def task(task_id: str) -> Task:
     """The task with this id (``crash_env/Damping1v1-v0`` or just ``Damping1v1-v0``)."""
-    full = task_id if "/" in task_id else f"crash_env/{task_id}"
+    full = None
+    if isinstance(task_id, str):
+        full = task_id if "/" in task_id else f"crash_env/{task_id}"
     if full not in TASKS:
         from . import _core
 
-        raise _core.invalid("config", "task", repr(task_id), f"must be one of {', '.join(TASKS)}")
+        raise _core.invalid("config", "task", repr(task_id)[:60], f"must be one of {', '.join(TASKS)}")
     return TASKS[full]
 
 

@@ -230,12 +230,109 @@ def run_restore(payload: tuple) -> None:
             _check_finite("state after restore", *(v for v in st.values() if np.asarray(v).dtype.kind in "fiu"))
 
 
+# --------------------------------------------------------------------------------------------
+# The crashworthiness report, task ids, and actions in every memory layout.
+# --------------------------------------------------------------------------------------------
+
+
+def run_report(payload: tuple) -> None:
+    from crash_env.crashworthiness import report
+
+    args, kwargs = payload
+    r = report(*args, **kwargs)
+    _check_finite("report", [r.t0, r.t1, r.duration, r.worst_mean_decel_g, r.energy_check()],
+                  [c.mean_decel_g for c in r.carriages], [c.peak_decel_g for c in r.carriages],
+                  [e.absorbed for e in r.elements])
+    # The verdict is what the numbers say, and it is a verdict on something.
+    assert any(c.assessed for c in r.carriages), "no carriage assessed"
+    assert r.passes == (r.worst_mean_decel_g <= r.limit_g), (r.passes, r.worst_mean_decel_g, r.limit_g)
+    assert r.t0 <= r.t1 <= r.duration + 1e-12
+    r.to_markdown()
+
+
+def run_task(payload: tuple) -> None:
+    import gymnasium as gym
+
+    import crash_env  # noqa: F401  (registers the tasks)
+    from crash_env.tasks import task
+
+    how, task_id, overrides, steps = payload
+    if how == "task":
+        env = gym.make(task(task_id).id, **overrides)
+    else:
+        try:
+            env = gym.make(task_id, **overrides) if how == "make" else gym.make_vec(task_id, **overrides)
+        except gym.error.Error as e:  # Gymnasium's own refusal of an id it does not know
+            raise ValueError(f"gymnasium: {type(e).__name__}: {e}") from None
+    _check_finite("task reset", env.reset(seed=0)[0])
+    zero = np.zeros(env.action_space.shape, np.float32)
+    for _ in range(steps):
+        out = env.step(zero)
+        _check_finite("task step", out[0], out[1])
+
+
+def arrange(a: np.ndarray, how: str) -> Any:
+    """``a`` (C-contiguous) with the same logical values in another memory layout or type."""
+    if how == "C":
+        return a
+    if how == "F":
+        return np.asfortranarray(a)
+    if how == "float64 F":
+        return np.asfortranarray(a.astype(np.float64))
+    if how == "transposed":
+        return np.ascontiguousarray(a.T).T
+    if how == "strided":
+        big = np.zeros((*a.shape[:-1], 3 * a.shape[-1]), a.dtype)
+        big[..., ::3] = a
+        return big[..., ::3]
+    if how == "negative":
+        return np.ascontiguousarray(a[(slice(None, None, -1),) * a.ndim])[(slice(None, None, -1),) * a.ndim]
+    if how in ("unaligned", "unaligned F"):
+        shape = a.shape if how == "unaligned" else a.shape[::-1]
+        raw = np.zeros(a.nbytes + 1, np.uint8)[1:].view(a.dtype).reshape(shape)
+        raw = raw if how == "unaligned" else raw.T
+        raw[...] = a
+        return raw
+    if how == "list":
+        return a.tolist()
+    if how == "readonly":
+        b = a.copy()
+        b.flags.writeable = False
+        return b
+    raise AssertionError(how)
+
+
+def run_layout(payload: tuple) -> None:
+    """Actions in a memory layout step exactly as their C-contiguous copy steps a twin."""
+    face, kwargs, steps = payload
+    env = build(face, kwargs)
+    _reset0(env, face)
+    for values, how in steps:
+        twin = pickle.loads(pickle.dumps(env))
+        results = []
+        for e, a in ((twin, np.ascontiguousarray(values)), (env, arrange(values, how))):
+            try:
+                results.append(("ok", e.step(a)))
+            except ValueError as x:
+                results.append((type(x).__name__, None))
+        (want_kind, want), (got_kind, got) = results
+        assert got_kind == want_kind, f"{how}: {got_kind}, its C copy: {want_kind}"
+        if want is not None:
+            for g, w in zip(got[:-1], want[:-1], strict=True):
+                assert np.array_equal(np.asarray(g), np.asarray(w)), f"{how}: differs from its C copy"
+            if any(np.any(np.asarray(d)) for d in want[2:-1]):
+                _reset0(env, face)
+
+
 RUNNERS = {
     "scenario": run_scenario,
     "file": run_file,
     "simulate": run_simulate,
     "env": run_env,
     "restore": run_restore,
+    "report": run_report,
+    "task": run_task,
+    "layout": run_layout,
 }
 
 

@@ -53,6 +53,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import crash_env
+import crash_env.tasks
 from crash_env import Scenario
 
 PROFILE = os.environ.get("CRASH_ENV_FUZZ", "short")
@@ -69,6 +70,9 @@ EXAMPLES = {
     "simulate": (50, 1500),
     "env": (40, 2000),  # per face
     "restore": (100, 3000),
+    "report": (12, 600),
+    "task": (25, 1500),
+    "layout": (20, 1500),
 }
 
 
@@ -114,7 +118,7 @@ class Known:
 def entry_of(case: tuple) -> str:
     """``op:method`` for scenario cases, ``op:face`` for env and restore cases, ``op`` otherwise."""
     op, payload, _ = case
-    return f"{op}:{payload[0]}" if op in ("scenario", "env", "restore") else op
+    return f"{op}:{payload[0]}" if op in ("scenario", "env", "restore", "task", "layout") else op
 
 
 _ENV = "import crash_env\nenv = crash_env.TrainCollisionEnv()\nenv.reset(seed=0)\n"
@@ -699,12 +703,19 @@ seeds = st.one_of(st.none(), st.integers(0, 2**64 - 1), st.integers(0, 100),
                   st.sampled_from([-1, 2**64, 10**400, -(10**400), 1.5, "7", True, np.uint64(2**64 - 1), np.int64(-1),
                                    np.float64(1.0), [1], [1, 2], [1, 2, 3], [0, None], [], (1, 2)]),
                   json_like)
+#: Reset masks of every dtype and of shapes around (n,) and (n, 1), and lists of bools and numbers.
+reset_masks = st.one_of(
+    hnp.arrays(st.one_of(np_dtypes, st.just(np.dtype(bool))),
+               st.sampled_from([(0,), (1,), (2,), (3,), (4,), (5,), (2, 1), (3, 1), (1, 3), (2, 2), ()])),
+    st.lists(st.one_of(st.booleans(), st.integers(0, 1), st.floats(0, 1), st.none()), max_size=5),
+    hnp.arrays(np.float64, st.integers(1, 4), elements=st.sampled_from([0.0, 1.0, NAN])),
+)
 options = st.one_of(
-    st.none(), st.just({}),
+    st.none(), st.just({}), st.fixed_dictionaries({"reset_mask": reset_masks}),
     st.fixed_dictionaries({}, optional={"speed_kmh": st.one_of(st.floats(0, 1000), near_number(50.0)),
                                         "gap_m": st.one_of(st.floats(0, 10), near_number(0.5)),
                                         "reset_mask": st.one_of(hnp.arrays(np.bool_, st.integers(0, 5)),
-                                                                json_like)}),
+                                                                reset_masks, json_like)}),
     st.dictionaries(st.one_of(st.sampled_from(["speed_kmh", "gap_m", "reset_mask", "speed"]), dict_keys),
                     st.one_of(near_number(), json_like), max_size=3),
     json_like,
@@ -807,6 +818,109 @@ def test_fuzz_env_faces(face):
     seed, set_options, env_method, get_attr, set_attr) with fuzzed arguments; after the calls the env
     must still reset and step finitely."""
     run_cases(f"env[{face}]", collect(env_case(face), n_examples("env")))
+
+
+# --------------------------------------------------------------------------------------------
+# The crashworthiness report, task ids with keyword overrides, actions in every memory layout.
+# --------------------------------------------------------------------------------------------
+
+numbers_mutated_doc = preset_doc.flatmap(lambda d: mutate_tree(d, numbers_only=True))
+
+
+@st.composite
+def report_case(draw) -> tuple:
+    sc = draw(st.one_of(st.sampled_from(PRESETS), st.sampled_from(PRESETS), numbers_mutated_doc, mutated_doc,
+                        json_like))
+    kwargs: dict = {}
+    if draw(st.integers(0, 3)):
+        kwargs["duration"] = draw(st.one_of(st.floats(0.01, 1.5), st.sampled_from([0.05, 0.3, 1.0]),
+                                            near_number(0.5), st.sampled_from(SPECIAL_FLOATS + [0, -1, "1", True]),
+                                            json_like))
+    if draw(st.booleans()):
+        kwargs["sample_dt"] = draw(st.one_of(st.sampled_from([None, 1e-4, 2e-4, 1e-3, 5e-3, 0.01, 0.02, 0.25, 1.0]),
+                                             near_number(1e-3), st.sampled_from(SPECIAL_FLOATS), json_like))
+    if draw(st.booleans()):
+        kwargs["limit_g"] = draw(st.one_of(st.floats(0.1, 50), near_number(5.0), st.sampled_from(
+            SPECIAL_FLOATS + [0, -5, True, "5", None]), json_like))
+    if draw(st.booleans()):
+        kwargs["assess_trains"] = draw(st.one_of(
+            st.lists(st.integers(-2, 9), max_size=3), st.sampled_from([[0], [1], [0, 1], [], [5], (0,), {0}, "0", 0,
+                                                                       [True], [0.0], [np.int64(0)], range(2)]),
+            json_like))
+    args, kwargs, broken = draw(bad_call((sc,), kwargs))
+    return case("report", (args, kwargs), bad_call=broken)
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_fuzz_crashworthiness_report():
+    """crash_env.crashworthiness.report over presets and mutated scenarios with fuzzed duration,
+    sample_dt, limit_g and assess_trains: refused with a ValueError or a verdict that is what its
+    finite numbers say, on at least one assessed carriage."""
+    run_cases("report", collect(report_case(), n_examples("report")))
+
+
+TASK_IDS = sorted(crash_env.tasks.TASKS)
+task_names = st.sampled_from(TASK_IDS + [t.split("/", 1)[1] for t in TASK_IDS])
+
+
+@st.composite
+def task_case(draw) -> tuple:
+    how = draw(st.sampled_from(["task", "make", "make_vec"]))
+    ids = st.one_of(task_names, task_names, task_names.flatmap(mutate_text), st.sampled_from(
+        ["crash_env/TrainCollision-v0", "crash_env/Damping1v1-v1", "Damping1v1", "", "crash_env/"]))
+    task_id = draw(st.one_of(ids, json_like) if how == "task" else ids)
+    if how != "task" and "/" not in task_id:
+        task_id = "crash_env/" + task_id
+    overrides: dict = {}
+    for k, strat in ENV_KWARG_STRATEGIES.items():
+        if draw(st.integers(0, 3)) == 0:
+            overrides[k] = draw(strat)
+    if how == "make_vec":
+        overrides["num_envs"] = draw(st.one_of(st.integers(1, 4), NUM_ENVS))
+    elif draw(st.integers(0, 4)) == 0:
+        overrides["max_episode_steps"] = draw(MAX_EPISODE_STEPS)
+    broken = False
+    if draw(st.integers(0, 8)) == 0:
+        overrides[draw(st.sampled_from(["action_modes", "scenarios", "speed_range", "n_envs"]))] = 1
+        broken = True
+    return case("task", (how, task_id, overrides, draw(st.integers(0, 3))), bad_call=broken)
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_fuzz_task_ids_with_keyword_overrides():
+    """crash_env.tasks.task and gymnasium.make / make_vec of every task id (and mutated ones) with
+    fuzzed keyword overrides; whatever builds resets and steps finitely."""
+    run_cases("task", collect(task_case(), n_examples("task")))
+
+
+LAYOUTS = ["C", "F", "float64 F", "transposed", "strided", "negative", "unaligned", "unaligned F", "list", "readonly"]
+
+
+@st.composite
+def layout_case(draw) -> tuple:
+    face = draw(st.sampled_from(FACES))
+    sc = draw(st.sampled_from(["default-2v2", "single-1v1", "realistic", "seed-2v1"]))
+    kw: dict = {"scenario": sc}
+    if sc != "seed-2v1":
+        kw["action_mode"] = draw(st.sampled_from(["damping", "braking", "both"]))
+    else:
+        kw["action_mode"] = "braking"
+    if face in ("vector", "make_vec", "sb3"):
+        kw["num_envs"] = draw(st.integers(1, 5))
+    n, act = _dims(kw)
+    shape = (act,) if face in ("env", "make") else (n, act)
+    values = hnp.arrays(st.sampled_from([np.float32, np.float32, np.float64]), shape, elements=st.one_of(
+        st.floats(-1.5, 1.5, width=32), st.floats(-1.5, 1.5, width=32), st.sampled_from([NAN, 2.0**100, -0.0])))
+    steps = draw(st.lists(st.tuples(values, st.sampled_from(LAYOUTS)), min_size=1, max_size=4))
+    return case("layout", (face, kw, steps))
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_fuzz_action_layouts():
+    """Actions in every memory layout (C, Fortran, transposed, strided, negative strides,
+    unaligned, lists, read-only; float32 and float64) step every face exactly as their
+    C-contiguous copy steps a twin (and are refused exactly when it is)."""
+    run_cases("layout", collect(layout_case(), n_examples("layout")))
 
 
 # --------------------------------------------------------------------------------------------
