@@ -665,12 +665,18 @@ impl Batch {
                 given.scalars, own.scalars
             )));
         }
+        let need = given.scalars.saturating_mul(16);
         limits::check_bytes(
             "state",
             format!("{} bytes", bytes.len()),
-            given.scalars.saturating_mul(16),
+            need,
             "restoring a state snapshot",
         )?;
+        // As in `new`: a refusal by the system is an error, not an abort inside the parser.
+        drop(limits::try_vec::<u8>(
+            usize::try_from(need).unwrap_or(usize::MAX),
+            "restoring a state snapshot",
+        )?);
         let chunks: Vec<EnvChunk> = serde_json::from_slice(bytes).map_err(|e| misfit(e.to_string()))?;
         let lanes: Vec<usize> = chunks.iter().map(|c| c.lanes()).collect();
         let lpc = lanes.first().copied().unwrap_or(0);

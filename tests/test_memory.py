@@ -188,3 +188,24 @@ def test_max_bytes_variable_sets_the_limit():
     for value, want in (("1048576", 1 << 20), (" 536870912 ", 512 << 20), ("18446744073709551615", 2**64 - 1)):
         r = run(code, env={"CRASH_ENV_MAX_BYTES": value}, prelude="")
         assert r.returncode == 0 and int(r.stdout) == want, (value, r.stdout, r.stderr)
+
+
+def test_restore_refused_by_the_system_is_a_memory_error():
+    code = """
+        import resource
+        def vm():
+            for line in open("/proc/self/status"):
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+        env = crash_env.TrainCollisionVectorEnv(num_envs=20000)
+        env.reset(seed=0)
+        blob = env.core.snapshot()
+        need = 16 * (blob.count(b",") + 1)  # what restore admits: 16 bytes a value
+        resource.setrlimit(resource.RLIMIT_AS, (vm() + need // 16,) * 2)  # less than parsing takes
+        try:
+            env.core.restore(blob)
+        except MemoryError as e:
+            print("MemoryError", e)
+    """
+    r = run(code)
+    assert r.returncode == 0 and r.stdout.startswith("MemoryError"), (r.returncode, r.stdout, r.stderr[-2000:])
