@@ -869,8 +869,11 @@ def task_case(draw) -> tuple:
     ids = st.one_of(task_names, task_names, task_names.flatmap(mutate_text), st.sampled_from(
         ["crash_env/TrainCollision-v0", "crash_env/Damping1v1-v1", "Damping1v1", "", "crash_env/"]))
     task_id = draw(st.one_of(ids, json_like) if how == "task" else ids)
-    if how != "task" and "/" not in task_id:
-        task_id = "crash_env/" + task_id
+    if how != "task":
+        # Gymnasium's own id syntax is not fuzzed: "module:id" imports the module.
+        task_id = task_id.replace(":", "")
+        if "/" not in task_id:
+            task_id = "crash_env/" + task_id
     overrides: dict = {}
     for k, strat in ENV_KWARG_STRATEGIES.items():
         if draw(st.integers(0, 3)) == 0:
@@ -878,7 +881,8 @@ def task_case(draw) -> tuple:
     if how == "make_vec":
         overrides["num_envs"] = draw(st.one_of(st.integers(1, 4), NUM_ENVS))
     elif draw(st.integers(0, 4)) == 0:
-        overrides["max_episode_steps"] = draw(MAX_EPISODE_STEPS)
+        # gymnasium.make's own keyword (its TimeLimit asserts on anything but a positive int).
+        overrides["max_episode_steps"] = draw(st.integers(1, 1000))
     broken = False
     if draw(st.integers(0, 8)) == 0:
         overrides[draw(st.sampled_from(["action_modes", "scenarios", "speed_range", "n_envs"]))] = 1
