@@ -39,7 +39,8 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
     ``NEXT_STEP`` and ``DISABLED`` modes the step where episodes end also carries their summary
     (``impact_speed_kmh``, ``stroke_used``, ``end_stop_hit``, ``energy``, ...) set for the
     ended envs. Every entry has its ``_key`` mask, as in Gymnasium's own vector envs. Reset
-    options: ``speed_kmh``, ``gap_m`` (applied to every env reset) and ``reset_mask``.
+    options: ``speed_kmh``, ``gap_m`` (applied to every env reset) and ``reset_mask`` (a boolean
+    array of shape ``(num_envs,)``).
 
     Keyword arguments are the single env's (see its docstring), plus ``num_envs``,
     ``num_threads``, ``autoreset_mode`` and ``max_episode_steps`` (a step limit on top of

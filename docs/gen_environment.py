@@ -61,11 +61,15 @@ with the GIL released.
   mask; `infos["peak_decel_g"]` is every env's running peak, and in `NEXT_STEP`/`DISABLED`
   modes the step where episodes end also carries their summaries. Trajectories are
   bit-identical across modes apart from when resets happen. Reset options: `speed_kmh`, `gap_m`
-  and `reset_mask`. `max_episode_steps` adds a step limit on top of `max_time`.
+  and `reset_mask` (a boolean array of shape `(num_envs,)`). `max_episode_steps` adds a step
+  limit on top of `max_time`.
 * `crash_env.sb3.TrainCollisionVecEnv` (Stable-Baselines3 `VecEnv`): same-step reset,
   `terminal_observation` and `TimeLimit.truncated` in the infos of ended episodes, `seed`,
   `set_options`, `get_attr`, `set_attr`, `env_method` (`info`, `state`, `reset`),
   `env_is_wrapped`; works under `VecMonitor` and `VecNormalize`.
+* Threads: an env is not thread-safe; use one per thread. A call on an env that another thread is
+  inside raises `StateError` (each face's step or reset, copies out of its buffers included, is
+  one call to other threads); actions may come in any memory order or dtype.
 
 ```python
 import gymnasium as gym
