@@ -619,9 +619,9 @@ impl Batch {
     /// The size of [`Batch::snapshot`], bytes, counted without building it, and checked against
     /// the memory limit.
     pub fn snapshot_len(&self) -> Result<usize> {
-        let t = self.tally();
-        limits::check_bytes("state", format!("{} bytes", t.bytes), t.bytes, "a state snapshot")?;
-        usize::try_from(t.bytes).map_err(|_| Error::Internal("snapshot size".into()))
+        let len = self.text_len();
+        limits::check_bytes("state", format!("{len} bytes"), len, "a state snapshot")?;
+        usize::try_from(len).map_err(|_| Error::Internal("snapshot size".into()))
     }
 
     /// Write [`Batch::snapshot`] into `out`, which holds exactly [`Batch::snapshot_len`] bytes
@@ -636,17 +636,19 @@ impl Batch {
         Ok(())
     }
 
-    fn tally(&self) -> limits::JsonTally {
-        let mut t = limits::JsonTally::default();
-        serde_json::to_writer(&mut t, &self.chunks).expect("finite state serialises");
-        t
+    /// The length of the snapshot's text, bytes, counted as it is written (nothing kept).
+    fn text_len(&self) -> u64 {
+        let mut n = limits::ByteCount::default();
+        serde_json::to_writer(&mut n, &self.chunks).expect("finite state serialises");
+        n.0
     }
 
     /// Restore a [`Batch::snapshot`] taken from a batch of the same scenario, configuration and
     /// number of envs. Every array's length and every value's range is checked first; nothing
     /// changes when the snapshot does not fit. What parsing allocates is bounded before it
-    /// starts: a snapshot holds no more scalars than twice this batch's own (chunking differs
-    /// with the thread count), and at most 16 bytes each (8 per value, growth) are admitted.
+    /// starts: a snapshot that fits holds fewer values than this batch's own text has bytes
+    /// (every value takes at least two; chunking differs with the thread count), and 16 bytes a
+    /// value (8 per number, growth) are admitted.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
         let misfit = |why: String| {
             Error::rejected(
@@ -657,15 +659,14 @@ impl Batch {
                 format!("state snapshot does not fit this batch: {why}"),
             )
         };
-        let given = limits::JsonTally::of(bytes);
-        let own = self.tally();
-        if given.scalars > 2 * own.scalars + 1024 {
+        let values = limits::json_values_bound(bytes);
+        let own = self.text_len();
+        if values > own + 1024 {
             return Err(misfit(format!(
-                "it holds {} values; a snapshot of this batch holds {}",
-                given.scalars, own.scalars
+                "it holds up to {values} values; a snapshot of this batch holds fewer than {own}"
             )));
         }
-        let need = given.scalars.saturating_mul(16);
+        let need = values.saturating_mul(16);
         limits::check_bytes(
             "state",
             format!("{} bytes", bytes.len()),

@@ -113,66 +113,26 @@ pub fn try_grow<T>(v: &mut Vec<T>, more: usize, what: &str) -> Result<()> {
     })
 }
 
-/// A JSON text's size and scalar count (numbers, `true`, `false`, `null`; keys and strings not
-/// counted), tallied as it is written (an [`std::io::Write`] that keeps nothing) or scanned: what
-/// a snapshot will take before it is built, and a bound on what parsing one will allocate.
+/// Counts the bytes written to it and keeps nothing: the size of a text before it is built.
 #[derive(Debug, Default, Clone, Copy)]
-pub struct JsonTally {
-    /// Bytes seen.
-    pub bytes: u64,
-    /// Scalars seen.
-    pub scalars: u64,
-    in_string: bool,
-    escaped: bool,
-    in_scalar: bool,
-}
+pub struct ByteCount(pub u64);
 
-impl JsonTally {
-    /// The tally of `text`.
-    pub fn of(text: &[u8]) -> Self {
-        let mut t = JsonTally::default();
-        t.scan(text);
-        t
-    }
-
-    fn scan(&mut self, text: &[u8]) {
-        self.bytes += text.len() as u64;
-        for &b in text {
-            if self.in_string {
-                if self.escaped {
-                    self.escaped = false;
-                } else if b == b'\\' {
-                    self.escaped = true;
-                } else if b == b'"' {
-                    self.in_string = false;
-                }
-                continue;
-            }
-            match b {
-                b'"' => {
-                    self.in_string = true;
-                    self.in_scalar = false;
-                }
-                b'0'..=b'9' | b'-' | b'+' | b'.' | b'a'..=b'z' | b'A'..=b'Z' => {
-                    if !self.in_scalar {
-                        self.in_scalar = true;
-                        self.scalars += 1;
-                    }
-                }
-                _ => self.in_scalar = false,
-            }
-        }
-    }
-}
-
-impl std::io::Write for JsonTally {
+impl std::io::Write for ByteCount {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.scan(buf);
+        self.0 += buf.len() as u64;
         Ok(buf.len())
     }
     fn flush(&mut self) -> std::io::Result<()> {
         Ok(())
     }
+}
+
+/// At least the number of values (scalars and containers) in a JSON text: every value but the
+/// first follows a `,`, a `[` or a `:`, so their count plus one bounds it (text inside strings
+/// only adds to the bound). One pass that the compiler vectorises: a bound on what parsing the
+/// text can allocate, before it is parsed.
+pub fn json_values_bound(text: &[u8]) -> u64 {
+    1 + text.iter().filter(|&&b| b == b',' || b == b'[' || b == b':').count() as u64
 }
 
 fn gib(bytes: u64) -> String {
@@ -225,15 +185,15 @@ mod tests {
     }
 
     #[test]
-    fn json_tally_counts_scalars_not_keys() {
-        let t = JsonTally::of(br#"[{"x":[1.5,-2e-3,0],"s\"k":"a,1","b":true,"n":null}]"#);
-        assert_eq!(t.scalars, 5);
-        let mut w = JsonTally::default();
-        serde_json::to_writer(&mut w, &vec![1.0f64, 2.5, 1e300]).unwrap();
-        assert_eq!(
-            (w.scalars, w.bytes),
-            (3, serde_json::to_vec(&vec![1.0f64, 2.5, 1e300]).unwrap().len() as u64)
-        );
+    fn json_values_are_bounded() {
+        let text = br#"[{"x":[1.5,-2e-3,0],"s\"k":"a,1","b":true,"n":null}]"#;
+        let values = 1 + 1 + 1 + 3 + 3; // the list, the dict, "x"'s list and its 3 numbers, 3 more
+        assert!(json_values_bound(text) >= values);
+        let v = vec![1.0f64, 2.5, 1e300];
+        let mut w = ByteCount::default();
+        serde_json::to_writer(&mut w, &v).unwrap();
+        assert_eq!(w.0, serde_json::to_vec(&v).unwrap().len() as u64);
+        assert_eq!(json_values_bound(b"[1,2,3]"), 4);
     }
 
     #[test]

@@ -85,12 +85,12 @@ CALLS = {
         del small
         measure(env.core.snapshot)
     """,
-    # Restoring: parsing admitted at 16 bytes a value.
+    # Restoring: parsing admitted at 16 bytes a value (of a bound on the values).
     "restore": """
         small = crash_env.TrainCollisionVectorEnv(num_envs=64)
         small.reset(seed=0)
         blob = small.core.snapshot()
-        values = blob.count(b",") + 1
+        values = sum(blob.count(c) for c in (b",", b"[", b":")) + 1  # the core's bound on its values
         n = int(0.9 * LIMIT / (16 * values / 64))
         env = crash_env.TrainCollisionVectorEnv(num_envs=n)
         env.reset(seed=0)
