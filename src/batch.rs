@@ -94,6 +94,13 @@ impl Batch {
         }
         let bytes = Self::bytes_needed(&spec, num_envs);
         limits::check_bytes("num_envs", num_envs, bytes, "a batch of that many envs")?;
+        // The system may still refuse what the limit admits (an address-space limit): ask for
+        // the memory once, fallibly, so that a refusal is an error (MemoryError) rather than an
+        // abort part-way through building the chunks. Never touched, so never paged in.
+        drop(limits::try_vec::<u8>(
+            usize::try_from(bytes).unwrap_or(usize::MAX),
+            "a batch of that many envs",
+        )?);
         let threads = resolve_threads(num_threads)?;
         // The calling thread is one of the `threads`: the pool holds the others.
         let pool = if threads > 1 {
@@ -601,14 +608,47 @@ impl Batch {
 
     /// The whole mutable state (every lane's physics, episode statistics and generator) as
     /// bytes; [`Batch::restore`] puts it back exactly, also into a batch with another number of
-    /// threads.
-    pub fn snapshot(&self) -> Vec<u8> {
-        serde_json::to_vec(&self.chunks).expect("finite state serialises")
+    /// threads. Refused beyond the memory limit (the text's size is counted first).
+    pub fn snapshot(&self) -> Result<Vec<u8>> {
+        let len = self.snapshot_len()?;
+        let mut out = limits::try_vec(len, "a state snapshot")?;
+        serde_json::to_writer(&mut out, &self.chunks).map_err(|e| Error::Internal(e.to_string()))?;
+        Ok(out)
+    }
+
+    /// The size of [`Batch::snapshot`], bytes, counted without building it, and checked against
+    /// the memory limit.
+    pub fn snapshot_len(&self) -> Result<usize> {
+        let len = self.text_len();
+        limits::check_bytes("state", format!("{len} bytes"), len, "a state snapshot")?;
+        usize::try_from(len).map_err(|_| Error::Internal("snapshot size".into()))
+    }
+
+    /// Write [`Batch::snapshot`] into `out`, which holds exactly [`Batch::snapshot_len`] bytes
+    /// (so that a caller can build it in its own memory, without a copy).
+    pub fn snapshot_into(&self, out: &mut [u8]) -> Result<()> {
+        let len = out.len();
+        let mut w = &mut *out;
+        serde_json::to_writer(&mut w, &self.chunks).map_err(|e| Error::Internal(e.to_string()))?;
+        if !w.is_empty() {
+            return Err(Error::Internal(format!("snapshot shorter than its {len} bytes")));
+        }
+        Ok(())
+    }
+
+    /// The length of the snapshot's text, bytes, counted as it is written (nothing kept).
+    fn text_len(&self) -> u64 {
+        let mut n = limits::ByteCount::default();
+        serde_json::to_writer(&mut n, &self.chunks).expect("finite state serialises");
+        n.0
     }
 
     /// Restore a [`Batch::snapshot`] taken from a batch of the same scenario, configuration and
     /// number of envs. Every array's length and every value's range is checked first; nothing
-    /// changes when the snapshot does not fit.
+    /// changes when the snapshot does not fit. What parsing allocates is bounded before it
+    /// starts: a snapshot that fits holds fewer values than this batch's own text has bytes
+    /// (every value takes at least two; chunking differs with the thread count), and 16 bytes a
+    /// value (8 per number, growth) are admitted.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
         let misfit = |why: String| {
             Error::rejected(
@@ -619,7 +659,25 @@ impl Batch {
                 format!("state snapshot does not fit this batch: {why}"),
             )
         };
-        limits::check_bytes("state", bytes.len(), bytes.len() as u64, "a state snapshot")?;
+        let values = limits::json_values_bound(bytes);
+        let own = self.text_len();
+        if values > own + 1024 {
+            return Err(misfit(format!(
+                "it holds up to {values} values; a snapshot of this batch holds fewer than {own}"
+            )));
+        }
+        let need = values.saturating_mul(16);
+        limits::check_bytes(
+            "state",
+            format!("{} bytes", bytes.len()),
+            need,
+            "restoring a state snapshot",
+        )?;
+        // As in `new`: a refusal by the system is an error, not an abort inside the parser.
+        drop(limits::try_vec::<u8>(
+            usize::try_from(need).unwrap_or(usize::MAX),
+            "restoring a state snapshot",
+        )?);
         let chunks: Vec<EnvChunk> = serde_json::from_slice(bytes).map_err(|e| misfit(e.to_string()))?;
         let lanes: Vec<usize> = chunks.iter().map(|c| c.lanes()).collect();
         let lpc = lanes.first().copied().unwrap_or(0);
