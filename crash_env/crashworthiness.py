@@ -34,6 +34,14 @@ Markdown. The definitions (also in ``docs/crashworthiness.md``):
 * **Crush used**: the final permanent crush and the largest deflection of each crush element,
   against its interface's stroke (its maximum crush, beyond which the end stop acts; unlimited if
   the interface has no stroke).
+* **Vehicles and survival space.** A scenario groups a train's lumped masses into vehicles
+  (carbodies; without ``vehicles`` every mass is one). A vehicle's survival-space velocity is the
+  centre-of-mass velocity of its masses, those its scenario marks as ``crush_zone`` left out;
+  its **survival-space deceleration** is the mean deceleration of that velocity over the impact
+  window, and its peak the largest ``|Δv/Δt|`` of it over a sample interval. The limit is judged
+  per vehicle of the assessed trains: the scenario passes iff every assessed vehicle does. The
+  links inside a vehicle are its structure (kind ``structure``); one whose deflection leaves the
+  structure's elastic range (``±`` its range) is flagged.
 """
 
 from __future__ import annotations
@@ -75,6 +83,27 @@ class CarriageResult:
 
 
 @dataclass
+class VehicleResult:
+    """One vehicle (carbody): its masses and the deceleration of its survival space."""
+
+    index: int
+    train: int
+    #: Carriage (lumped-mass) indices of the vehicle, and those of its survival space.
+    masses: list[int]
+    survival: list[int]
+    #: Mass of the survival space, kg.
+    mass: float
+    #: Survival-space (centre-of-mass) velocity at the start and the end of the window, m/s.
+    v_start: float
+    v_end: float
+    peak_decel_g: float
+    peak_time: float
+    mean_decel_g: float
+    assessed: bool
+    passes: bool | None
+
+
+@dataclass
 class ElementResult:
     """One interface (between carriages ``interface`` and ``interface + 1``, or at the barrier)."""
 
@@ -91,6 +120,10 @@ class ElementResult:
     #: ``∫ F dδ`` over the run, J, and its plastic part (crush elements; 0 otherwise), J.
     absorbed: float
     plastic: float
+    #: A structure link's elastic range, m (``inf`` for other interfaces), and whether its
+    #: deflection left ``±`` that range during the run.
+    elastic_range: float = math.inf
+    beyond_elastic: bool = False
 
 
 @dataclass
@@ -106,17 +139,19 @@ class CrashReport:
     impact_ended: bool
     carriages: list[CarriageResult] = field(default_factory=list)
     elements: list[ElementResult] = field(default_factory=list)
+    vehicles: list[VehicleResult] = field(default_factory=list)
     #: Ledger at the end of the run, J: initial, kinetic, spring, damper, friction, brake, plastic.
     energy: dict[str, float] = field(default_factory=dict)
 
     @property
     def passes(self) -> bool:
-        """The 5 g mean-deceleration criterion over every assessed carriage."""
-        return all(c.passes for c in self.carriages if c.assessed)
+        """The mean-deceleration criterion over the survival space of every assessed vehicle."""
+        return all(v.passes for v in self.vehicles if v.assessed)
 
     @property
     def worst_mean_decel_g(self) -> float:
-        assessed = [abs(c.mean_decel_g) for c in self.carriages if c.assessed]
+        """The largest |survival-space deceleration| of an assessed vehicle, g."""
+        assessed = [abs(v.mean_decel_g) for v in self.vehicles if v.assessed]
         return max(assessed) if assessed else 0.0
 
     def energy_check(self) -> float:
@@ -139,15 +174,31 @@ class CrashReport:
             + ("" if self.impact_ended else " (not ended by the end of the run)")
             + f"; {self.duration:g} s simulated, sampled every {self.sample_dt * 1e3:g} ms",
             "",
-            "| carriage | train | mass (t) | v at t0 → t1 (m/s) | peak decel. (g) | at (ms) "
-            f"| mean decel. (g) | ≤ {self.limit_g:g} g |",
+            "| vehicle | train | masses (survival space) | mass (t) | v at t0 → t1 (m/s) | peak decel. (g) "
+            f"| at (ms) | survival-space decel. (g) | ≤ {self.limit_g:g} g |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for v in self.vehicles:
+            verdict = ("pass" if v.passes else "**FAIL**") if v.assessed else "not assessed"
+            span = f"{v.masses[0]}–{v.masses[-1]}" if len(v.masses) > 1 else f"{v.masses[0]}"
+            if v.survival != v.masses:
+                span += " (" + ", ".join(str(i) for i in v.survival) + ")"
+            lines.append(
+                f"| {v.index} | {v.train} | {span} | {v.mass / 1e3:.2f} | {v.v_start:.3f} → {v.v_end:.3f} "
+                f"| {v.peak_decel_g:.2f} | {v.peak_time * 1e3:.1f} | {v.mean_decel_g:.2f} | {verdict} |"
+            )
+        lines += [
+            "",
+            "| mass | train | vehicle | mass (t) | v at t0 → t1 (m/s) | peak decel. (g) | at (ms) "
+            "| mean decel. (g) |",
             "|---|---|---|---|---|---|---|---|",
         ]
+        vehicle_of = {i: v.index for v in self.vehicles for i in v.masses}
         for c in self.carriages:
-            verdict = ("pass" if c.passes else "**FAIL**") if c.assessed else "not assessed"
             lines.append(
-                f"| {c.index} | {c.train} | {c.mass / 1e3:.2f} | {c.v_start:.3f} → {c.v_end:.3f} "
-                f"| {c.peak_decel_g:.2f} | {c.peak_time * 1e3:.1f} | {c.mean_decel_g:.2f} | {verdict} |"
+                f"| {c.index} | {c.train} | {vehicle_of.get(c.index, '')} | {c.mass / 1e3:.2f} "
+                f"| {c.v_start:.3f} → {c.v_end:.3f} | {c.peak_decel_g:.2f} | {c.peak_time * 1e3:.1f} "
+                f"| {c.mean_decel_g:.2f} |"
             )
         lines += [
             "",
@@ -160,6 +211,7 @@ class CrashReport:
             crush = f"{el.final_crush:.4f}" if el.crush else "—"
             plastic = mj(el.plastic) if el.crush else "—"
             stop = " (end stop)" if el.end_stop else ""
+            stop += " (beyond elastic range)" if el.beyond_elastic else ""
             lines.append(
                 f"| {el.interface} | {el.kind}{' (crush)' if el.crush else ''} | {el.peak_force / 1e6:.3f} "
                 f"| {crush} | {el.max_deflection:.4f}{stop} | {stroke} | {mj(el.absorbed)} | {plastic} |"
@@ -174,24 +226,51 @@ class CrashReport:
             f"+ friction {mj(e['friction'])} + brakes {mj(e['brake'])} + kinetic "
             f"{mj(e['kinetic'])} MJ (sum off by {self.energy_check():.1e} of initial).",
             "",
-            f"Verdict: worst mean deceleration of an assessed carriage {self.worst_mean_decel_g:.2f} g — "
+            f"Verdict: worst survival-space deceleration of an assessed vehicle {self.worst_mean_decel_g:.2f} g — "
             + (f"**pass** (≤ {self.limit_g:g} g)" if self.passes else f"**FAIL** (> {self.limit_g:g} g)"),
         ]
         return "\n".join(lines)
 
 
-def _interfaces(sc) -> list[tuple[str, dict | None]]:
-    """(kind, crush dict or None) per interface, from the scenario's own description."""
+def _vehicles(d: dict) -> list[tuple[int, list[int], list[int], dict | None]]:
+    """(train, carriage indices, survival-space indices, structure dict) per vehicle, in chain
+    order, from a scenario's dict: its ``vehicles``, else every carriage one vehicle."""
+    out = []
+    i = 0
+    for ti, t in enumerate(d["trains"]):
+        groups = t.get("vehicles") or [{"masses": 1} for _ in t["carriages"]]
+        for g in groups:
+            idx = list(range(i, i + int(g["masses"])))
+            zone = {idx[k] for k in g.get("crush_zone") or []}
+            out.append((ti, idx, [j for j in idx if j not in zone], g.get("structure")))
+            i += int(g["masses"])
+    return out
+
+
+def _interfaces(sc) -> list[tuple[str, dict | None, float]]:
+    """(kind, crush dict or None, elastic range) per interface, from the scenario's own
+    description; kind is "structure" inside a vehicle, else "coupler", "contact" or "barrier"."""
     d = sc.to_dict()
     train_of = sc.train_of
-    out: list[tuple[str, dict | None]] = []
+    structure = {}
+    for _, idx, _, st in _vehicles(d):
+        for j in idx[:-1]:
+            structure[j] = st or {}
+    out: list[tuple[str, dict | None, float]] = []
     for j in range(sc.n_interfaces):
         if sc.has_barrier and j == sc.n_interfaces - 1:
-            out.append(("barrier", (d.get("barrier") or {}).get("crush")))
+            out.append(("barrier", (d.get("barrier") or {}).get("crush"), math.inf))
+        elif j in structure:
+            st = structure[j]
+            cr = st.get("crush")
+            rng = float(st.get("stroke", math.inf))
+            if cr and cr.get("tension_force") is not None:
+                rng = min(rng, float(cr["tension_force"]) / float(cr["unloading_stiffness"]))
+            out.append(("structure", cr, rng))
         elif train_of[j] == train_of[j + 1]:
-            out.append(("coupler", (d["trains"][train_of[j]].get("coupler") or {}).get("crush")))
+            out.append(("coupler", (d["trains"][train_of[j]].get("coupler") or {}).get("crush"), math.inf))
         else:
-            out.append(("contact", (d.get("contact") or {}).get("crush")))
+            out.append(("contact", (d.get("contact") or {}).get("crush"), math.inf))
     return out
 
 
@@ -228,15 +307,22 @@ def _plastic(cr: dict, delta: np.ndarray, crush: np.ndarray, scheme_rule: bool) 
         return float(np.sum(0.5 * (fc[1:] + fc[:-1]) * np.diff(crush)))
     # The element's force in substep k from the state at its start (deflection and crush of
     # sample k - 1), as the core computes it; its work at the mid velocities, minus what it holds.
-    d, p = delta[:-1], crush[:-1]
-    fc = np.interp(d, curve[:, 0], curve[:, 1])
-    trial = k_u * (d - p)
-    f = np.where(trial > fc, fc, np.maximum(trial, 0.0))
+    f_t = cr.get("tension_force")
+
+    def force(d: np.ndarray, p: np.ndarray) -> np.ndarray:
+        # The core's crush force (compression only, or bilateral with a tension force).
+        trial = k_u * (d - p)
+        if f_t is None:
+            fc = np.interp(d, curve[:, 0], curve[:, 1])
+            return np.where(trial > fc, fc, np.maximum(trial, 0.0))
+        fc = np.interp(d - np.minimum(p, 0.0), curve[:, 0], curve[:, 1])
+        return np.where(trial > fc, fc, np.maximum(trial, -float(f_t)))
+
+    f = force(delta[:-1], crush[:-1])
     dd = np.diff(delta)
     prev = np.concatenate([[0.0], dd[:-1]])
     work = float(np.sum(f * 0.5 * (dd + prev)))
-    e = max(delta[-1] - crush[-1], 0.0)
-    held = min(k_u * e, float(np.interp(delta[-1], curve[:, 0], curve[:, 1])))
+    held = float(force(delta[-1:], crush[-1:])[0])
     return work - 0.5 * held * held / k_u
 
 
@@ -309,7 +395,7 @@ def report(
     absorbed = _absorbed(force, delta, scheme_rule)
     crush = sim.crush if sim.crush.shape == force.shape else np.zeros_like(force)
     elements = []
-    for j, (kind, cr) in enumerate(_interfaces(sc)):
+    for j, (kind, cr, rng) in enumerate(_interfaces(sc)):
         stroke = float(sc.strokes[j])
         plastic = 0.0
         if cr is not None:
@@ -319,6 +405,23 @@ def report(
             interface=j, kind=kind, crush=cr is not None, stroke=stroke,
             final_crush=float(crush[-1, j]), max_deflection=dmax, end_stop=dmax > stroke,
             peak_force=float(np.max(force[:, j])), absorbed=float(absorbed[j]), plastic=plastic,
+            elastic_range=rng, beyond_elastic=bool(np.max(np.abs(delta[:, j])) > rng),
+        ))
+
+    vehicles = []
+    masses = np.asarray(sc.masses, dtype=float)
+    for n, (tr, idx, surv, _) in enumerate(_vehicles(sc.to_dict())):
+        w = masses[surv]
+        v_cm = v[:, surv] @ w / w.sum()
+        a_cm = sim.a[:, surv] @ w / w.sum()
+        k_pk = int(np.argmax(np.abs(a_cm)))
+        mean = float((v_cm[k0] - v_cm[k1]) / window / g) if window > 0 else 0.0
+        judged = tr in assessed
+        vehicles.append(VehicleResult(
+            index=n, train=tr, masses=idx, survival=surv, mass=float(w.sum()),
+            v_start=float(v_cm[k0]), v_end=float(v_cm[k1]), peak_decel_g=float(abs(a_cm[k_pk]) / g),
+            peak_time=float(t[k_pk]), mean_decel_g=mean, assessed=judged,
+            passes=bool(abs(mean) <= limit_g) if judged else None,
         ))
 
     e = sim.energy
@@ -327,7 +430,8 @@ def report(
     energy["initial"] = float(e["initial"])
     return CrashReport(
         scenario=sc.name or "(unnamed)", duration=float(t[-1]), sample_dt=dt, g=g, limit_g=limit_g,
-        t0=t0, t1=t1, impact_ended=bool(ended), carriages=carriages, elements=elements, energy=energy,
+        t0=t0, t1=t1, impact_ended=bool(ended), carriages=carriages, elements=elements, vehicles=vehicles,
+        energy=energy,
     )
 
 

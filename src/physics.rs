@@ -23,7 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{Crush, Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH};
+use crate::scenario::{Crush, Elastic, Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH, MIN_ONSET_RATE};
 
 /// Carriage-to-carriage index of "no right neighbour" (the fixed barrier).
 pub const BARRIER: usize = usize::MAX;
@@ -93,6 +93,9 @@ pub struct Model {
     /// Crush elements: the interface each sits at, its loading curve and unloading stiffness.
     /// Empty for scenarios without them, which then step exactly as if the feature did not exist.
     pub crush: Vec<CrushModel>,
+    /// Nonlinear elastic contact laws: the interface each sits at and its law. Empty for
+    /// scenarios without them, which then step exactly as if the feature did not exist.
+    pub elastic: Vec<ElasticModel>,
 }
 
 fn lag_factor(h: f64, tau: f64) -> f64 {
@@ -141,6 +144,7 @@ impl Model {
             contacts: vec![],
             x0: vec![],
             crush: vec![],
+            elastic: vec![],
         };
         for (ti, c) in sc.carriages() {
             let tonnes = c.mass / 1000.0;
@@ -183,6 +187,14 @@ impl Model {
                     j,
                     curve: cr.curve.clone(),
                     k_u: cr.unloading_stiffness,
+                    f_t: cr.tension_force.unwrap_or(0.0),
+                });
+            }
+            if let Some(el) = &s.elastic {
+                m.elastic.push(ElasticModel {
+                    j,
+                    chi: el.hysteresis.chi(el.restitution),
+                    law: el.clone(),
                 });
             }
             if slot.kind == Kind::Contact {
@@ -216,17 +228,34 @@ pub struct CrushModel {
     pub curve: Vec<[f64; 2]>,
     /// Unloading and reloading stiffness, N/m.
     pub k_u: f64,
+    /// Tension yield force, N; 0 for a compression-only element.
+    pub f_t: f64,
 }
 
 impl CrushModel {
     /// Elastic energy stored at deflection `d` with permanent crush `p`, J.
     #[inline]
     pub fn stored(&self, d: f64, p: f64) -> f64 {
+        if self.f_t > 0.0 {
+            let f = bilateral_crush_force(self, d, p).0;
+            return 0.5 * f * f / self.k_u;
+        }
         let e = (d - p).max(0.0);
         // Never more than the curve lets it hold at this crush.
         let f = (self.k_u * e).min(Crush::force_at(&self.curve, d));
         0.5 * f * f / self.k_u
     }
+}
+
+/// One nonlinear elastic contact law as the physics uses it (see [`crate::scenario::Elastic`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ElasticModel {
+    /// Its interface.
+    pub j: usize,
+    /// Its hysteresis damping factor `χ`.
+    pub chi: f64,
+    /// The law.
+    pub law: Elastic,
 }
 
 /// Energy ledger of one lane, J.
@@ -309,6 +338,10 @@ pub struct Chunk {
     /// Work absorbed by crush elements (stored plus plastic), J, `[lanes]` (empty without them).
     #[serde(default)]
     pub e_crush: Vec<f64>,
+    /// Closing rate at contact onset of each elastic contact law, m/s (0 while open),
+    /// `[n_elastic × lanes]`.
+    #[serde(default)]
+    pub elastic_onset: Vec<f64>,
 }
 
 /// `rows × lanes` values, each finite and within `[lo, hi]`; else why not.
@@ -370,8 +403,32 @@ impl Chunk {
             check_rows(name, v, 1, n, -big, big)?;
         }
         let nq = model.crush.len();
-        check_rows("phys.crush_p", &self.crush_p, nq, n, 0.0, MAX_STATE_LENGTH)?;
-        check_rows("phys.crush_f", &self.crush_f, nq, n, 0.0, big)?;
+        check_rows(
+            "phys.crush_p",
+            &self.crush_p,
+            nq,
+            n,
+            -MAX_STATE_LENGTH,
+            MAX_STATE_LENGTH,
+        )?;
+        check_rows("phys.crush_f", &self.crush_f, nq, n, -big, big)?;
+        for (q, cr) in model.crush.iter().enumerate() {
+            // A compression-only element never flows in tension nor pulls.
+            let (p, f) = (&self.crush_p[q * n..(q + 1) * n], &self.crush_f[q * n..(q + 1) * n]);
+            if cr.f_t == 0.0 && p.iter().chain(f).any(|&x| x < 0.0) {
+                return Err(format!(
+                    "phys.crush_p / phys.crush_f hold a negative value at compression-only crush element {q}"
+                ));
+            }
+        }
+        check_rows(
+            "phys.elastic_onset",
+            &self.elastic_onset,
+            model.elastic.len(),
+            n,
+            0.0,
+            MAX_STATE_SPEED,
+        )?;
         check_rows("phys.e_crush", &self.e_crush, usize::from(nq > 0), n, -big, big)?;
         if self.end_stop_now.len() != n {
             return Err(format!(
@@ -410,6 +467,7 @@ impl Chunk {
             } else {
                 vec![0.0; lanes]
             },
+            elastic_onset: vec![0.0; model.elastic.len() * lanes],
         };
         let speeds: Vec<f64> = model.scenario.trains.iter().map(|t| t.speed_kmh).collect();
         for l in 0..lanes {
@@ -454,6 +512,9 @@ impl Chunk {
         if !model.crush.is_empty() {
             self.e_crush[l] = 0.0;
         }
+        for q in 0..model.elastic.len() {
+            self.elastic_onset[q * nl + l] = 0.0;
+        }
         self.e_initial[l] = self.kinetic(model, l) + self.spring(model, l);
     }
 
@@ -481,6 +542,12 @@ impl Chunk {
         let springs: f64 = (0..model.n_if)
             .map(|j| elastic_energy(model, j, self.delta[j * self.lanes + l]))
             .sum();
+        let springs = springs
+            + model
+                .elastic
+                .iter()
+                .map(|el| el.law.energy(self.delta[el.j * self.lanes + l]))
+                .sum::<f64>();
         if model.crush.is_empty() {
             return springs;
         }
@@ -596,6 +663,7 @@ impl Chunk {
             crush_p,
             crush_f,
             e_crush,
+            elastic_onset,
             ..
         } = self;
         let (n_car, n_if) = (model.n_car, model.n_if);
@@ -655,6 +723,16 @@ impl Chunk {
                 .zip(&mut force[row.clone()])
                 .zip(&mut force_el[row])
                 .zip(crush_p[qr.clone()].iter_mut().zip(&mut crush_f[qr]));
+            if cr.f_t > 0.0 {
+                for (((&d, f), fel), (p, fc)) in lanes {
+                    let (fq, pq) = bilateral_crush_force(cr, d, *p);
+                    *p = pq;
+                    *fc = fq;
+                    *f += fq;
+                    *fel += fq;
+                }
+                continue;
+            }
             for (((&d, f), fel), (p, fc)) in lanes {
                 let (fq, pq) = crush_force(cr, d, *p);
                 *p = pq;
@@ -662,6 +740,20 @@ impl Chunk {
                 *f += fq;
                 // Counted as the element's own work below, not as damper work.
                 *fel += fq;
+            }
+        }
+
+        // Nonlinear elastic contact laws, in parallel (compression only): the elastic part is
+        // spring energy, the hysteresis part damper work.
+        for (q, el) in model.elastic.iter().enumerate() {
+            let j = el.j;
+            for l in 0..nl {
+                let o = j * nl + l;
+                let rate = v_rows[o] - if model.is_barrier[j] { 0.0 } else { v_rows[o + nl] };
+                let onset = &mut elastic_onset[q * nl + l];
+                let (fq, fe) = elastic_force(el, delta[o], rate, onset);
+                force[o] += fq;
+                force_el[o] += fe;
             }
         }
 
@@ -762,6 +854,42 @@ pub fn crush_force(cr: &CrushModel, d: f64, p: f64) -> (f64, f64) {
     } else {
         (trial.max(0.0), p)
     }
+}
+
+/// Force (N) and new permanent crush (m) of a bilateral crush element (`f_t > 0`): elastic at
+/// `k_u` between the tension yield `−f_t` and the compression cap, the loading curve at the
+/// elastic deflection measured from any net tensile set, `F_c(δ − min(p, 0))`; flowing beyond.
+#[inline(always)]
+pub fn bilateral_crush_force(cr: &CrushModel, d: f64, p: f64) -> (f64, f64) {
+    let fc = Crush::force_at(&cr.curve, d - p.min(0.0));
+    let trial = cr.k_u * (d - p);
+    if trial > fc {
+        (fc, d - fc / cr.k_u)
+    } else if trial < -cr.f_t {
+        (-cr.f_t, d + cr.f_t / cr.k_u)
+    } else {
+        (trial, p)
+    }
+}
+
+/// Force and elastic force (N) of a nonlinear elastic contact law at deflection `d` and closing
+/// rate `rate`; `onset` holds the closing rate when the contact began (0 while open).
+#[inline(always)]
+pub fn elastic_force(el: &ElasticModel, d: f64, rate: f64, onset: &mut f64) -> (f64, f64) {
+    if d <= 0.0 {
+        *onset = 0.0;
+        return (0.0, 0.0);
+    }
+    if *onset == 0.0 {
+        *onset = rate.clamp(MIN_ONSET_RATE, MAX_STATE_SPEED);
+    }
+    let fe = el.law.force(d);
+    let f = if el.chi == 0.0 {
+        fe
+    } else {
+        (fe * (1.0 + el.chi * rate / *onset)).max(0.0)
+    };
+    (f, fe)
 }
 
 /// Per-carriage constants of one row of the velocity update.
@@ -998,6 +1126,7 @@ mod tests {
                 }],
                 coupler: Interface::default(),
                 speed_kmh,
+                vehicles: vec![],
             }],
             contact: Interface::default(),
             barrier: None,

@@ -8,7 +8,9 @@
 //! μk = 0.05, g = 9.81.
 
 use crate::error::{Domain, Error, Result};
-use crate::scenario::{Carriage, Crush, Interface, Resistance, Scenario, SemiActive, Train, ValidScenario};
+use crate::scenario::{
+    Carriage, Crush, Elastic, Hysteresis, Interface, Resistance, Scenario, SemiActive, Train, ValidScenario, Vehicle,
+};
 
 /// The scenario an env uses when none is given.
 pub const DEFAULT: &str = "default-2v2";
@@ -52,6 +54,7 @@ fn seed_train(n: usize, speed_kmh: f64) -> Train {
         carriages: vec![seed_carriage(); n],
         coupler: Interface::damper(SEED_DAMPING),
         speed_kmh,
+        vehicles: vec![],
     }
 }
 
@@ -98,6 +101,7 @@ pub fn default_2v2() -> Scenario {
         end_stop_damping: 1e6,
         semi_active: semi(2e4, 3e6),
         crush: None,
+        elastic: None,
     };
     let contact = Interface {
         stiffness: 0.0,
@@ -107,11 +111,13 @@ pub fn default_2v2() -> Scenario {
         end_stop_damping: 1e6,
         semi_active: semi(2e4, 3e6),
         crush: None,
+        elastic: None,
     };
     let train = |v| Train {
         carriages: vec![car.clone(); 2],
         coupler: coupler.clone(),
         speed_kmh: v,
+        vehicles: vec![],
     };
     Scenario {
         name: "default-2v2".into(),
@@ -148,6 +154,7 @@ pub fn realistic() -> Scenario {
         end_stop_damping: 1e6,
         semi_active: semi(2e4, 2e6),
         crush: None,
+        elastic: None,
     };
     let contact = Interface {
         stiffness: 0.0,
@@ -157,6 +164,7 @@ pub fn realistic() -> Scenario {
         end_stop_damping: 1e6,
         semi_active: semi(2e4, 3e6),
         crush: None,
+        elastic: None,
     };
     // Striking train rear to front: coaches then the power car at its front; the struck train
     // has its power car at its rear (facing the impact).
@@ -170,11 +178,13 @@ pub fn realistic() -> Scenario {
                 carriages: striking,
                 coupler: coupler.clone(),
                 speed_kmh: SEED_SPEED_KMH,
+                vehicles: vec![],
             },
             Train {
                 carriages: struck,
                 coupler,
                 speed_kmh: 0.0,
+                vehicles: vec![],
             },
         ],
         contact,
@@ -198,8 +208,8 @@ pub fn realistic() -> Scenario {
 // Figures from the public peer simulator railway-impact-simulator (its `data/en15227/` files and
 // its case `configs/en15227/generic_passenger__EN15227_C1.yml`): the interface curves, the
 // partners' masses and its 7-mass passenger vehicle. Its Bouc-Wen springs between the masses
-// (yield force 17.8 MN at 80 mm) become crush elements with the same yield force and elastic
-// slope; they act in compression only.
+// (yield force 17.8 MN at 80 mm) become one vehicle's bilateral structure: elastic-perfectly-
+// plastic with the same yield force and elastic slope, in compression and in tension.
 
 /// The peer's 7-mass generic passenger vehicle, 80 t: masses, kg.
 const PEER_UNIT_MASSES: [f64; 7] = [
@@ -218,8 +228,8 @@ const PEER_UNIT_YIELD: (f64, f64) = (160e6 / 9.0, 0.08);
 const ICE1_MASSES: [f64; 7] = [4000.0, 10_000.0, 4000.0, 4000.0, 4000.0, 10_000.0, 4000.0];
 /// Its structure's yield force between two masses, N, reached at this deflection, m.
 const ICE1_YIELD: (f64, f64) = (8.0e6, 0.10);
-/// Its wall contact spring, N/m.
-const ICE1_WALL_STIFFNESS: f64 = 45.0e6;
+/// Its wall contact law `k·δ^n` with Lankarani–Nikravesh damping: `k` (N/m^n), `n`, restitution.
+const ICE1_WALL: (f64, f64, f64) = (45.0e6, 1.5, 0.8);
 
 /// A curve as crush points.
 fn curve(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
@@ -233,13 +243,48 @@ fn crush_interface(points: &[[f64; 2]], k_u: f64, stroke: Option<f64>) -> Interf
         crush: Some(Crush {
             curve: curve(points),
             unloading_stiffness: k_u,
+            tension_force: None,
         }),
         ..Interface::default()
     }
 }
 
-/// The passenger unit at `speed_kmh`, its carriages listed rear to front.
+/// A bilateral elastic–perfectly-plastic structure yielding at `fy` after `uy` (m) in
+/// compression and in tension: the peer's Bouc–Wen spring with its yield made sharp.
+fn structure(fy: f64, uy: f64) -> Interface {
+    Interface {
+        crush: Some(Crush {
+            curve: curve(&[[0.0, 0.0], [uy, fy]]),
+            unloading_stiffness: fy / uy,
+            tension_force: Some(fy),
+        }),
+        ..Interface::default()
+    }
+}
+
+/// One vehicle of `n` lumped masses joined by `structure`, no crush-zone masses marked.
+fn one_vehicle(n: usize, structure: Interface) -> Vec<Vehicle> {
+    vec![Vehicle {
+        masses: n,
+        structure: Some(structure),
+        crush_zone: vec![],
+    }]
+}
+
+/// The passenger vehicle at `speed_kmh`, its masses listed rear to front: one vehicle whose
+/// masses are joined by the bilateral structure (yield 17.8 MN at 80 mm, either way).
 fn passenger_unit(speed_kmh: f64) -> Train {
+    let (fy, uy) = PEER_UNIT_YIELD;
+    let mut t = passenger_unit_lumped(speed_kmh);
+    t.coupler = Interface::default();
+    t.vehicles = one_vehicle(PEER_UNIT_MASSES.len(), structure(fy, uy));
+    t
+}
+
+/// The passenger unit as its seven masses with compression-only crush elements between them and
+/// no vehicle: links that carry no tension. Kept for `en15227-semiactive-36`, the scenario of
+/// the `DampingEN15227-v0` task, whose reference data were computed on it.
+fn passenger_unit_lumped(speed_kmh: f64) -> Train {
     let (fy, uy) = PEER_UNIT_YIELD;
     Train {
         carriages: PEER_UNIT_MASSES
@@ -253,6 +298,7 @@ fn passenger_unit(speed_kmh: f64) -> Train {
             .collect(),
         coupler: crush_interface(&[[0.0, 0.0], [uy, fy]], fy / uy, None),
         speed_kmh,
+        vehicles: vec![],
     }
 }
 
@@ -267,6 +313,7 @@ fn partner(mass: f64, length: f64) -> Train {
         }],
         coupler: Interface::default(),
         speed_kmh: 0.0,
+        vehicles: vec![],
     }
 }
 
@@ -294,14 +341,18 @@ fn crash_scenario(name: &str, description: &str, trains: Vec<Train>, contact: In
 
 /// EN 15227-style scenario 1: the passenger unit at 36 km/h into an identical standing unit.
 fn identical_units(name: &str) -> Scenario {
+    identical_units_of(name, passenger_unit)
+}
+
+fn identical_units_of(name: &str, unit: fn(f64) -> Train) -> Scenario {
     // Two couplers in series: the same force, twice the crush.
     let doubled: Vec<[f64; 2]> = CENTRAL_COUPLER.iter().map(|&[x, f]| [2.0 * x, f]).collect();
-    let mut standing = passenger_unit(0.0);
+    let mut standing = unit(0.0);
     standing.carriages.reverse();
     crash_scenario(
         name,
         "EN 15227-style scenario 1: the 7-mass 80 t passenger unit into an identical standing unit at 36 km/h, central couplers",
-        vec![passenger_unit(36.0), standing],
+        vec![unit(36.0), standing],
         crush_interface(&doubled, 1e8, Some(2.0 * 0.475)),
     )
 }
@@ -312,8 +363,10 @@ fn en15227(name: &str) -> Option<Scenario> {
         "en15227-semiactive-36" => {
             // The same collision with a semi-active damper in parallel with the front crush
             // absorbers, starting (and passive) at its lowest setting.
-            let mut s = identical_units(name);
-            s.description = "EN 15227-style scenario 1 with a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag) in parallel with the front crush absorbers".into();
+            // Its unit is the lumped one (links without tension), as when the task's reference
+            // data were computed; rebuilding the task on held-together vehicles is separate.
+            let mut s = identical_units_of(name, passenger_unit_lumped);
+            s.description = "EN 15227-style scenario 1 (lumped masses, links without tension, kept for the DampingEN15227-v0 task) with a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag) in parallel with the front crush absorbers".into();
             s.contact.damping = 2e4;
             s.contact.semi_active = semi(2e4, 3e6);
             s
@@ -331,19 +384,26 @@ fn en15227(name: &str) -> Option<Scenario> {
             crush_interface(&OBSTACLE, 1e8, Some(1.5)),
         ),
         "peer-c1-wall" => {
-            // The peer's EN 15227 C1 case: the unit at 36 km/h into a rigid wall through the side
-            // buffers' curve (held beyond its last point), its friction pair.
+            // The peer's C1 case (its own label: "EN15227-inspired ... (not compliance)", the wagon
+            // replaced by a rigid wall): the vehicle at 36 km/h into the wall through its
+            // tabulated side-buffer law, nonlinear elastic (the same curve loading and unloading,
+            // its last force held beyond its last point, no damping), its friction pair.
             let mut s = crash_scenario(
                 name,
                 "the peer simulator's 7-mass 80 t passenger vehicle into a rigid wall at 36 km/h (its EN 15227 C1 case)",
                 vec![passenger_unit(36.0)],
                 Interface::default(),
             );
-            s.barrier = Some(crush_interface(
-                &SIDE_BUFFERS,
-                SIDE_BUFFERS[1][1] / SIDE_BUFFERS[1][0],
-                None,
-            ));
+            s.barrier = Some(Interface {
+                elastic: Some(Elastic {
+                    stiffness: 0.0,
+                    exponent: 1.0,
+                    curve: Some(curve(&SIDE_BUFFERS)),
+                    hysteresis: Hysteresis::None,
+                    restitution: 1.0,
+                }),
+                ..Interface::default()
+            });
             s.resistance.mu_s = 0.35;
             s.resistance.mu_k = 0.25;
             s.gap = 0.01;
@@ -352,7 +412,8 @@ fn en15227(name: &str) -> Option<Scenario> {
         "peer-ice1-wall" => {
             // The peer's ice1 case: its 7-mass ICE-1-style car (4 and 10 t masses, Bouc-Wen
             // structure yielding at 8 MN after 0.1 m) at 80 km/h into a rigid wall through its
-            // 45 MN/m contact spring, μs/μk 0.40/0.30, 10 mm gap.
+            // Lankarani-Nikravesh contact 45e6·δ^1.5 (N, m), restitution 0.8, μs/μk 0.40/0.30,
+            // 10 mm gap.
             let (fy, uy) = ICE1_YIELD;
             let car = |m: f64| Carriage {
                 mass: m,
@@ -365,13 +426,20 @@ fn en15227(name: &str) -> Option<Scenario> {
                 "the peer simulator's 7-mass ICE-1-style car into a rigid wall at 80 km/h (its ice1 case)",
                 vec![Train {
                     carriages: ICE1_MASSES.iter().rev().map(|&m| car(m)).collect(),
-                    coupler: crush_interface(&[[0.0, 0.0], [uy, fy]], fy / uy, None),
+                    coupler: Interface::default(),
                     speed_kmh: 22.22 * 3.6,
+                    vehicles: one_vehicle(ICE1_MASSES.len(), structure(fy, uy)),
                 }],
                 Interface::default(),
             );
             s.barrier = Some(Interface {
-                stiffness: ICE1_WALL_STIFFNESS,
+                elastic: Some(Elastic {
+                    stiffness: ICE1_WALL.0,
+                    exponent: ICE1_WALL.1,
+                    curve: None,
+                    hysteresis: Hysteresis::LankaraniNikravesh,
+                    restitution: ICE1_WALL.2,
+                }),
                 ..Interface::default()
             });
             s.resistance.mu_s = 0.40;

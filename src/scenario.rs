@@ -113,6 +113,10 @@ pub struct Interface {
     /// Its maximum crush is the stroke: beyond it the end stop acts.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub crush: Option<Crush>,
+    /// A nonlinear elastic contact law (Hertz / Hunt–Crossley / Lankarani–Nikravesh, or a
+    /// tabulated elastic curve) in parallel with the rest; omitted: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elastic: Option<Elastic>,
 }
 
 impl Default for Interface {
@@ -125,6 +129,7 @@ impl Default for Interface {
             end_stop_damping: d_stop_c(),
             semi_active: None,
             crush: None,
+            elastic: None,
         }
     }
 }
@@ -145,6 +150,13 @@ pub struct Crush {
     pub curve: Vec<[f64; 2]>,
     /// Slope of elastic unloading and reloading, N/m (> 0).
     pub unloading_stiffness: f64,
+    /// Tension yield force, N (> 0). Omitted: the element acts in compression only. Given, it is
+    /// bilateral (a structure that carries tension): elastic at `k_u` in tension too up to this
+    /// force, then flowing in tension (kinematic, like a Bouc–Wen spring with a sharp yield:
+    /// `p = δ + F_t/k_u`); after net tensile flow (`p < 0`) the compression cap is the curve at
+    /// the elastic deflection `δ − p`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tension_force: Option<f64>,
 }
 
 /// Most points of a crush element's curve.
@@ -152,35 +164,14 @@ pub const MAX_CURVE_POINTS: usize = 64;
 
 impl Crush {
     fn validate(&self, field: &str) -> Result<()> {
-        let n = self.curve.len();
-        if n == 0 || n > MAX_CURVE_POINTS {
-            return Err(Error::scenario(
-                format!("{field}.curve"),
-                format!("{n} points"),
-                format!("must hold 1 to {MAX_CURVE_POINTS} [crush m, force N] points"),
-            ));
-        }
-        for (i, &[x, f]) in self.curve.iter().enumerate() {
-            let at = format!("{field}.curve[{i}]");
-            check_nonneg(&format!("{at}[0]"), x, MAX_LENGTH, "m")?;
-            check_nonneg(&format!("{at}[1]"), f, MAX_COEFF, "N")?;
-            if i == 0 && x != 0.0 {
-                return Err(Error::scenario(
-                    format!("{at}[0]"),
-                    num(x),
-                    "the curve starts at crush 0 (m)",
-                ));
-            }
-            if i > 0 && x <= self.curve[i - 1][0] {
-                return Err(Error::scenario(
-                    format!("{at}[0]"),
-                    num(x),
-                    format!(
-                        "crush must increase along the curve: > {} (m)",
-                        num(self.curve[i - 1][0])
-                    ),
-                ));
-            }
+        validate_curve(&format!("{field}.curve"), &self.curve, "crush")?;
+        if let Some(ft) = self.tension_force {
+            check_pos(
+                &format!("{field}.tension_force"),
+                ft,
+                MAX_COEFF,
+                "N; omit it for a compression-only element",
+            )?;
         }
         check_pos(
             &format!("{field}.unloading_stiffness"),
@@ -202,6 +193,214 @@ impl Crush {
         }
         f
     }
+}
+
+/// Hysteresis damping of a nonlinear elastic contact law: the force `F_e(δ)·(1 + χ·δ̇/δ̇⁻)` with
+/// `δ̇⁻` the closing rate when contact began and `e` the coefficient of restitution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Hysteresis {
+    /// No damping: `χ = 0` (Hertz).
+    #[default]
+    None,
+    /// Hunt–Crossley: `χ = 3(1 − e)/2`.
+    HuntCrossley,
+    /// Lankarani–Nikravesh: `χ = 3(1 − e²)/4`.
+    LankaraniNikravesh,
+}
+
+impl Hysteresis {
+    /// The damping factor `χ` for restitution `e`.
+    pub fn chi(self, e: f64) -> f64 {
+        match self {
+            Hysteresis::None => 0.0,
+            Hysteresis::HuntCrossley => 1.5 * (1.0 - e),
+            Hysteresis::LankaraniNikravesh => 0.75 * (1.0 - e * e),
+        }
+    }
+}
+
+fn d_exponent() -> f64 {
+    1.0
+}
+fn d_restitution() -> f64 {
+    1.0
+}
+fn is_none_hysteresis(h: &Hysteresis) -> bool {
+    *h == Hysteresis::None
+}
+
+/// A nonlinear elastic contact law, compression only: the elastic force `F_e(δ)` is
+/// `stiffness·δ^exponent` (Hertz: exponent 1.5) or, when `curve` is given, that tabulated curve
+/// (linear between points, the last force held beyond the last point; loading and unloading on
+/// the same curve). With `hysteresis` the force is `F_e(δ)·(1 + χ·δ̇/δ̇⁻)`, never negative, where
+/// `δ̇⁻` is the closing rate in the substep the contact began (at least 1 mm/s). Elastic energy:
+/// `∫₀^δ F_e`. The stability check counts its tangent stiffness at the interface's stroke (1 m
+/// without one) or the curve's steepest segment; its damping is not counted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Elastic {
+    /// `k` of `k·δ^n`, N/m^n (≥ 0). Default 0. Must be 0 when `curve` is given.
+    #[serde(default)]
+    pub stiffness: f64,
+    /// `n` of `k·δ^n`, in [1, 3]. Default 1.
+    #[serde(default = "d_exponent")]
+    pub exponent: f64,
+    /// Tabulated elastic curve, `[deflection m, force N]` points (1 to 64), deflection strictly
+    /// increasing from 0, forces ≥ 0. Omitted: the power law.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub curve: Option<Vec<[f64; 2]>>,
+    /// Hysteresis damping: `none`, `hunt-crossley` or `lankarani-nikravesh`. Default none.
+    #[serde(default, skip_serializing_if = "is_none_hysteresis")]
+    pub hysteresis: Hysteresis,
+    /// Coefficient of restitution `e` of the damping, in (0, 1]. Default 1 (no damping).
+    #[serde(default = "d_restitution")]
+    pub restitution: f64,
+}
+
+/// Smallest contact-onset closing rate the hysteresis damping divides by, m/s.
+pub const MIN_ONSET_RATE: f64 = 1e-3;
+
+impl Elastic {
+    fn validate(&self, field: &str) -> Result<()> {
+        check_nonneg(&format!("{field}.stiffness"), self.stiffness, MAX_COEFF, "N/m^n")?;
+        check_between(
+            Domain::Scenario,
+            &format!("{field}.exponent"),
+            self.exponent,
+            1.0,
+            true,
+            3.0,
+            "dimensionless",
+        )?;
+        check_pos(&format!("{field}.restitution"), self.restitution, 1.0, "dimensionless")?;
+        if let Some(curve) = &self.curve {
+            validate_curve(&format!("{field}.curve"), curve, "deflection")?;
+            if self.stiffness != 0.0 {
+                return Err(Error::scenario(
+                    format!("{field}.stiffness"),
+                    num(self.stiffness),
+                    "must be 0 (or omitted) when a tabulated curve is given",
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Elastic force at deflection `d`, N (0 for `d <= 0`).
+    #[inline(always)]
+    pub fn force(&self, d: f64) -> f64 {
+        if d <= 0.0 {
+            return 0.0;
+        }
+        match &self.curve {
+            Some(c) => Crush::force_at(c, d),
+            None => self.stiffness * d.powf(self.exponent),
+        }
+    }
+
+    /// Elastic energy `∫₀^d F_e`, J (0 for `d <= 0`).
+    pub fn energy(&self, d: f64) -> f64 {
+        if d <= 0.0 {
+            return 0.0;
+        }
+        let Some(c) = &self.curve else {
+            return self.stiffness * d.powf(self.exponent + 1.0) / (self.exponent + 1.0);
+        };
+        // The curve is linear between points: the trapezoid rule is exact on each segment.
+        let mut e = 0.0;
+        for w in c.windows(2) {
+            let (x0, x1) = (w[0][0], w[1][0]);
+            if d <= x0 {
+                return e;
+            }
+            let x = d.min(x1);
+            e += 0.5 * (w[0][1] + Crush::force_at(c, x)) * (x - x0);
+        }
+        // Beyond the last point its force is held.
+        let [x_last, f_last] = c[c.len() - 1];
+        e + f_last * (d - x_last).max(0.0)
+    }
+
+    /// Largest tangent stiffness up to deflection `d_ref` (power law) or over the curve, N/m.
+    pub fn tangent_stiffness(&self, d_ref: f64) -> f64 {
+        match &self.curve {
+            Some(c) => c
+                .windows(2)
+                .map(|w| ((w[1][1] - w[0][1]) / (w[1][0] - w[0][0])).max(0.0))
+                .fold(0.0, f64::max),
+            None if self.exponent == 1.0 => self.stiffness,
+            None => self.exponent * self.stiffness * d_ref.powf(self.exponent - 1.0),
+        }
+    }
+}
+
+/// A vehicle (carbody): consecutive lumped masses of a train joined by its bilateral structure.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Vehicle {
+    /// Number of lumped masses, the train's next ones rear to front (≥ 1).
+    pub masses: usize,
+    /// The structure between its neighbouring masses: bilateral (it must carry tension: a
+    /// stiffness > 0 or a crush element with a `tension_force`). Its elastic range is its stroke
+    /// (a crush element's: the tension force over `k_u`). Required when `masses` > 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub structure: Option<Interface>,
+    /// Indices (within the vehicle, rear first) of masses that belong to its crush zones, left
+    /// out of its survival-space deceleration. Default none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub crush_zone: Vec<usize>,
+}
+
+impl Vehicle {
+    /// The deflection range (±, m) inside which its structure stays elastic: its stroke, or its
+    /// crush element's yield deflection (the smaller of the tension force and the curve's first
+    /// non-zero force, over `k_u`); infinite for a plain spring without a stroke.
+    pub fn elastic_range(&self) -> f64 {
+        let Some(s) = &self.structure else {
+            return f64::INFINITY;
+        };
+        let mut r = s.stroke.unwrap_or(f64::INFINITY);
+        if let Some(cr) = &s.crush {
+            if let Some(ft) = cr.tension_force {
+                r = r.min(ft / cr.unloading_stiffness);
+            }
+        }
+        r
+    }
+}
+
+/// A `[x m, force N]` curve (`x` named `what`): 1 to 64 points, `x` strictly increasing from 0,
+/// forces ≥ 0.
+fn validate_curve(field: &str, curve: &[[f64; 2]], what: &str) -> Result<()> {
+    let n = curve.len();
+    if n == 0 || n > MAX_CURVE_POINTS {
+        return Err(Error::scenario(
+            field,
+            format!("{n} points"),
+            format!("must hold 1 to {MAX_CURVE_POINTS} [{what} m, force N] points"),
+        ));
+    }
+    for (i, &[x, f]) in curve.iter().enumerate() {
+        let at = format!("{field}[{i}]");
+        check_nonneg(&format!("{at}[0]"), x, MAX_LENGTH, "m")?;
+        check_nonneg(&format!("{at}[1]"), f, MAX_COEFF, "N")?;
+        if i == 0 && x != 0.0 {
+            return Err(Error::scenario(
+                format!("{at}[0]"),
+                num(x),
+                format!("the curve starts at {what} 0 (m)"),
+            ));
+        }
+        if i > 0 && x <= curve[i - 1][0] {
+            return Err(Error::scenario(
+                format!("{at}[0]"),
+                num(x),
+                format!("{what} must increase along the curve: > {} (m)", num(curve[i - 1][0])),
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl Interface {
@@ -226,6 +425,101 @@ pub struct Train {
     /// Initial speed, km/h (finite). Default 0.
     #[serde(default)]
     pub speed_kmh: f64,
+    /// Vehicles (carbodies), rear to front, grouping the carriages (lumped masses) in order:
+    /// their `masses` add up to the number of carriages. Links inside a vehicle are its
+    /// structure, links between vehicles the `coupler`. Omitted: every carriage is a vehicle.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub vehicles: Vec<Vehicle>,
+}
+
+impl Train {
+    /// The vehicle index of each carriage (`None` for all when no vehicles are given, or past
+    /// their count while invalid).
+    pub fn vehicle_of(&self) -> Vec<Option<usize>> {
+        let mut out = vec![None; self.carriages.len()];
+        let mut i = 0;
+        for (v, veh) in self.vehicles.iter().enumerate() {
+            for _ in 0..veh.masses {
+                if i < out.len() {
+                    out[i] = Some(v);
+                }
+                i += 1;
+            }
+        }
+        out
+    }
+
+    fn validate_vehicles(&self, ti: usize) -> Result<()> {
+        if self.vehicles.is_empty() {
+            return Ok(());
+        }
+        let total: usize = self.vehicles.iter().map(|v| v.masses).sum();
+        if total != self.carriages.len() {
+            return Err(Error::scenario(
+                format!("trains[{ti}].vehicles"),
+                format!("{total} masses"),
+                format!(
+                    "the vehicles' masses must add up to the train's {} carriages",
+                    self.carriages.len()
+                ),
+            ));
+        }
+        for (v, veh) in self.vehicles.iter().enumerate() {
+            let f = format!("trains[{ti}].vehicles[{v}]");
+            if veh.masses == 0 {
+                return Err(Error::scenario(
+                    format!("{f}.masses"),
+                    "0",
+                    "a vehicle holds at least 1 mass",
+                ));
+            }
+            match &veh.structure {
+                None if veh.masses > 1 => {
+                    return Err(Error::scenario(
+                        format!("{f}.structure"),
+                        "none",
+                        "a vehicle of several masses needs a structure between them",
+                    ))
+                }
+                None => {}
+                Some(s) => {
+                    s.validate(&format!("{f}.structure"))?;
+                    let tension = s.stiffness > 0.0 || s.crush.as_ref().is_some_and(|c| c.tension_force.is_some());
+                    if !tension {
+                        return Err(Error::scenario(
+                            format!("{f}.structure"),
+                            "no tension capacity",
+                            "a vehicle's structure must carry tension: a stiffness > 0 (N/m) or a crush element with a tension_force (N)",
+                        ));
+                    }
+                    if s.elastic.is_some() {
+                        return Err(Error::scenario(
+                            format!("{f}.structure.elastic"),
+                            "a contact law",
+                            "a vehicle's structure is bilateral; a compression-only contact law belongs to a contact",
+                        ));
+                    }
+                }
+            }
+            for (k, &c) in veh.crush_zone.iter().enumerate() {
+                if c >= veh.masses || veh.crush_zone[..k].contains(&c) {
+                    return Err(Error::scenario(
+                        format!("{f}.crush_zone[{k}]"),
+                        c.to_string(),
+                        format!("distinct mass indices below the vehicle's {} masses", veh.masses),
+                    ));
+                }
+            }
+            if veh.crush_zone.len() >= veh.masses {
+                return Err(Error::scenario(
+                    format!("{f}.crush_zone"),
+                    format!("{} masses", veh.crush_zone.len()),
+                    "at least one mass of a vehicle is its survival space",
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Resistance to motion on every carriage: Coulomb friction on its weight plus Davis terms.
@@ -435,6 +729,9 @@ impl Interface {
         if let Some(cr) = &self.crush {
             cr.validate(&format!("{field}.crush"))?;
         }
+        if let Some(el) = &self.elastic {
+            el.validate(&format!("{field}.elastic"))?;
+        }
         if let Some(sa) = &self.semi_active {
             check_pos(&format!("{field}.semi_active.c_min"), sa.c_min, MAX_COEFF, "N*s/m")?;
             check_pos(&format!("{field}.semi_active.c_max"), sa.c_max, MAX_COEFF, "N*s/m")?;
@@ -480,9 +777,22 @@ impl Scenario {
         let mut out = Vec::new();
         let mut i = 0usize;
         for (ti, t) in self.trains.iter().enumerate() {
+            let vehicle_of = t.vehicle_of();
             for ci in 0..t.carriages.len() {
                 let last_of_train = ci + 1 == t.carriages.len();
-                if !last_of_train {
+                let inside = !last_of_train && vehicle_of[ci] == vehicle_of[ci + 1];
+                let structure = inside
+                    .then(|| vehicle_of[ci].and_then(|v| t.vehicles[v].structure.as_ref().map(|s| (v, s))))
+                    .flatten();
+                if let Some((v, spec)) = structure {
+                    out.push(InterfaceSlot {
+                        left: i,
+                        right: Some(i + 1),
+                        kind: Kind::Coupler,
+                        spec,
+                        field: format!("trains[{ti}].vehicles[{v}].structure"),
+                    });
+                } else if !last_of_train {
                     out.push(InterfaceSlot {
                         left: i,
                         right: Some(i + 1),
@@ -547,6 +857,7 @@ impl Scenario {
                 check_nonneg(&format!("{f}.brake_lag"), c.brake_lag, MAX_TIME, "s")?;
             }
             t.coupler.validate(&format!("trains[{ti}].coupler"))?;
+            t.validate_vehicles(ti)?;
             check_between(
                 Domain::Scenario,
                 &format!("trains[{ti}].speed_kmh"),
@@ -613,7 +924,11 @@ impl Scenario {
             let s = slot.spec;
             let stop = s.stroke.is_some();
             let crush = s.crush.as_ref().map_or(0.0, |cr| cr.unloading_stiffness);
-            let kk = s.stiffness + crush + if stop { s.end_stop_stiffness } else { 0.0 };
+            let elastic = s
+                .elastic
+                .as_ref()
+                .map_or(0.0, |el| el.tangent_stiffness(s.stroke.unwrap_or(1.0)));
+            let kk = s.stiffness + crush + elastic + if stop { s.end_stop_stiffness } else { 0.0 };
             let c_hi = s.semi_active.as_ref().map_or(s.damping, |sa| sa.c_max.max(s.damping));
             let cc = c_hi + if stop { s.end_stop_damping } else { 0.0 };
             let (a, b) = (slot.left, slot.right);

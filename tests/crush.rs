@@ -21,12 +21,14 @@ fn into_wall(m: f64, v: f64, f: f64, k_u: f64, h: f64) -> ValidScenario {
             }],
             coupler: Interface::default(),
             speed_kmh: v * 3.6,
+            vehicles: vec![],
         }],
         contact: Interface::default(),
         barrier: Some(Interface {
             crush: Some(Crush {
                 curve: vec![[0.0, f], [100.0, f]],
                 unloading_stiffness: k_u,
+                tension_force: None,
             }),
             ..Interface::default()
         }),
@@ -148,6 +150,7 @@ fn curves_are_validated() {
         s.contact.crush = Some(Crush {
             curve,
             unloading_stiffness: k_u,
+            tension_force: None,
         });
         let e = ValidScenario::new(s).unwrap_err().to_string();
         assert!(e.contains(field), "{e}");

@@ -75,6 +75,7 @@ fn interface(d: &mut Draw<'_>) -> Interface {
         end_stop_damping: if d.chance(0.5) { d.log(1e3, 1e6) } else { 0.0 },
         semi_active: None,
         crush: None,
+        elastic: None,
     };
     if semi {
         let c_min = d.log(1e3, 1e5);
@@ -110,6 +111,7 @@ fn scenario(cars: &[usize], u: &[f64]) -> Scenario {
             } else {
                 d.range(-30.0, 30.0)
             },
+            vehicles: vec![],
         })
         .collect();
     let mu_k = d.range(0.0, 0.2);

@@ -48,7 +48,8 @@ def test_energies_add_up(preset_report):
     assert abs(r.energy_check()) < 1e-4
     # The per-element plastic parts add up to the ledger's plastic term.
     plastic = sum(el.plastic for el in r.elements)
-    assert plastic == pytest.approx(r.energy["plastic"], rel=1e-4, abs=1.0)
+    # (abs: the elastic structure links' first-order scheme error, a few J in MJ.)
+    assert plastic == pytest.approx(r.energy["plastic"], rel=1e-4, abs=1e-5 * r.energy["initial"])
     for el in r.elements:
         assert el.absorbed >= -1e-6 * r.energy["initial"]
         assert el.plastic <= el.absorbed + 1e-6 * r.energy["initial"]
@@ -58,8 +59,13 @@ def test_energies_add_up(preset_report):
 
 def test_coarse_sampling_is_close_to_the_ledger():
     r = report("en15227-wagon-36", duration=1.0, sample_dt=1e-3)
-    assert abs(r.energy_check()) < 2e-2
-    assert sum(el.plastic for el in r.elements) == pytest.approx(r.energy["plastic"], rel=5e-2)
+    fine = report("en15227-wagon-36", duration=1.0)
+    # The crush work and the absorber's energy are close; the stiff structure links, which
+    # oscillate elastically, are not (a sampled force lags its deflection by a substep, a bias
+    # that a coarser sample does not shrink: 5 % of the initial energy here; see the docs).
+    assert sum(el.plastic for el in r.elements) == pytest.approx(r.energy["plastic"], rel=2e-2)
+    assert r.elements[-1].absorbed == pytest.approx(fine.elements[-1].absorbed, rel=5e-2)
+    assert abs(r.energy_check()) < 0.1
 
 
 def test_report_of_a_simulation_equals_report_of_the_scenario():
@@ -104,24 +110,68 @@ def test_pass_fail_at_the_limit(decel_g, passes):
 
 def test_overall_verdict_and_assessed_trains():
     r = report("en15227-wagon-36")
+    # The verdict is per vehicle: the 7-mass unit is one, the wagon another.
+    assert [v.masses for v in r.vehicles] == [list(range(7)), [7]]
     # The wagon (train 1) is listed but not judged; the unit fails at 36 km/h into it.
-    wagon = r.carriages[-1]
+    wagon = r.vehicles[-1]
     assert wagon.train == 1 and not wagon.assessed and wagon.passes is None
     assert not r.passes and r.worst_mean_decel_g > LIMIT_G
-    assert r.passes == all(c.passes for c in r.carriages if c.assessed)
-    # With a generous limit everything passes; judging the wagon too changes the worst carriage.
+    assert r.passes == all(v.passes for v in r.vehicles if v.assessed)
+    # With a generous limit everything passes; judging the wagon too changes the worst vehicle.
     assert report("en15227-wagon-36", limit_g=20.0).passes
     both = report("en15227-wagon-36", assess_trains=[0, 1])
-    assert both.carriages[-1].assessed and both.carriages[-1].passes is not None
+    assert both.vehicles[-1].assessed and both.vehicles[-1].passes is not None
     # The identical unit is judged on both sides.
     ident = report("en15227-identical-36")
-    assert all(c.assessed for c in ident.carriages)
+    assert all(v.assessed for v in ident.vehicles) and len(ident.vehicles) == 2
+
+
+def two_mass_vehicle(crush_zone: list[int]) -> dict:
+    """A 2-mass vehicle (front mass 1/4 of the total) joined by a stiff bilateral spring, into a
+    barrier through a constant-force crush element; no friction."""
+    d = constant_force_wall()
+    d["trains"][0]["carriages"] = [{"mass": 3 * M}, {"mass": M}]
+    d["trains"][0]["vehicles"] = [{"masses": 2, "structure": {"stiffness": 1e8}, "crush_zone": crush_zone}]
+    return d
+
+
+@pytest.mark.parametrize("crush_zone", [[], [1]])
+def test_survival_space_deceleration_is_the_centre_of_mass_one(crush_zone):
+    r = report(two_mass_vehicle(crush_zone), duration=1.0)
+    (veh,) = r.vehicles
+    sim = crash_env.simulate(two_mass_vehicle(crush_zone), duration=1.0, sample_dt=H)
+    k0, k1 = int(round(r.t0 / H)), int(round(r.t1 / H))
+    surv = [0] if crush_zone else [0, 1]
+    m = np.array([3 * M, M])[surv]
+    v_cm = sim.v[:, surv] @ m / m.sum()
+    assert veh.survival == surv and veh.mass == pytest.approx(m.sum())
+    assert veh.mean_decel_g * r.g == pytest.approx((v_cm[k0] - v_cm[k1]) / (r.t1 - r.t0), rel=1e-12)
+    if not crush_zone:
+        # Without friction the vehicle's momentum changes only by the barrier's impulse: the
+        # centre-of-mass deceleration is that impulse over the total mass and the window.
+        impulse = float(np.sum(sim.force[k0 + 1:k1 + 1, -1]) * H)
+        assert veh.mean_decel_g * r.g * (r.t1 - r.t0) * 4 * M == pytest.approx(impulse, rel=1e-9)
+        assert veh.mean_decel_g * r.g == pytest.approx(F / (4 * M), rel=1e-3)
+    # The structure is a structure link, within its elastic range (a spring: unlimited).
+    assert r.elements[0].kind == "structure" and not r.elements[0].beyond_elastic
+
+
+def test_structure_beyond_its_elastic_range_is_flagged():
+    # The peer's ice1 car crushes its structure (as the peer's does): flagged; the EN 15227-style
+    # unit's structure stays elastic.
+    ice1 = report("peer-ice1-wall")
+    flagged = [el.interface for el in ice1.elements if el.beyond_elastic]
+    assert flagged and all(ice1.elements[j].kind == "structure" for j in flagged)
+    assert "beyond elastic range" in ice1.to_markdown()
+    ident = report("en15227-identical-36")
+    assert not any(el.beyond_elastic for el in ident.elements)
+    assert all(el.elastic_range == pytest.approx(0.08) for el in ident.elements if el.kind == "structure")
 
 
 def test_markdown_and_main(capsys):
     assert main(["peer-c1-wall", "--duration", "1.0"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("**peer-c1-wall**") and "| carriage |" in out and "Verdict" in out
+    assert out.startswith("**peer-c1-wall**") and "| vehicle |" in out and "| mass |" in out and "Verdict" in out
     with pytest.raises(SystemExit):
         main(["no-such-preset"])
 
@@ -131,3 +181,4 @@ def test_no_contact_gives_an_empty_window():
     r = report(d, duration=0.1)
     assert r.t0 == r.t1 == 0.0 and r.passes
     assert np.all([c.mean_decel_g == 0.0 for c in r.carriages])
+    assert np.all([v.mean_decel_g == 0.0 for v in r.vehicles])
