@@ -8,8 +8,11 @@ on the same 2-core machine; see docs/peer/README.md).
 
     .venv/bin/python benchmarks/bench_peer.py [--repeats 21] [--sample-dt 0.001] [--plot docs/crashworthiness]
 
-``--plot DIR`` also runs the comparisons with the peer's own results on its C1 and ice1 cases
-(docs/peer/) and draws the figures of docs/crashworthiness.md into DIR.
+``--plot DIR`` also runs the comparisons with the peer on its C1 and ice1 cases and draws the
+figures of docs/crashworthiness.md into DIR; ``--tables`` prints that page's comparison tables.
+Each case is run four ways: crash_env as ported (its preset), crash_env with the peer's Rayleigh
+``alpha*M`` term added as a ground dashpot, the peer as it runs (its results, docs/peer/), and
+the peer with ``alpha = 0`` (its results from a local patch, docs/peer/README.md).
 """
 
 from __future__ import annotations
@@ -18,20 +21,36 @@ import argparse
 import platform
 import statistics
 import time
+from pathlib import Path
 
 import crash_env
 from crash_env import _core
 
 PEER_WALL_S = 35.8  # s for 0.4 s simulated (railway-impact-simulator, commit 9f35904)
 SIMULATED_S = 0.4
-#: The peer's cases: crash_env's preset, the peer's results file (docs/peer/), the initial
-#: kinetic energy (J), the figures' file prefix and title.
+#: The peer's cases: crash_env's preset, the peer's results (docs/peer/) as it runs and with its
+#: Rayleigh alpha*M term removed (alpha = 0, its beta*K term kept), the initial kinetic energy
+#: (J), the alpha its own Rayleigh fit gives (1/s, as printed by the patched run; docs/peer/README.md),
+#: the length of the alpha = 0 run (s), the figures' file prefix and title.
 CASES = {
-    "c1": ("peer-c1-wall", "generic_passenger__EN15227_C1.results.csv", 4.0e6, "c1",
-           "EN 15227 C1: the 80 t 7-mass vehicle into a rigid wall at 36 km/h"),
-    "ice1": ("peer-ice1-wall", "ice1_80kmh.results.csv", 9.874568e6, "ice1",
-             "ice1: the 40 t 7-mass ICE-1-style car into a rigid wall at 80 km/h"),
+    "c1": ("peer-c1-wall", "generic_passenger__EN15227_C1.results.csv",
+           "generic_passenger__EN15227_C1.alpha0.results.csv", 4.0e6, 13.4997, 0.8, "c1",
+           "C1 (its \"EN15227-inspired ... (not compliance)\" case): the 80 t 7-mass vehicle into a rigid wall "
+           "at 36 km/h"),
+    "ice1": ("peer-ice1-wall", "ice1_80kmh.results.csv", "ice1_80kmh.alpha0.results.csv", 9.874568e6, 11.8792,
+             0.4, "ice1", "ice1: the 40 t 7-mass ICE-1-style car into a rigid wall at 80 km/h"),
 }
+CAP = "railway-impact-simulator, commit 9f35904"
+#: The energy split's rows: crash_env's term / the peer's.
+ENERGY_ROWS = {
+    "kinetic": "kinetic",
+    "damping": "damping to the ground: the dashpot alpha*m_i (sum of alpha*m*v^2*dt) / Rayleigh alpha*M + beta*K",
+    "structure": "structure: plastic (bilateral crush) / Bouc-Wen hysteresis",
+    "friction": "friction: Coulomb / LuGre",
+    "contact damping": "contact damping (hysteresis)",
+    "elastic held": "elastic energy held: ledger / initial minus the peer's listed terms",
+}
+PEER_DIR = Path(__file__).resolve().parents[1] / "docs" / "peer"
 
 
 def timed(fn, repeats: int) -> list[float]:
@@ -49,7 +68,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--repeats", type=int, default=21)
     p.add_argument("--sample-dt", type=float, default=0.001, help="s (the peer's CSV: 1 ms)")
     p.add_argument("--plot", metavar="DIR", help="also compare with the peer's results; figures into DIR")
+    p.add_argument("--tables", action="store_true",
+                   help="print the comparison tables of docs/crashworthiness.md and stop")
     args = p.parse_args(argv)
+    if args.tables:
+        for case in CASES:
+            print(f"### {case}\n\n{table(case)}\n")
+        return []
     if args.plot:
         import json
 
@@ -81,84 +106,143 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
 
 
-def compare(case: str = "c1", plot_dir: str | None = None) -> dict:
-    """A peer case in crash_env (its preset) against the peer's own results over 0.4 s: the
-    figures of docs/crashworthiness.md and the quantities of its tables."""
-    from pathlib import Path
+def with_ground_dashpot(preset: str, alpha: float) -> dict:
+    """The preset with the peer's Rayleigh ``alpha*M`` term added: a dashpot ``alpha*m_i`` from
+    every mass to the ground, as the Davis linear term (N*s/m per tonne: ``alpha * 1000``)."""
+    d = crash_env.Scenario.preset(preset).to_dict()
+    d["name"] = f"{preset} + ground dashpot"
+    d.setdefault("resistance", {})["davis_b"] = alpha * 1000.0
+    return d
 
+
+def runs(case: str) -> dict[str, dict]:
+    """The four runs of a peer case, as series of the same quantities: crash_env as ported and
+    with the ground dashpot, the peer as it runs (its results) and with alpha = 0."""
     import numpy as np
 
-    preset, csv, e0, prefix, title = CASES[case]
-    peer_csv = Path(__file__).resolve().parents[1] / "docs" / "peer" / csv
-    p = np.genfromtxt(peer_csv, delimiter=",", names=True)
-    sim = crash_env.simulate(preset, duration=SIMULATED_S, sample_dt=1e-4)
-    e = sim.energy
-    ours = {
-        "t": sim.t, "force": sim.force[:, -1] / 1e6, "pen": np.maximum(sim.deflection[:, -1], 0.0) * 1e3,
-        "v": sim.v[:, -1], "kinetic": e["kinetic"], "plastic": e["plastic"], "friction": e["friction"],
-        "stored": e["spring"] + e["damper"],
-    }
-    theirs = {
-        "t": p["Time_ms"] / 1e3, "force": p["Impact_Force_MN"], "pen": p["Penetration_mm"],
-        "v": -p["Velocity_m_s"], "kinetic": p["E_kin_J"], "rayleigh": p["E_diss_rayleigh_J"],
-        "bw": p["E_diss_bw_J"], "friction": p["E_diss_friction_J"], "contact": p["E_diss_contact_damp_J"],
-    }
-    theirs["rest"] = e0 - (theirs["kinetic"] + theirs["rayleigh"] + theirs["bw"] + theirs["friction"]
-                            + theirs["contact"])
+    preset, csv, csv0, e0, alpha, t_long, _, _ = CASES[case]
 
-    def summary(s: dict) -> dict:
-        k = int(np.argmax(s["force"]))
-        kp = int(np.argmax(s["pen"]))
-        return {"peak_force_MN": float(s["force"][k]), "t_peak_ms": float(s["t"][k] * 1e3),
-                "max_pen_mm": float(s["pen"][kp]), "t_max_pen_ms": float(s["t"][kp] * 1e3),
-                "pen_end_mm": float(s["pen"][-1]), "v_end": float(s["v"][-1]),
-                "energy_end_MJ": {q: float(s[q][-1]) / 1e6 for q in s if q not in ("t", "force", "pen", "v")}}
+    def ours(sc, with_alpha: float) -> dict:
+        sim = crash_env.simulate(sc, duration=t_long, sample_dt=1e-4)
+        e = sim.energy
+        masses = np.asarray(sim.scenario.masses)
+        # The dashpot's work, sum of alpha*m*v^2*dt (it is charged to the ledger's friction).
+        dash = np.concatenate([[0.0], np.cumsum(with_alpha * (sim.v[1:] ** 2 @ masses) * 1e-4)])
+        return {
+            "t": sim.t, "force": sim.force[:, -1] / 1e6, "pen": np.maximum(sim.deflection[:, -1], 0.0) * 1e3,
+            "v": sim.v[:, -1],
+            "energy": {"kinetic": e["kinetic"], "damping": dash, "structure": e["plastic"],
+                       "friction": e["friction"] - dash, "contact damping": e["damper"],
+                       "elastic held": e["spring"]},
+        }
 
-    out = {"crash_env": summary(ours), "peer": summary(theirs)}
+    def theirs(path: Path) -> dict:
+        p = np.genfromtxt(path, delimiter=",", names=True)
+        energy = {"kinetic": p["E_kin_J"], "damping": p["E_diss_rayleigh_J"], "structure": p["E_diss_bw_J"],
+                  "friction": p["E_diss_friction_J"], "contact damping": p["E_diss_contact_damp_J"]}
+        energy["elastic held"] = e0 - sum(energy.values())
+        return {"t": p["Time_ms"] / 1e3, "force": p["Impact_Force_MN"], "pen": p["Penetration_mm"],
+                "v": -p["Velocity_m_s"], "energy": energy}
+
+    return {
+        f"crash_env {preset} + ground dashpot": ours(with_ground_dashpot(preset, alpha), alpha),
+        f"{CAP} (its results)": theirs(PEER_DIR / csv),
+        f"crash_env {preset} (as ported)": ours(preset, 0.0),
+        f"{CAP}, alpha = 0": theirs(PEER_DIR / csv0),
+    }
+
+
+def summary(s: dict, at: float = SIMULATED_S) -> dict:
+    """Peak wall force, largest penetration, when the contact ended, and the energies at ``at``."""
+    import numpy as np
+
+    k = int(np.argmax(s["force"]))
+    kp = int(np.argmax(s["pen"]))
+    ka = int(np.argmin(np.abs(s["t"] - at)))
+    on = np.nonzero(s["force"] > 0)[0]
+    ended = bool(len(on) and on[-1] < len(s["t"]) - 1)
+    return {"peak_force_MN": float(s["force"][k]), "t_peak_ms": float(s["t"][k] * 1e3),
+            "max_pen_mm": float(s["pen"][kp]), "t_max_pen_ms": float(s["t"][kp] * 1e3),
+            "contact_over_ms": float(s["t"][on[-1]] * 1e3) if ended else None,
+            "end_ms": float(s["t"][-1] * 1e3), "v_at_ms": float(s["v"][ka]), "at_ms": float(s["t"][ka] * 1e3),
+            "energy_MJ": {q: float(x[ka]) / 1e6 for q, x in s["energy"].items()}}
+
+
+def table(case: str, series: dict | None = None) -> str:
+    """The Markdown table of docs/crashworthiness.md for a case: the four runs side by side."""
+    series = series or runs(case)
+    sums = {name: summary(s) for name, s in series.items()}
+    names = list(series)
+    head = ["", *(n.replace(CAP, "peer") for n in names)]
+    rows = [
+        ["peak wall force (MN), at (ms)"] + [f"{x['peak_force_MN']:.3f} at {x['t_peak_ms']:.1f}" for x in sums.values()],
+        ["max penetration (mm), at (ms)"] + [f"{x['max_pen_mm']:.1f} at {x['t_max_pen_ms']:.0f}"
+                                             + ("" if x["contact_over_ms"] is not None else " (contact on at the end)")
+                                             for x in sums.values()],
+        ["run length; contact over (ms)"] + [f"{x['end_ms']:.0f}; "
+                                             + (f"{x['contact_over_ms']:.0f}" if x["contact_over_ms"] is not None else "—")
+                                             for x in sums.values()],
+        [f"front velocity at {SIMULATED_S * 1e3:.0f} ms (m/s, + towards the wall)"]
+        + [f"{x['v_at_ms']:+.2f}" for x in sums.values()],
+    ]
+    for q, label in ENERGY_ROWS.items():
+        rows.append([f"{label} at {SIMULATED_S * 1e3:.0f} ms (MJ)"]
+                    + [f"{x['energy_MJ'][q]:.3f}" for x in sums.values()])
+    out = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def compare(case: str = "c1", plot_dir: str | None = None) -> dict:
+    """A peer case: the four runs' summaries (:func:`summary`), and with ``plot_dir`` the figures
+    of docs/crashworthiness.md drawn into it."""
+    series = runs(case)
+    out = {name: summary(s) for name, s in series.items()}
     if plot_dir:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        cap = "railway-impact-simulator, commit 9f35904, its own results"
-        Path(plot_dir).mkdir(parents=True, exist_ok=True)
-        fig, axs = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
-        for ax, q, label in zip(axs, ("force", "pen", "v"),
-                                ("wall force (MN)", "penetration = front-mass travel past the wall (mm)",
-                                 "front-mass velocity towards the wall (m/s)"), strict=True):
-            ax.plot(ours["t"] * 1e3, ours[q], label=f"crash_env {preset}")
-            ax.plot(theirs["t"] * 1e3, theirs[q], "--", label=cap)
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-        axs[0].legend(loc="lower right", fontsize=8)
-        axs[-1].set_xlabel("time (ms)")
-        fig.suptitle(title)
-        fig.tight_layout()
-        fig.savefig(Path(plot_dir) / f"{prefix}_wall_force_penetration_velocity.png", dpi=110)
-        plt.close(fig)
-
-        fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
-        ax = axs[0]
-        for q, lab in (("kinetic", "kinetic"), ("plastic", "plastic (crush)"), ("friction", "friction"),
-                       ("stored", "elastic + end-stop")):
-            ax.plot(ours["t"] * 1e3, np.asarray(ours[q]) / 1e6, label=lab)
-        ax.set_title(f"crash_env {preset}")
-        ax = axs[1]
-        for q, lab in (("kinetic", "kinetic"), ("rayleigh", "Rayleigh damping"), ("bw", "Bouc–Wen hysteresis"),
-                       ("friction", "friction (LuGre)"), ("contact", "contact damping"),
-                       ("rest", f"remainder ({e0 / 1e6:.3g} MJ − listed)")):
-            ax.plot(theirs["t"] * 1e3, theirs[q] / 1e6, label=lab)
-        ax.set_title(cap, fontsize=9)
-        for ax in axs:
-            ax.set_xlabel("time (ms)")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-        axs[0].set_ylabel("energy (MJ)")
-        fig.tight_layout()
-        fig.savefig(Path(plot_dir) / f"{prefix}_energies.png", dpi=110)
-        plt.close(fig)
+        plot(case, series, plot_dir)
     return out
+
+
+def plot(case: str, series: dict, plot_dir: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    prefix, title = CASES[case][6], CASES[case][7]
+    Path(plot_dir).mkdir(parents=True, exist_ok=True)
+    styles = ["-", "--", "-", "--"]
+    colours = ["C0", "C1", "C2", "C3"]
+    fig, axs = plt.subplots(3, 1, figsize=(8, 9.5), sharex=True)
+    for ax, q, label in zip(axs, ("force", "pen", "v"),
+                            ("wall force (MN)", "penetration (mm)", "front velocity (m/s, + to the wall)"),
+                            strict=True):
+        for (name, s), ls, c in zip(series.items(), styles, colours, strict=True):
+            ax.plot(s["t"] * 1e3, s[q], ls, color=c, label=name, lw=1.2)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axs[0].legend(loc="best", fontsize=7)
+    axs[-1].set_xlabel("time (ms)")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(Path(plot_dir) / f"{prefix}_wall_force_penetration_velocity.png", dpi=110)
+    plt.close(fig)
+
+    fig, axs = plt.subplots(2, 2, figsize=(11, 8), sharex=True, sharey=True)
+    for ax, (name, s) in zip(axs.flat, series.items(), strict=True):
+        for q, x in s["energy"].items():
+            ax.plot(s["t"] * 1e3, x / 1e6, label=q)
+        ax.set_title(name, fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axs[-1]:
+        ax.set_xlabel("time (ms)")
+    for ax in axs[:, 0]:
+        ax.set_ylabel("energy (MJ)")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(Path(plot_dir) / f"{prefix}_energies.png", dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

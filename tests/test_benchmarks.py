@@ -91,19 +91,29 @@ def test_bench_training_quick(tmp_path):
 
 @pytest.mark.parametrize("case", ["c1", "ice1"])
 def test_peer_comparison(case, tmp_path):
-    """bench_peer compares each peer case with its preset: figures written, crash_env's energies
-    add up to the peer's initial energy, and the figures in the docs' tables hold."""
+    """bench_peer runs each peer case four ways: figures written, crash_env's energies add up
+    to the peer's initial energy, the fair pairs agree (crash_env with the ground dashpot and the
+    peer as it runs; crash_env as ported and the peer with alpha = 0), and the docs' tables are
+    the script's."""
     sys.path.insert(0, str(BENCH))
     try:
         import bench_peer
     finally:
         sys.path.remove(str(BENCH))
-    out = bench_peer.compare(case, str(tmp_path))
-    prefix, e0 = bench_peer.CASES[case][3], bench_peer.CASES[case][2]
+    series = bench_peer.runs(case)
+    bench_peer.plot(case, series, str(tmp_path))
+    prefix, e0 = bench_peer.CASES[case][6], bench_peer.CASES[case][3]
     assert (tmp_path / f"{prefix}_wall_force_penetration_velocity.png").exists()
     assert (tmp_path / f"{prefix}_energies.png").exists()
-    ours, theirs = out["crash_env"]["energy_end_MJ"], out["peer"]["energy_end_MJ"]
-    assert sum(ours.values()) <= e0 / 1e6 + 1e-6 and sum(theirs.values()) == pytest.approx(e0 / 1e6, abs=1e-6)
-    peak = {"c1": (1.180, 1.180), "ice1": (11.74, 9.67)}[case]
-    assert out["crash_env"]["peak_force_MN"] == pytest.approx(peak[0], abs=0.01)
-    assert out["peer"]["peak_force_MN"] == pytest.approx(peak[1], abs=0.01)
+    out = {name: bench_peer.summary(s) for name, s in series.items()}
+    damped, peer, ported, peer0 = out.values()
+    for run in out.values():
+        assert sum(run["energy_MJ"].values()) == pytest.approx(e0 / 1e6, rel=2e-3)
+    for ours, theirs in ((damped, peer), (ported, peer0)):
+        assert ours["max_pen_mm"] == pytest.approx(theirs["max_pen_mm"], rel=1e-2)
+        assert ours["peak_force_MN"] == pytest.approx(theirs["peak_force_MN"], rel=1.5e-2)
+        assert ours["energy_MJ"]["kinetic"] == pytest.approx(theirs["energy_MJ"]["kinetic"], abs=0.1)
+    # The dashpot takes what the peer's Rayleigh term takes, to 3 % of the initial energy.
+    assert damped["energy_MJ"]["damping"] == pytest.approx(peer["energy_MJ"]["damping"], abs=0.03 * e0 / 1e6)
+    docs = (BENCH.parent / "docs" / "crashworthiness.md").read_text()
+    assert bench_peer.table(case, series) in docs
