@@ -61,6 +61,46 @@ from .simulate import Simulation, simulate
 LIMIT_G = 5.0
 
 
+def cfc_filter(x: Any, dt: float, cfc: float = 60.0) -> np.ndarray:
+    """Channel-frequency-class low-pass filter of SAE J211-1 / ISO 6487 (its Appendix C
+    algorithm): a 2-pole Butterworth filter run forwards and then backwards (4 poles, no phase
+    shift), corner ``2.0775 * cfc`` Hz prewarped, so the gain is 1 at 0 Hz and 1/sqrt(2) (−3 dB) at
+    ``1.6667 * cfc`` Hz (CFC 60: 100 Hz). Filters each column of ``x`` sampled every ``dt`` s;
+    each pass starts from rest at its first value (a constant passes unchanged).
+
+    Raises:
+        ValueError: ``cfc`` not a finite number > 0, or ``dt`` too coarse for it (the prewarped
+            corner must lie below the Nyquist frequency: ``dt < 1 / (4.155 * cfc)``).
+    """
+    cfc = float(cfc)
+    if not (math.isfinite(cfc) and cfc > 0.0):
+        raise ValueError(f"cfc: {cfc!r}: must be a finite number > 0 (Hz, e.g. 60)")
+    half = math.pi * cfc * 2.0775 * float(dt)
+    if not 0.0 < half < 0.5 * math.pi:
+        raise ValueError(f"cfc: {cfc:g} needs a sample interval below {1.0 / (4.155 * cfc):.4g} s; "
+                         f"got {dt!r} s")
+    wa = math.tan(half)
+    den = 1.0 + math.sqrt(2.0) * wa + wa * wa
+    a0 = wa * wa / den
+    a1, a2 = 2.0 * a0, a0
+    b1 = -2.0 * (wa * wa - 1.0) / den
+    b2 = (-1.0 + math.sqrt(2.0) * wa - wa * wa) / den
+
+    def one_pass(u: np.ndarray) -> np.ndarray:
+        y = np.empty_like(u)
+        x1 = x2 = y1 = y2 = u[0]
+        for k in range(len(u)):
+            yk = a0 * u[k] + a1 * x1 + a2 * x2 + b1 * y1 + b2 * y2
+            x2, x1, y2, y1 = x1, u[k], y1, yk
+            y[k] = yk
+        return y
+
+    arr = np.asarray(x, dtype=float)
+    if arr.shape[0] == 0:
+        return arr.copy()
+    return one_pass(one_pass(arr)[::-1])[::-1].copy()
+
+
 @dataclass
 class CarriageResult:
     """One carriage (index as in the simulator: rear of the striking train first)."""
@@ -142,6 +182,8 @@ class CrashReport:
     vehicles: list[VehicleResult] = field(default_factory=list)
     #: Ledger at the end of the run, J: initial, kinetic, spring, damper, friction, brake, plastic.
     energy: dict[str, float] = field(default_factory=dict)
+    #: The channel frequency class the peaks were filtered with (None: unfiltered).
+    cfc: float | None = None
 
     @property
     def passes(self) -> bool:
@@ -172,7 +214,8 @@ class CrashReport:
         lines = [
             f"**{self.scenario}** — impact from {self.t0 * 1e3:.1f} ms to {self.t1 * 1e3:.1f} ms"
             + ("" if self.impact_ended else " (not ended by the end of the run)")
-            + f"; {self.duration:g} s simulated, sampled every {self.sample_dt * 1e3:g} ms",
+            + f"; {self.duration:g} s simulated, sampled every {self.sample_dt * 1e3:g} ms"
+            + ("; peaks unfiltered" if self.cfc is None else f"; peaks filtered at CFC {self.cfc:g}"),
             "",
             "| vehicle | train | masses (survival space) | mass (t) | v at t0 → t1 (m/s) | peak decel. (g) "
             f"| at (ms) | survival-space decel. (g) | ≤ {self.limit_g:g} g |",
@@ -332,6 +375,7 @@ def report(
     sample_dt: float | None = None,
     limit_g: float = LIMIT_G,
     assess_trains: Any = None,
+    cfc: float | None = None,
 ) -> CrashReport:
     """The crashworthiness report of a scenario (see the module docstring for every definition).
 
@@ -345,6 +389,9 @@ def report(
         limit_g: the mean-deceleration limit, g (EN 15227: 5 g).
         assess_trains: trains whose carriages are judged; ``None``: the striking train and every
             identical unit (wagons and obstacles are listed but not judged).
+        cfc: ``None`` (default): peaks of the unfiltered accelerations; a channel frequency class
+            (60 for EN 15227's accelerations): peaks after :func:`cfc_filter` of that class. Means
+            are unchanged by it.
     """
     if isinstance(scenario_or_sim, Simulation):
         sim = scenario_or_sim
@@ -380,8 +427,9 @@ def report(
     window = t1 - t0
 
     assessed = _assessed_trains(sc) if assess_trains is None else {int(i) for i in assess_trains}
-    peak = np.max(np.abs(sim.a), axis=0)
-    peak_k = np.argmax(np.abs(sim.a), axis=0)
+    acc = sim.a if cfc is None else cfc_filter(sim.a, dt, cfc)
+    peak = np.max(np.abs(acc), axis=0)
+    peak_k = np.argmax(np.abs(acc), axis=0)
     carriages = []
     for i, (m, tr) in enumerate(zip(sc.masses, sc.train_of, strict=True)):
         mean = float((v[k0, i] - v[k1, i]) / window / g) if window > 0 else 0.0
@@ -413,7 +461,7 @@ def report(
     for n, (tr, idx, surv, _) in enumerate(_vehicles(sc.to_dict())):
         w = masses[surv]
         v_cm = v[:, surv] @ w / w.sum()
-        a_cm = sim.a[:, surv] @ w / w.sum()
+        a_cm = acc[:, surv] @ w / w.sum()
         k_pk = int(np.argmax(np.abs(a_cm)))
         mean = float((v_cm[k0] - v_cm[k1]) / window / g) if window > 0 else 0.0
         judged = tr in assessed
@@ -431,7 +479,7 @@ def report(
     return CrashReport(
         scenario=sc.name or "(unnamed)", duration=float(t[-1]), sample_dt=dt, g=g, limit_g=limit_g,
         t0=t0, t1=t1, impact_ended=bool(ended), carriages=carriages, elements=elements, vehicles=vehicles,
-        energy=energy,
+        energy=energy, cfc=None if cfc is None else float(cfc),
     )
 
 
@@ -444,9 +492,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None, help="s (default: until the impact has ended)")
     p.add_argument("--sample-dt", type=float, default=None, help="s (default: the scenario's substep)")
     p.add_argument("--limit-g", type=float, default=LIMIT_G, help="mean-deceleration limit, g (5)")
+    p.add_argument("--cfc", type=float, default=None,
+                   help="filter the peaks with this SAE J211 channel frequency class (e.g. 60)")
     args = p.parse_args(argv)
     try:
-        r = report(args.scenario, duration=args.duration, sample_dt=args.sample_dt, limit_g=args.limit_g)
+        r = report(args.scenario, duration=args.duration, sample_dt=args.sample_dt, limit_g=args.limit_g,
+                   cfc=args.cfc)
     except ValueError as e:
         p.error(str(e))
     print(r.to_markdown())

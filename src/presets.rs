@@ -366,7 +366,7 @@ fn en15227(name: &str) -> Option<Scenario> {
             // Its unit is the lumped one (links without tension), as when the task's reference
             // data were computed; rebuilding the task on held-together vehicles is separate.
             let mut s = identical_units_of(name, passenger_unit_lumped);
-            s.description = "EN 15227-style scenario 1 (lumped masses, links without tension, kept for the DampingEN15227-v0 task) with a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag) in parallel with the front crush absorbers".into();
+            s.description = "EN 15227-style scenario 1 with a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag) in parallel with the front crush absorbers".into();
             s.contact.damping = 2e4;
             s.contact.semi_active = semi(2e4, 3e6);
             s

@@ -182,3 +182,38 @@ def test_no_contact_gives_an_empty_window():
     assert r.t0 == r.t1 == 0.0 and r.passes
     assert np.all([c.mean_decel_g == 0.0 for c in r.carriages])
     assert np.all([v.mean_decel_g == 0.0 for v in r.vehicles])
+
+
+def test_cfc_filter_gain_and_phase():
+    from crash_env.crashworthiness import cfc_filter
+
+    dt = 1e-4
+    t = np.arange(0.0, 0.4, dt)
+    # A constant passes unchanged.
+    assert np.allclose(cfc_filter(np.full((len(t), 2), 3.5), dt), 3.5, rtol=0, atol=1e-12)
+    # -3 dB at 1.6667 * CFC (100 Hz for CFC 60): the two passes give |H|^2 of the Butterworth,
+    # 1 / (1 + (f / (2.0775 CFC))^4); and no phase shift.
+    mid = slice(len(t) // 4, 3 * len(t) // 4)
+    for f in (20.0, 100.0, 300.0):
+        x = np.sin(2 * np.pi * f * t)
+        y = cfc_filter(x, dt, 60.0)
+        want = 1.0 / (1.0 + (f / (2.0775 * 60.0)) ** 4)
+        gain = np.max(np.abs(y[mid])) / np.max(np.abs(x[mid]))
+        assert gain == pytest.approx(want, rel=1e-2), f
+        # Zero phase: the filtered sine is the input scaled (its least-squares fit has no cosine).
+        c = np.cos(2 * np.pi * f * t)
+        assert abs(np.dot(y[mid], c[mid]) / np.dot(c[mid], c[mid])) < 1e-3 * max(want, 1e-2)
+    assert 1.0 / (1.0 + (100.0 / (2.0775 * 60.0)) ** 4) == pytest.approx(0.5 ** 0.5, rel=2e-3)
+    with pytest.raises(ValueError, match="cfc"):
+        cfc_filter(t, dt, 0.0)
+    with pytest.raises(ValueError, match="cfc"):
+        cfc_filter(t, 5e-3, 60.0)
+
+
+def test_report_with_cfc_60_lowers_the_peaks_not_the_means():
+    raw, filt = report("en15227-wagon-36"), report("en15227-wagon-36", cfc=60)
+    assert filt.cfc == 60.0 and "CFC 60" in filt.to_markdown()
+    for a, b in zip(raw.vehicles + raw.carriages, filt.vehicles + filt.carriages, strict=True):
+        assert b.peak_decel_g <= a.peak_decel_g + 1e-9 and b.mean_decel_g == a.mean_decel_g
+    # The lumped masses' structure-borne spikes are what the filter takes out.
+    assert max(c.peak_decel_g for c in filt.carriages) < 0.85 * max(c.peak_decel_g for c in raw.carriages)
