@@ -217,3 +217,17 @@ def test_report_with_cfc_60_lowers_the_peaks_not_the_means():
         assert b.peak_decel_g <= a.peak_decel_g + 1e-9 and b.mean_decel_g == a.mean_decel_g
     # The lumped masses' structure-borne spikes are what the filter takes out.
     assert max(c.peak_decel_g for c in filt.carriages) < 0.85 * max(c.peak_decel_g for c in raw.carriages)
+
+
+def test_a_vehicle_without_tension_is_a_value_error_naming_the_field():
+    d = two_mass_vehicle([])
+    d["trains"][0]["vehicles"][0]["structure"] = {"crush": {"curve": [[0.0, 0.0], [0.08, 1e7]],
+                                                            "unloading_stiffness": 1.25e8}}
+    with pytest.raises(ValueError, match=r"trains\[0\]\.vehicles\[0\]\.structure.*carry tension"):
+        crash_env.Scenario.from_dict(d)
+    # The same crush element made bilateral is a structure; masses that do not add up are not.
+    d["trains"][0]["vehicles"][0]["structure"]["crush"]["tension_force"] = 1e7
+    crash_env.Scenario.from_dict(d)
+    d["trains"][0]["vehicles"][0]["masses"] = 3
+    with pytest.raises(ValueError, match=r"trains\[0\]\.vehicles"):
+        crash_env.Scenario.from_dict(d)

@@ -10,6 +10,10 @@
 use crash_env::physics::{bilateral_crush_force, CrushModel};
 use crash_env::scenario::{Carriage, Crush, Elastic, Hysteresis, Interface, Resistance, Train, Vehicle};
 use crash_env::{preset, presets, Chunk, Model, Scenario, ValidScenario};
+use proptest::prelude::*;
+
+mod common;
+use common::cfg;
 
 /// One mass `m` at `v` into a barrier carrying `law`; no friction.
 fn mass_on_wall(m: f64, v: f64, law: Elastic, h: f64) -> ValidScenario {
@@ -317,5 +321,125 @@ fn in_every_preset_the_vehicles_hold_together() {
             }
         }
         eprintln!("{name}: largest opening {:.3} of the elastic range", worst);
+    }
+}
+
+/// A random pair: a vehicle of `n` masses (bilateral elastic-perfectly-plastic structure) at a
+/// random speed into a standing one of `n2` masses, through a random elastic contact law (power
+/// law or tabulated, either damping), no friction: momentum is conserved.
+fn random_pair(n: usize, n2: usize, u: &[f64]) -> Scenario {
+    let mut k = 0;
+    let mut next = || {
+        k += 1;
+        u[k % u.len()]
+    };
+    let vehicle = |n: usize, speed: f64, next: &mut dyn FnMut() -> f64| {
+        let fy = 1e6 * (1.0 + 19.0 * next());
+        let uy = 0.02 + 0.1 * next();
+        Train {
+            carriages: (0..n)
+                .map(|_| Carriage {
+                    mass: 2000.0 + 20_000.0 * next(),
+                    length: 4.0,
+                    brake_force: 0.0,
+                    brake_lag: 0.0,
+                })
+                .collect(),
+            coupler: Interface::default(),
+            speed_kmh: speed,
+            vehicles: vec![Vehicle {
+                masses: n,
+                structure: (n > 1).then(|| Interface {
+                    crush: Some(Crush {
+                        curve: vec![[0.0, 0.0], [uy, fy]],
+                        unloading_stiffness: fy / uy,
+                        tension_force: Some(fy * (0.5 + next())),
+                    }),
+                    ..Interface::default()
+                }),
+                crush_zone: vec![],
+            }],
+        }
+    };
+    let striking = vehicle(n, 20.0 + 100.0 * next(), &mut next);
+    let standing = vehicle(n2, 0.0, &mut next);
+    let hysteresis = [
+        Hysteresis::None,
+        Hysteresis::HuntCrossley,
+        Hysteresis::LankaraniNikravesh,
+    ][(next() * 3.0) as usize % 3];
+    let law = if next() < 0.5 {
+        power(
+            1e6 * (1.0 + 100.0 * next()),
+            1.0 + 1.5 * next(),
+            hysteresis,
+            0.3 + 0.7 * next(),
+        )
+    } else {
+        Elastic {
+            stiffness: 0.0,
+            exponent: 1.0,
+            curve: Some(vec![
+                [0.0, 0.0],
+                [0.05 + 0.1 * next(), 1e6 * (0.5 + 2.0 * next())],
+                [0.5, 3e6],
+            ]),
+            hysteresis,
+            restitution: 0.3 + 0.7 * next(),
+        }
+    };
+    let mut sc = Scenario {
+        name: "pair".into(),
+        description: String::new(),
+        trains: vec![striking, standing],
+        contact: Interface {
+            elastic: Some(law),
+            ..Interface::default()
+        },
+        barrier: None,
+        resistance: Resistance {
+            mu_s: 0.0,
+            mu_k: 0.0,
+            ..Default::default()
+        },
+        adhesion: 0.0,
+        g: 9.81,
+        substep: 1e-3,
+        gap: 0.1 * next(),
+    };
+    sc.substep = (0.25 * sc.max_stable_substep()).min(1e-4);
+    sc
+}
+
+proptest! {
+    #![proptest_config(cfg(24))]
+
+    /// Random pairs of held-together vehicles through a random elastic contact: state finite, the
+    /// contact never pulls, every structure force within [−F_t, F_y], momentum conserved, the
+    /// ledger balanced (first order in the substep: within 2 % of the initial energy here).
+    #[test]
+    fn vehicles_and_contact_laws_keep_the_invariants(
+        n in 1usize..=5, n2 in 1usize..=4, u in prop::collection::vec(0.0f64..1.0, 64)
+    ) {
+        let sc = ValidScenario::new(random_pair(n, n2, &u)).unwrap();
+        let m = Model::new(&sc);
+        let mut ch = Chunk::new(&m, 1);
+        let p0: f64 = (0..m.n_car).map(|i| m.mass[i] * ch.v[i]).sum();
+        let contact = n - 1;
+        let steps = ((0.5 / m.h).round() as usize).min(200_000);
+        let mut worst = 0.0f64;
+        for _ in 0..steps {
+            ch.substep(&m);
+            prop_assert!(ch.force[contact] >= 0.0, "contact pulls: {}", ch.force[contact]);
+            for (q, cr) in m.crush.iter().enumerate() {
+                let f = ch.crush_f[q];
+                prop_assert!(f >= -cr.f_t - 1e-6 && f <= cr.curve[1][1] + 1e-6, "structure force {f}");
+            }
+            worst = worst.max(ch.ledger(&m, 0).relative_error().abs());
+        }
+        prop_assert!(ch.v.iter().chain(&ch.x).chain(&ch.delta).all(|x| x.is_finite()));
+        let p: f64 = (0..m.n_car).map(|i| m.mass[i] * ch.v[i]).sum();
+        prop_assert!((p - p0).abs() <= 1e-9 * p0.abs(), "momentum {p} vs {p0}");
+        prop_assert!(worst < 2e-2, "ledger error {worst}");
     }
 }
