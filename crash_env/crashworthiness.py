@@ -33,7 +33,8 @@ Markdown. The definitions (also in ``docs/crashworthiness.md``):
   spring or damper work.
 * **Crush used**: the final permanent crush and the largest deflection of each crush element,
   against its interface's stroke (its maximum crush, beyond which the end stop acts; unlimited if
-  the interface has no stroke).
+  the interface has no stroke), and the margin left, stroke minus largest deflection (negative:
+  the end stop engaged, listed as end-stop contact).
 * **Vehicles and survival space.** A scenario groups a train's lumped masses into vehicles
   (carbodies; without ``vehicles`` every mass is one). A vehicle's survival-space velocity is the
   centre-of-mass velocity of its masses, those its scenario marks as ``crush_zone`` left out;
@@ -196,6 +197,11 @@ class CrashReport:
         assessed = [abs(v.mean_decel_g) for v in self.vehicles if v.assessed]
         return max(assessed) if assessed else 0.0
 
+    @property
+    def end_stop_contact(self) -> list[int]:
+        """The interfaces whose deflection went past their stroke (their end stop engaged)."""
+        return [el.interface for el in self.elements if el.end_stop]
+
     def energy_check(self) -> float:
         """``(Σ absorbed + friction + brake + kinetic − initial) / initial`` (0 when it adds up)."""
         e = self.energy
@@ -205,6 +211,7 @@ class CrashReport:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["passes"] = self.passes
+        d["end_stop_contact"] = self.end_stop_contact
         return d
 
     def to_markdown(self) -> str:
@@ -246,18 +253,19 @@ class CrashReport:
         lines += [
             "",
             "| interface | kind | peak force (MN) | final crush (m) | largest deflection (m) | stroke (m) "
-            "| absorbed (MJ) | plastic (MJ) |",
-            "|---|---|---|---|---|---|---|---|",
+            "| margin (m) | absorbed (MJ) | plastic (MJ) |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for el in self.elements:
             stroke = "unlimited" if math.isinf(el.stroke) else f"{el.stroke:.3f}"
+            margin = "—" if math.isinf(el.stroke) else f"{el.stroke - el.max_deflection:.4f}"
             crush = f"{el.final_crush:.4f}" if el.crush else "—"
             plastic = mj(el.plastic) if el.crush else "—"
             stop = " (end stop)" if el.end_stop else ""
             stop += " (beyond elastic range)" if el.beyond_elastic else ""
             lines.append(
                 f"| {el.interface} | {el.kind}{' (crush)' if el.crush else ''} | {el.peak_force / 1e6:.3f} "
-                f"| {crush} | {el.max_deflection:.4f}{stop} | {stroke} | {mj(el.absorbed)} | {plastic} |"
+                f"| {crush} | {el.max_deflection:.4f}{stop} | {stroke} | {margin} | {mj(el.absorbed)} | {plastic} |"
             )
         e = self.energy
         absorbed = sum(el.absorbed for el in self.elements)
@@ -271,6 +279,10 @@ class CrashReport:
             "",
             f"Verdict: worst survival-space deceleration of an assessed vehicle {self.worst_mean_decel_g:.2f} g — "
             + (f"**pass** (≤ {self.limit_g:g} g)" if self.passes else f"**FAIL** (> {self.limit_g:g} g)"),
+            "",
+            ("End-stop contact: none (every stroke has margin left)." if not self.end_stop_contact else
+             "End-stop contact: **yes**, at interface " + ", ".join(str(j) for j in self.end_stop_contact)
+             + " (a stroke used up; the end stop's stiffness and damper then carry the force)."),
         ]
         return "\n".join(lines)
 

@@ -231,3 +231,14 @@ def test_a_vehicle_without_tension_is_a_value_error_naming_the_field():
     d["trains"][0]["vehicles"][0]["masses"] = 3
     with pytest.raises(ValueError, match=r"trains\[0\]\.vehicles"):
         crash_env.Scenario.from_dict(d)
+
+
+def test_end_stop_contact_and_stroke_margin_are_reported():
+    r = report("en15227-identical-36")
+    # Its front absorbers run out of stroke (0.950 m): the end stop engages at the contact.
+    assert r.end_stop_contact == [6] and r.to_dict()["end_stop_contact"] == [6]
+    md = r.to_markdown()
+    assert "End-stop contact: **yes**, at interface 6" in md and "| margin (m) |" in md
+    el = r.elements[6]
+    assert f"| {el.stroke - el.max_deflection:.4f} |" in md and el.stroke - el.max_deflection < 0
+    assert "End-stop contact: none" in report(constant_force_wall(), duration=1.5).to_markdown()
