@@ -33,7 +33,16 @@ Markdown. The definitions (also in ``docs/crashworthiness.md``):
   spring or damper work.
 * **Crush used**: the final permanent crush and the largest deflection of each crush element,
   against its interface's stroke (its maximum crush, beyond which the end stop acts; unlimited if
-  the interface has no stroke).
+  the interface has no stroke), and the margin left, stroke minus largest deflection (negative:
+  the end stop engaged, listed as end-stop contact).
+* **Vehicles and survival space.** A scenario groups a train's lumped masses into vehicles
+  (carbodies; without ``vehicles`` every mass is one). A vehicle's survival-space velocity is the
+  centre-of-mass velocity of its masses, those its scenario marks as ``crush_zone`` left out;
+  its **survival-space deceleration** is the mean deceleration of that velocity over the impact
+  window, and its peak the largest ``|Δv/Δt|`` of it over a sample interval. The limit is judged
+  per vehicle of the assessed trains: the scenario passes iff every assessed vehicle does. The
+  links inside a vehicle are its structure (kind ``structure``); one whose deflection leaves the
+  structure's elastic range (``±`` its range) is flagged.
 """
 
 from __future__ import annotations
@@ -62,6 +71,46 @@ REPORT_COPIES = 2
 MAX_AUTO_DURATION = 16.0
 
 
+def cfc_filter(x: Any, dt: float, cfc: float = 60.0) -> np.ndarray:
+    """Channel-frequency-class low-pass filter of SAE J211-1 / ISO 6487 (its Appendix C
+    algorithm): a 2-pole Butterworth filter run forwards and then backwards (4 poles, no phase
+    shift), corner ``2.0775 * cfc`` Hz prewarped, so the gain is 1 at 0 Hz and 1/sqrt(2) (−3 dB) at
+    ``1.6667 * cfc`` Hz (CFC 60: 100 Hz). Filters each column of ``x`` sampled every ``dt`` s;
+    each pass starts from rest at its first value (a constant passes unchanged).
+
+    Raises:
+        ValueError: ``cfc`` not a finite number > 0, or ``dt`` too coarse for it (the prewarped
+            corner must lie below the Nyquist frequency: ``dt < 1 / (4.155 * cfc)``).
+    """
+    cfc = float(cfc)
+    if not (math.isfinite(cfc) and cfc > 0.0):
+        raise ValueError(f"cfc: {cfc!r}: must be a finite number > 0 (Hz, e.g. 60)")
+    half = math.pi * cfc * 2.0775 * float(dt)
+    if not 0.0 < half < 0.5 * math.pi:
+        raise ValueError(f"cfc: {cfc:g} needs a sample interval below {1.0 / (4.155 * cfc):.4g} s; "
+                         f"got {dt!r} s")
+    wa = math.tan(half)
+    den = 1.0 + math.sqrt(2.0) * wa + wa * wa
+    a0 = wa * wa / den
+    a1, a2 = 2.0 * a0, a0
+    b1 = -2.0 * (wa * wa - 1.0) / den
+    b2 = (-1.0 + math.sqrt(2.0) * wa - wa * wa) / den
+
+    def one_pass(u: np.ndarray) -> np.ndarray:
+        y = np.empty_like(u)
+        x1 = x2 = y1 = y2 = u[0]
+        for k in range(len(u)):
+            yk = a0 * u[k] + a1 * x1 + a2 * x2 + b1 * y1 + b2 * y2
+            x2, x1, y2, y1 = x1, u[k], y1, yk
+            y[k] = yk
+        return y
+
+    arr = np.asarray(x, dtype=float)
+    if arr.shape[0] == 0:
+        return arr.copy()
+    return one_pass(one_pass(arr)[::-1])[::-1].copy()
+
+
 @dataclass
 class CarriageResult:
     """One carriage (index as in the simulator: rear of the striking train first)."""
@@ -84,6 +133,27 @@ class CarriageResult:
 
 
 @dataclass
+class VehicleResult:
+    """One vehicle (carbody): its masses and the deceleration of its survival space."""
+
+    index: int
+    train: int
+    #: Carriage (lumped-mass) indices of the vehicle, and those of its survival space.
+    masses: list[int]
+    survival: list[int]
+    #: Mass of the survival space, kg.
+    mass: float
+    #: Survival-space (centre-of-mass) velocity at the start and the end of the window, m/s.
+    v_start: float
+    v_end: float
+    peak_decel_g: float
+    peak_time: float
+    mean_decel_g: float
+    assessed: bool
+    passes: bool | None
+
+
+@dataclass
 class ElementResult:
     """One interface (between carriages ``interface`` and ``interface + 1``, or at the barrier)."""
 
@@ -100,6 +170,10 @@ class ElementResult:
     #: ``∫ F dδ`` over the run, J, and its plastic part (crush elements; 0 otherwise), J.
     absorbed: float
     plastic: float
+    #: A structure link's elastic range, m (``inf`` for other interfaces), and whether its
+    #: deflection left ``±`` that range during the run.
+    elastic_range: float = math.inf
+    beyond_elastic: bool = False
 
 
 @dataclass
@@ -115,18 +189,27 @@ class CrashReport:
     impact_ended: bool
     carriages: list[CarriageResult] = field(default_factory=list)
     elements: list[ElementResult] = field(default_factory=list)
+    vehicles: list[VehicleResult] = field(default_factory=list)
     #: Ledger at the end of the run, J: initial, kinetic, spring, damper, friction, brake, plastic.
     energy: dict[str, float] = field(default_factory=dict)
+    #: The channel frequency class the peaks were filtered with (None: unfiltered).
+    cfc: float | None = None
 
     @property
     def passes(self) -> bool:
-        """The 5 g mean-deceleration criterion over every assessed carriage."""
-        return all(c.passes for c in self.carriages if c.assessed)
+        """The mean-deceleration criterion over the survival space of every assessed vehicle."""
+        return all(v.passes for v in self.vehicles if v.assessed)
 
     @property
     def worst_mean_decel_g(self) -> float:
-        assessed = [abs(c.mean_decel_g) for c in self.carriages if c.assessed]
+        """The largest |survival-space deceleration| of an assessed vehicle, g."""
+        assessed = [abs(v.mean_decel_g) for v in self.vehicles if v.assessed]
         return max(assessed) if assessed else 0.0
+
+    @property
+    def end_stop_contact(self) -> list[int]:
+        """The interfaces whose deflection went past their stroke (their end stop engaged)."""
+        return [el.interface for el in self.elements if el.end_stop]
 
     def energy_check(self) -> float:
         """``(Σ absorbed + friction + brake + kinetic − initial) / initial`` (0 when it adds up)."""
@@ -137,6 +220,7 @@ class CrashReport:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["passes"] = self.passes
+        d["end_stop_contact"] = self.end_stop_contact
         return d
 
     def to_markdown(self) -> str:
@@ -146,32 +230,51 @@ class CrashReport:
         lines = [
             f"**{self.scenario}** — impact from {self.t0 * 1e3:.1f} ms to {self.t1 * 1e3:.1f} ms"
             + ("" if self.impact_ended else " (not ended by the end of the run)")
-            + f"; {self.duration:g} s simulated, sampled every {self.sample_dt * 1e3:g} ms",
+            + f"; {self.duration:g} s simulated, sampled every {self.sample_dt * 1e3:g} ms"
+            + ("; peaks unfiltered" if self.cfc is None else f"; peaks filtered at CFC {self.cfc:g}"),
             "",
-            "| carriage | train | mass (t) | v at t0 → t1 (m/s) | peak decel. (g) | at (ms) "
-            f"| mean decel. (g) | ≤ {self.limit_g:g} g |",
+            "| vehicle | train | masses (survival space) | mass (t) | v at t0 → t1 (m/s) | peak decel. (g) "
+            f"| at (ms) | survival-space decel. (g) | ≤ {self.limit_g:g} g |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for v in self.vehicles:
+            verdict = ("pass" if v.passes else "**FAIL**") if v.assessed else "not assessed"
+            span = f"{v.masses[0]}–{v.masses[-1]}" if len(v.masses) > 1 else f"{v.masses[0]}"
+            if v.survival != v.masses:
+                span += " (" + ", ".join(str(i) for i in v.survival) + ")"
+            lines.append(
+                f"| {v.index} | {v.train} | {span} | {v.mass / 1e3:.2f} | {v.v_start:.3f} → {v.v_end:.3f} "
+                f"| {v.peak_decel_g:.2f} | {v.peak_time * 1e3:.1f} | {v.mean_decel_g:.2f} | {verdict} |"
+            )
+        lines += [
+            "",
+            "| mass | train | vehicle | mass (t) | v at t0 → t1 (m/s) | peak decel. (g) | at (ms) "
+            "| mean decel. (g) |",
             "|---|---|---|---|---|---|---|---|",
         ]
+        vehicle_of = {i: v.index for v in self.vehicles for i in v.masses}
         for c in self.carriages:
-            verdict = ("pass" if c.passes else "**FAIL**") if c.assessed else "not assessed"
             lines.append(
-                f"| {c.index} | {c.train} | {c.mass / 1e3:.2f} | {c.v_start:.3f} → {c.v_end:.3f} "
-                f"| {c.peak_decel_g:.2f} | {c.peak_time * 1e3:.1f} | {c.mean_decel_g:.2f} | {verdict} |"
+                f"| {c.index} | {c.train} | {vehicle_of.get(c.index, '')} | {c.mass / 1e3:.2f} "
+                f"| {c.v_start:.3f} → {c.v_end:.3f} | {c.peak_decel_g:.2f} | {c.peak_time * 1e3:.1f} "
+                f"| {c.mean_decel_g:.2f} |"
             )
         lines += [
             "",
             "| interface | kind | peak force (MN) | final crush (m) | largest deflection (m) | stroke (m) "
-            "| absorbed (MJ) | plastic (MJ) |",
-            "|---|---|---|---|---|---|---|---|",
+            "| margin (m) | absorbed (MJ) | plastic (MJ) |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for el in self.elements:
             stroke = "unlimited" if math.isinf(el.stroke) else f"{el.stroke:.3f}"
+            margin = "—" if math.isinf(el.stroke) else f"{el.stroke - el.max_deflection:.4f}"
             crush = f"{el.final_crush:.4f}" if el.crush else "—"
             plastic = mj(el.plastic) if el.crush else "—"
             stop = " (end stop)" if el.end_stop else ""
+            stop += " (beyond elastic range)" if el.beyond_elastic else ""
             lines.append(
                 f"| {el.interface} | {el.kind}{' (crush)' if el.crush else ''} | {el.peak_force / 1e6:.3f} "
-                f"| {crush} | {el.max_deflection:.4f}{stop} | {stroke} | {mj(el.absorbed)} | {plastic} |"
+                f"| {crush} | {el.max_deflection:.4f}{stop} | {stroke} | {margin} | {mj(el.absorbed)} | {plastic} |"
             )
         e = self.energy
         absorbed = sum(el.absorbed for el in self.elements)
@@ -183,24 +286,55 @@ class CrashReport:
             f"+ friction {mj(e['friction'])} + brakes {mj(e['brake'])} + kinetic "
             f"{mj(e['kinetic'])} MJ (sum off by {self.energy_check():.1e} of initial).",
             "",
-            f"Verdict: worst mean deceleration of an assessed carriage {self.worst_mean_decel_g:.2f} g — "
+            f"Verdict: worst survival-space deceleration of an assessed vehicle {self.worst_mean_decel_g:.2f} g — "
             + (f"**pass** (≤ {self.limit_g:g} g)" if self.passes else f"**FAIL** (> {self.limit_g:g} g)"),
+            "",
+            ("End-stop contact: none (every stroke has margin left)." if not self.end_stop_contact else
+             "End-stop contact: **yes**, at interface " + ", ".join(str(j) for j in self.end_stop_contact)
+             + " (a stroke used up; the end stop's stiffness and damper then carry the force)."),
         ]
         return "\n".join(lines)
 
 
-def _interfaces(sc) -> list[tuple[str, dict | None]]:
-    """(kind, crush dict or None) per interface, from the scenario's own description."""
+def _vehicles(d: dict) -> list[tuple[int, list[int], list[int], dict | None]]:
+    """(train, carriage indices, survival-space indices, structure dict) per vehicle, in chain
+    order, from a scenario's dict: its ``vehicles``, else every carriage one vehicle."""
+    out = []
+    i = 0
+    for ti, t in enumerate(d["trains"]):
+        groups = t.get("vehicles") or [{"masses": 1} for _ in t["carriages"]]
+        for g in groups:
+            idx = list(range(i, i + int(g["masses"])))
+            zone = {idx[k] for k in g.get("crush_zone") or []}
+            out.append((ti, idx, [j for j in idx if j not in zone], g.get("structure")))
+            i += int(g["masses"])
+    return out
+
+
+def _interfaces(sc) -> list[tuple[str, dict | None, float]]:
+    """(kind, crush dict or None, elastic range) per interface, from the scenario's own
+    description; kind is "structure" inside a vehicle, else "coupler", "contact" or "barrier"."""
     d = sc.to_dict()
     train_of = sc.train_of
-    out: list[tuple[str, dict | None]] = []
+    structure = {}
+    for _, idx, _, st in _vehicles(d):
+        for j in idx[:-1]:
+            structure[j] = st or {}
+    out: list[tuple[str, dict | None, float]] = []
     for j in range(sc.n_interfaces):
         if sc.has_barrier and j == sc.n_interfaces - 1:
-            out.append(("barrier", (d.get("barrier") or {}).get("crush")))
+            out.append(("barrier", (d.get("barrier") or {}).get("crush"), math.inf))
+        elif j in structure:
+            st = structure[j]
+            cr = st.get("crush")
+            rng = float(st.get("stroke", math.inf))
+            if cr and cr.get("tension_force") is not None:
+                rng = min(rng, float(cr["tension_force"]) / float(cr["unloading_stiffness"]))
+            out.append(("structure", cr, rng))
         elif train_of[j] == train_of[j + 1]:
-            out.append(("coupler", (d["trains"][train_of[j]].get("coupler") or {}).get("crush")))
+            out.append(("coupler", (d["trains"][train_of[j]].get("coupler") or {}).get("crush"), math.inf))
         else:
-            out.append(("contact", (d.get("contact") or {}).get("crush")))
+            out.append(("contact", (d.get("contact") or {}).get("crush"), math.inf))
     return out
 
 
@@ -270,15 +404,22 @@ def _plastic(cr: dict, delta: np.ndarray, crush: np.ndarray, scheme_rule: bool) 
         return float(np.sum(0.5 * (fc[1:] + fc[:-1]) * np.diff(crush)))
     # The element's force in substep k from the state at its start (deflection and crush of
     # sample k - 1), as the core computes it; its work at the mid velocities, minus what it holds.
-    d, p = delta[:-1], crush[:-1]
-    fc = np.interp(d, curve[:, 0], curve[:, 1])
-    trial = k_u * (d - p)
-    f = np.where(trial > fc, fc, np.maximum(trial, 0.0))
+    f_t = cr.get("tension_force")
+
+    def force(d: np.ndarray, p: np.ndarray) -> np.ndarray:
+        # The core's crush force (compression only, or bilateral with a tension force).
+        trial = k_u * (d - p)
+        if f_t is None:
+            fc = np.interp(d, curve[:, 0], curve[:, 1])
+            return np.where(trial > fc, fc, np.maximum(trial, 0.0))
+        fc = np.interp(d - np.minimum(p, 0.0), curve[:, 0], curve[:, 1])
+        return np.where(trial > fc, fc, np.maximum(trial, -float(f_t)))
+
+    f = force(delta[:-1], crush[:-1])
     dd = np.diff(delta)
     prev = np.concatenate([[0.0], dd[:-1]])
     work = float(np.sum(f * 0.5 * (dd + prev)))
-    e = max(delta[-1] - crush[-1], 0.0)
-    held = min(k_u * e, float(np.interp(delta[-1], curve[:, 0], curve[:, 1])))
+    held = float(force(delta[-1:], crush[-1:])[0])
     return work - 0.5 * held * held / k_u
 
 
@@ -288,6 +429,7 @@ def report(
     sample_dt: float | None = None,
     limit_g: float = LIMIT_G,
     assess_trains: Any = None,
+    cfc: float | None = None,
 ) -> CrashReport:
     """The crashworthiness report of a scenario (see the module docstring for every definition).
 
@@ -304,6 +446,9 @@ def report(
         assess_trains: trains whose carriages are judged (at least one; integers in
             ``[0, n_trains)``); ``None``: the striking train and every identical unit (wagons and
             obstacles are listed but not judged).
+        cfc: ``None`` (default): peaks of the unfiltered accelerations; a channel frequency class
+            (60 for EN 15227's accelerations): peaks after :func:`cfc_filter` of that class. Means
+            are unchanged by it.
 
     Bad arguments raise ``EnvConfigError`` (a ``ValueError``) naming the field and its range.
     The run is admitted under the memory limit with room for the report's own arrays
@@ -358,8 +503,9 @@ def report(
             f"duration, or the substep {sc.substep:g} s (the default), which sees every contact")
 
     assessed = _assessed(sc, assess_trains)
-    peak = np.max(np.abs(sim.a), axis=0)
-    peak_k = np.argmax(np.abs(sim.a), axis=0)
+    acc = sim.a if cfc is None else cfc_filter(sim.a, dt, cfc)
+    peak = np.max(np.abs(acc), axis=0)
+    peak_k = np.argmax(np.abs(acc), axis=0)
     carriages = []
     for i, (m, tr) in enumerate(zip(sc.masses, sc.train_of, strict=True)):
         mean = float((v[k0, i] - v[k1, i]) / window / g) if window > 0 else 0.0
@@ -373,7 +519,7 @@ def report(
     absorbed = _absorbed(force, delta, scheme_rule)
     crush = sim.crush if sim.crush.shape == force.shape else np.zeros_like(force)
     elements = []
-    for j, (kind, cr) in enumerate(_interfaces(sc)):
+    for j, (kind, cr, rng) in enumerate(_interfaces(sc)):
         stroke = float(sc.strokes[j])
         plastic = 0.0
         if cr is not None:
@@ -383,6 +529,23 @@ def report(
             interface=j, kind=kind, crush=cr is not None, stroke=stroke,
             final_crush=float(crush[-1, j]), max_deflection=dmax, end_stop=dmax > stroke,
             peak_force=float(np.max(force[:, j])), absorbed=float(absorbed[j]), plastic=plastic,
+            elastic_range=rng, beyond_elastic=bool(np.max(np.abs(delta[:, j])) > rng),
+        ))
+
+    vehicles = []
+    masses = np.asarray(sc.masses, dtype=float)
+    for n, (tr, idx, surv, _) in enumerate(_vehicles(sc.to_dict())):
+        w = masses[surv]
+        v_cm = v[:, surv] @ w / w.sum()
+        a_cm = acc[:, surv] @ w / w.sum()
+        k_pk = int(np.argmax(np.abs(a_cm)))
+        mean = float((v_cm[k0] - v_cm[k1]) / window / g) if window > 0 else 0.0
+        judged = tr in assessed
+        vehicles.append(VehicleResult(
+            index=n, train=tr, masses=idx, survival=surv, mass=float(w.sum()),
+            v_start=float(v_cm[k0]), v_end=float(v_cm[k1]), peak_decel_g=float(abs(a_cm[k_pk]) / g),
+            peak_time=float(t[k_pk]), mean_decel_g=mean, assessed=judged,
+            passes=bool(abs(mean) <= limit_g) if judged else None,
         ))
 
     e = sim.energy
@@ -391,7 +554,8 @@ def report(
     energy["initial"] = float(e["initial"])
     return CrashReport(
         scenario=sc.name or "(unnamed)", duration=float(t[-1]), sample_dt=dt, g=g, limit_g=limit_g,
-        t0=t0, t1=t1, impact_ended=bool(ended), carriages=carriages, elements=elements, energy=energy,
+        t0=t0, t1=t1, impact_ended=bool(ended), carriages=carriages, elements=elements, vehicles=vehicles,
+        energy=energy, cfc=None if cfc is None else float(cfc),
     )
 
 
@@ -404,9 +568,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None, help="s (default: until the impact has ended)")
     p.add_argument("--sample-dt", type=float, default=None, help="s (default: the scenario's substep)")
     p.add_argument("--limit-g", type=float, default=LIMIT_G, help="mean-deceleration limit, g (5)")
+    p.add_argument("--cfc", type=float, default=None,
+                   help="filter the peaks with this SAE J211 channel frequency class (e.g. 60)")
     args = p.parse_args(argv)
     try:
-        r = report(args.scenario, duration=args.duration, sample_dt=args.sample_dt, limit_g=args.limit_g)
+        r = report(args.scenario, duration=args.duration, sample_dt=args.sample_dt, limit_g=args.limit_g,
+                   cfc=args.cfc)
     except ValueError as e:
         p.error(str(e))
     print(r.to_markdown())
