@@ -1029,10 +1029,12 @@ def run_reproducer(code: str) -> str:
     return (r.stdout.strip().splitlines() or [f"rc={r.returncode} {r.stderr[-500:]}"])[-1]
 
 
-@pytest.mark.parametrize(
-    "known",
-    [pytest.param(k, id=k.id, marks=pytest.mark.xfail(strict=True, reason=k.symptom)) for k in KNOWN],
-)
-def test_known_finding_is_fixed(known: Known):
-    out = run_reproducer(known.reproducer)
-    assert out in ("OK", "VALUEERROR"), out
+if KNOWN:  # (none open now: an empty parametrisation would be a test that always skips)
+
+    @pytest.mark.parametrize(
+        "known",
+        [pytest.param(k, id=k.id, marks=pytest.mark.xfail(strict=True, reason=k.symptom)) for k in KNOWN],
+    )
+    def test_known_finding_is_fixed(known: Known):
+        out = run_reproducer(known.reproducer)
+        assert out in ("OK", "VALUEERROR"), out
