@@ -336,19 +336,86 @@ impl LogRange {
     /// Damping for a normalised command `a ∈ [−1, 1]`.
     #[inline]
     fn damping(&self, a: f64) -> f64 {
-        let t = 0.5 * (a.clamp(-1.0, 1.0) + 1.0);
-        (self.ln_lo + t * (self.ln_hi - self.ln_lo)).exp()
+        self.exponent(a).exp()
+    }
+
+    /// The logarithm of the damping for a command: [`Self::damping`] is its `exp`.
+    #[inline(always)]
+    fn exponent(&self, a: f64) -> f64 {
+        let t = 0.5 * (clamp(a, -1.0, 1.0) + 1.0);
+        self.ln_lo + t * (self.ln_hi - self.ln_lo)
     }
 
     /// Normalised command for a damping value; 0 for a range with no logarithmic width (`c_max`
     /// equal to `c_min`, or so close above it that the two logarithms are equal).
     #[inline]
     fn action(&self, c: f64) -> f64 {
-        let span = self.ln_hi - self.ln_lo;
-        if span <= 0.0 {
+        if self.flat() {
             return 0.0;
         }
-        (2.0 * (c.clamp(self.lo, self.hi).ln() - self.ln_lo) / span - 1.0).clamp(-1.0, 1.0)
+        self.action_of_ln(clamp(c, self.lo, self.hi).ln())
+    }
+
+    /// No logarithmic width: [`Self::action`] is 0.
+    #[inline(always)]
+    fn flat(&self) -> bool {
+        self.ln_hi - self.ln_lo <= 0.0
+    }
+
+    /// [`Self::action`] from the logarithm of the clamped damping.
+    #[inline(always)]
+    fn action_of_ln(&self, ln_c: f64) -> f64 {
+        let span = self.ln_hi - self.ln_lo;
+        clamp(2.0 * (ln_c - self.ln_lo) / span - 1.0, -1.0, 1.0)
+    }
+
+    /// [`Self::damping`] of every command in `a` into `c`, in three passes (the exponents, their
+    /// `exp`, the clamp to the range) so that the arithmetic around the libm call vectorises;
+    /// each value goes through the same operations as in [`Self::damping`] and
+    /// [`crate::physics::Chunk::set_damping`].
+    #[inline(always)]
+    fn damping_clamped_into(&self, a: impl Iterator<Item = f64>, c: &mut [f64]) {
+        for (c, a) in c.iter_mut().zip(a) {
+            *c = self.exponent(a);
+        }
+        for c in c.iter_mut() {
+            *c = c.exp();
+        }
+        for c in c.iter_mut() {
+            *c = clamp(*c, self.lo, self.hi);
+        }
+    }
+
+    /// [`Self::action`] of every damping in `c` into `out`, in passes like
+    /// [`Self::damping_clamped_into`].
+    #[inline(always)]
+    fn actions_into(&self, c: &[f64], out: &mut [f64]) {
+        if self.flat() {
+            out.fill(0.0);
+            return;
+        }
+        for (o, &c) in out.iter_mut().zip(c) {
+            *o = clamp(c, self.lo, self.hi);
+        }
+        for o in out.iter_mut() {
+            *o = o.ln();
+        }
+        for o in out.iter_mut() {
+            *o = self.action_of_ln(*o);
+        }
+    }
+}
+
+/// `x.clamp(lo, hi)` for `lo <= hi` (the same comparisons in the same order, so the same result
+/// for every `x`, NaN included), written as selects so that loops over it vectorise.
+#[inline(always)]
+fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    debug_assert!(lo <= hi);
+    let x = if x < lo { lo } else { x };
+    if x > hi {
+        hi
+    } else {
+        x
     }
 }
 
@@ -617,7 +684,24 @@ fn put_column(obs: &mut [f32], od: usize, k: usize, vals: impl Iterator<Item = f
         let x = if x > OBS_BOUND { OBS_BOUND } else { x };
         *c = (if x < -OBS_BOUND { -OBS_BOUND } else { x }) as f32;
     }
-    for (o, &c) in obs.chunks_exact_mut(od).zip(&col[..rows]) {
+    // Four rows per iteration: the stores are strided, so this loop costs more than the
+    // arithmetic above; unrolled it spends fewer instructions on the loop itself.
+    assert!(k < od);
+    let quads = obs.chunks_exact_mut(4 * od);
+    let rest = rows % 4;
+    for (o, c) in quads.zip(col[..rows - rest].chunks_exact(4)) {
+        let (o01, o23) = o.split_at_mut(2 * od);
+        let (o0, o1) = o01.split_at_mut(od);
+        let (o2, o3) = o23.split_at_mut(od);
+        o0[k] = c[0];
+        o1[k] = c[1];
+        o2[k] = c[2];
+        o3[k] = c[3];
+    }
+    for (o, &c) in obs[(rows - rest) * od..]
+        .chunks_exact_mut(od)
+        .zip(&col[rows - rest..rows])
+    {
         o[k] = c;
     }
 }
@@ -779,23 +863,28 @@ impl EnvChunk {
             }
             k += 1;
         }
+        let mut scratch = [0.0f64; MAX_LANES];
+        let scratch = &mut scratch[..lanes.len()];
         for &j in &m.semi {
-            let r = LogRange::new(m.c_min[j], m.c_max[j]);
-            put_column(obs, od, k, ph.c[row(j)].iter().map(|&c| r.action(c)));
+            LogRange::new(m.c_min[j], m.c_max[j]).actions_into(&ph.c[row(j)], scratch);
+            put_column(obs, od, k, scratch.iter().copied());
             k += 1;
         }
         for t in 0..m.n_trains {
             // A train's carriages are consecutive: the mean of their brake applications, summed
-            // in carriage order.
+            // in carriage order (row by row over the lanes, the same sums as lane by lane).
             let (lo, hi) = (
                 m.train_of.partition_point(|&x| x < t),
                 m.train_of.partition_point(|&x| x <= t),
             );
             let n = (lo..hi).fold(0.0, |n, _| n + 1.0);
-            let means = lanes
-                .clone()
-                .map(|l| (lo..hi).fold(0.0, |s, i| s + ph.u[i * nl + l]) / n);
-            put_column(obs, od, k, means);
+            scratch.fill(0.0);
+            for i in lo..hi {
+                for (s, &u) in scratch.iter_mut().zip(&ph.u[row(i)]) {
+                    *s += u;
+                }
+            }
+            put_column(obs, od, k, scratch.iter().map(|&s| s / n));
             k += 1;
         }
         for &j in &m.contacts {
@@ -854,10 +943,8 @@ impl EnvChunk {
             for &j in &m.semi {
                 let r = LogRange::new(m.c_min[j], m.c_max[j]);
                 let cmd = &mut self.phys.c_cmd[j * nl..(j + 1) * nl];
-                for (c, a) in cmd.iter_mut().zip(actions.chunks_exact(ad)) {
-                    // As `Chunk::set_damping`: clipped to the range.
-                    *c = r.damping(a[k] as f64).clamp(m.c_min[j], m.c_max[j]);
-                }
+                // As `Chunk::set_damping`: clipped to the range.
+                r.damping_clamped_into(actions.chunks_exact(ad).map(|a| a[k] as f64), cmd);
                 k += 1;
             }
         }
@@ -976,11 +1063,12 @@ impl EnvChunk {
             if m.is_contact[j] {
                 for l in 0..nl {
                     let rate = vl[l] - vr[l];
-                    if d[l] > 0.0 && !st.impacted[l] {
-                        st.impacted[l] = true;
-                        st.impact_speed[l] = vl0[l] - vr0[l];
-                        st.com_impact[l] = com_x[l];
-                    }
+                    // The first contact (selects, so that the loop vectorises).
+                    let first = d[l] > 0.0 && !st.impacted[l];
+                    st.impacted[l] |= first;
+                    let speed = vl0[l] - vr0[l];
+                    st.impact_speed[l] = if first { speed } else { st.impact_speed[l] };
+                    st.com_impact[l] = if first { com_x[l] } else { st.com_impact[l] };
                     md[l] = md[l].max(d[l]);
                     // Separating: opening and transmitting nothing (gap open, or an absorber
                     // without a spring left compressed while the trains drift apart).
@@ -1003,11 +1091,11 @@ impl EnvChunk {
             st.steps[l] += 1;
             st.end_stop[l] |= self.phys.end_stop_now[l];
             let mut reward = -(p - p_prev) / g;
-            if st.impacted[l] {
-                let r_new = com_x[l] - st.com_impact[l];
-                reward -= w_runout * (r_new - st.runout[l]);
-                st.runout[l] = r_new;
-            }
+            // The run-out term after impact (selects, so that the loop vectorises).
+            let r_new = com_x[l] - st.com_impact[l];
+            let with_runout = reward - w_runout * (r_new - st.runout[l]);
+            reward = if st.impacted[l] { with_runout } else { reward };
+            st.runout[l] = if st.impacted[l] { r_new } else { st.runout[l] };
             reward -= w_jerk * jerk[l] / g;
             // Over once everything is at rest, or after impact once the interfaces have settled
             // and no carriage is mid-spike (each decelerating at most half the peak).
