@@ -665,13 +665,13 @@ impl Chunk {
             }
         }
 
-        // 3. Velocity update with the stick-slip projection.
-        for (i, ((v, vm), u)) in v_rows
-            .chunks_exact_mut(nl)
-            .zip(v_mid.chunks_exact_mut(nl))
-            .zip(u.chunks_exact(nl))
-            .enumerate()
-        {
+        // 3. Velocity update with the stick-slip projection, carriage by carriage; in the same
+        // pass over the lanes, with the new velocities: 4. the deflection and the damper work of
+        // the interface behind the carriage (both its carriages are then done) and the
+        // carriage's position. Per lane these are the operations of the separate passes in the
+        // same order (damper work in interface order), so the same bits; only the rows are not
+        // loaded again.
+        for i in 0..n_car {
             let p = CarriageRow {
                 h,
                 m_inv: model.inv_mass[i],
@@ -682,53 +682,47 @@ impl Chunk {
                 dc: model.davis_c[i],
                 bmax: model.brake_max[i],
             };
+            let (v_done, v_rest) = v_rows.split_at_mut(i * nl);
+            let (vm_done, vm_rest) = v_mid.split_at_mut(i * nl);
             // Interface i - 1 pushes from behind, interface i from ahead (when they exist).
-            let behind = if i > 0 {
-                &force[(i - 1) * nl..i * nl]
-            } else {
-                &force[..0]
+            let b = if i > 0 { (i - 1) * nl..i * nl } else { 0..0 };
+            let rows = CarriageRows {
+                v: &mut v_rest[..nl],
+                v_mid: &mut vm_rest[..nl],
+                u: &u[i * nl..(i + 1) * nl],
+                x: &mut x[i * nl..(i + 1) * nl],
+                behind: &force[b.clone()],
+                ahead: if i < n_if {
+                    &force[i * nl..(i + 1) * nl]
+                } else {
+                    &force[..0]
+                },
+                e_brake: &mut *e_brake,
+                e_friction: &mut *e_friction,
+                v_behind: &v_done[b.clone()],
+                v_mid_behind: &vm_done[b.clone()],
+                force_el_behind: &force_el[b.clone()],
+                delta_behind: &mut delta[b],
+                e_damper: &mut *e_damper,
             };
-            let ahead = if i < n_if {
-                &force[i * nl..(i + 1) * nl]
-            } else {
-                &force[..0]
-            };
-            let acc = (&mut *e_brake, &mut *e_friction, vm);
             match (i > 0, i < n_if) {
-                (true, true) => velocity_row_for::<BRAKES, true, true>(&p, v, u, behind, ahead, acc),
-                (false, true) => velocity_row_for::<BRAKES, false, true>(&p, v, u, ahead, ahead, acc),
-                (true, false) => velocity_row_for::<BRAKES, true, false>(&p, v, u, behind, behind, acc),
-                (false, false) => velocity_row_for::<BRAKES, false, false>(&p, v, u, u, u, acc),
+                (true, true) => velocity_row_for::<BRAKES, true, true>(&p, rows),
+                (false, true) => velocity_row_for::<BRAKES, false, true>(&p, rows),
+                (true, false) => velocity_row_for::<BRAKES, true, false>(&p, rows),
+                (false, false) => velocity_row_for::<BRAKES, false, false>(&p, rows),
             }
         }
-
-        // 4. Deflections and positions with the new velocities; damper work.
-        for j in 0..n_if {
+        // 4. for the barrier's interface (the last one), after all the others.
+        for j in (0..n_if).filter(|&j| model.is_barrier[j]) {
             let row = j * nl..(j + 1) * nl;
             let vl = &v_rows[row.clone()];
             let ml = &v_mid[row.clone()];
             let (d, f, fel) = (&mut delta[row.clone()], &force[row.clone()], &force_el[row]);
-            if model.is_barrier[j] {
-                for (((((d, &vl), &ml), &f), &fel), ed) in
-                    d.iter_mut().zip(vl).zip(ml).zip(f).zip(fel).zip(e_damper.iter_mut())
-                {
-                    *d += h * (vl - 0.0);
-                    *ed += (f - fel) * (h * (ml - 0.0));
-                }
-            } else {
-                let vr = &v_rows[(j + 1) * nl..(j + 2) * nl];
-                let mr = &v_mid[(j + 1) * nl..(j + 2) * nl];
-                for (((((d, (&vl, &vr)), (&ml, &mr)), &f), &fel), ed) in d
-                    .iter_mut()
-                    .zip(vl.iter().zip(vr))
-                    .zip(ml.iter().zip(mr))
-                    .zip(f)
-                    .zip(fel)
-                    .zip(e_damper.iter_mut())
-                {
-                    *d += h * (vl - vr);
-                    *ed += (f - fel) * (h * (ml - mr));
-                }
+            for (((((d, &vl), &ml), &f), &fel), ed) in
+                d.iter_mut().zip(vl).zip(ml).zip(f).zip(fel).zip(e_damper.iter_mut())
+            {
+                *d += h * (vl - 0.0);
+                *ed += (f - fel) * (h * (ml - 0.0));
             }
         }
         // Work on the crush elements, charged at the same velocities as the damper work.
@@ -744,9 +738,6 @@ impl Chunk {
                 };
                 e_crush[l] += f * (h * (ml - mr));
             }
-        }
-        for (x, &v) in x.iter_mut().zip(v_rows.iter()) {
-            *x += h * v;
         }
     }
 }
@@ -814,35 +805,45 @@ fn forces_row<const CONTACT: bool, const BARRIER: bool>(
     }
 }
 
+/// The rows one carriage's pass reads and writes: its own (velocity, mean velocity, brake
+/// application, position), the force rows of the interfaces behind and ahead (empty where there
+/// is none), the lanes' resistance work, and what the interface behind needs once the carriage
+/// has its new velocity (the carriage behind's new and mean velocities, the elastic force, the
+/// deflection, the damper work; empty for the first carriage).
+struct CarriageRows<'a> {
+    v: &'a mut [f64],
+    v_mid: &'a mut [f64],
+    u: &'a [f64],
+    x: &'a mut [f64],
+    behind: &'a [f64],
+    ahead: &'a [f64],
+    e_brake: &'a mut [f64],
+    e_friction: &'a mut [f64],
+    v_behind: &'a [f64],
+    v_mid_behind: &'a [f64],
+    force_el_behind: &'a [f64],
+    delta_behind: &'a mut [f64],
+    e_damper: &'a mut [f64],
+}
+
 /// [`velocity_row`] with the Davis terms compiled in only where the carriage has them: without
 /// them they would add exactly 0 (to a sum that is never −0).
 #[inline(always)]
-fn velocity_row_for<const BRAKES: bool, const BEHIND: bool, const AHEAD: bool>(
-    p: &CarriageRow,
-    v: &mut [f64],
-    u: &[f64],
-    behind: &[f64],
-    ahead: &[f64],
-    acc: (&mut [f64], &mut [f64], &mut [f64]),
-) {
+fn velocity_row_for<const BRAKES: bool, const BEHIND: bool, const AHEAD: bool>(p: &CarriageRow, rows: CarriageRows) {
     if p.db != 0.0 || p.dc != 0.0 {
-        velocity_row::<BRAKES, true, BEHIND, AHEAD>(p, v, u, behind, ahead, acc);
+        velocity_row::<BRAKES, true, BEHIND, AHEAD>(p, rows);
     } else {
-        velocity_row::<BRAKES, false, BEHIND, AHEAD>(p, v, u, behind, ahead, acc);
+        velocity_row::<BRAKES, false, BEHIND, AHEAD>(p, rows);
     }
 }
 
 /// Velocity update of one carriage row over all lanes: [`project`] and the resistance work,
-/// branch-free. `behind` / `ahead` are the force rows of the interfaces behind and ahead of the
-/// carriage (ignored when the const flags say there is none).
+/// branch-free; then, with `BEHIND`, the deflection and damper work of the interface behind, and
+/// the position. The const flags say which interfaces exist (a missing one contributes nothing).
 #[inline(always)]
 fn velocity_row<const BRAKES: bool, const DAVIS: bool, const BEHIND: bool, const AHEAD: bool>(
     p: &CarriageRow,
-    v: &mut [f64],
-    u: &[f64],
-    behind: &[f64],
-    ahead: &[f64],
-    (e_brake, e_friction, v_mid): (&mut [f64], &mut [f64], &mut [f64]),
+    r: CarriageRows,
 ) {
     let CarriageRow {
         h,
@@ -854,49 +855,58 @@ fn velocity_row<const BRAKES: bool, const DAVIS: bool, const BEHIND: bool, const
         dc,
         bmax,
     } = *p;
-    // Zip with the rows that exist only; a missing neighbour contributes nothing.
-    let n = v.len();
-    let behind = if BEHIND { &behind[..n] } else { &u[..n] };
-    let ahead = if AHEAD { &ahead[..n] } else { &u[..n] };
-    let lanes = v
-        .iter_mut()
-        .zip(u)
-        .zip(behind)
-        .zip(ahead)
-        .zip(e_brake.iter_mut().zip(e_friction.iter_mut()).zip(v_mid.iter_mut()));
-    for ((((v, &u), &fb_row), &fa_row), ((eb, ef), vm)) in lanes {
+    let n = r.v.len();
+    // Every row this pass touches holds `n` lanes: the bounds checks below then go away.
+    assert!(r.v_mid.len() == n && r.u.len() == n && r.x.len() == n);
+    assert!(r.e_brake.len() == n && r.e_friction.len() == n && r.e_damper.len() == n);
+    if BEHIND {
+        assert!(r.behind.len() == n && r.v_behind.len() == n && r.v_mid_behind.len() == n);
+        assert!(r.force_el_behind.len() == n && r.delta_behind.len() == n);
+    }
+    if AHEAD {
+        assert!(r.ahead.len() == n);
+    }
+    for l in 0..n {
         let mut f = 0.0;
         if BEHIND {
-            f += fb_row;
+            f += r.behind[l];
         }
         if AHEAD {
-            f -= fa_row;
+            f -= r.ahead[l];
         }
-        let v0 = *v;
+        let v0 = r.v[l];
         let r_davis = if DAVIS { rk0 + db * v0.abs() + dc * v0 * v0 } else { rk0 };
         let (r_kin, r_static, fb) = if BRAKES {
-            let fb = u * bmax;
+            let fb = r.u[l] * bmax;
             (r_davis + fb, rs0 + fb, fb)
         } else {
             // No brake anywhere in the chunk: fb = 0 adds nothing (the sums are never −0).
             (r_davis, rs0, 0.0)
         };
         let vs = v0 + h * f * m_inv;
-        let vn = project(v0, f, h, m_inv, r_static, r_kin);
+        // `h · r · m⁻¹` once per lane (once per row when the resistance is a row constant).
+        let vn = project_scaled(v0, vs, f, h * r_kin * m_inv, h * r_static * m_inv, r_static);
         // Resistance only shrinks |v*| (never through zero), so the kinetic energy it takes,
         // ½m(v*² − v'²), is its work, ≥ 0. With the damper work charged at the mean of v and v*
         // (step 4) this is exactly the scheme's own kinetic-energy change.
         let w = 0.5 * m * (vs * vs - vn * vn);
         if BRAKES {
             let share = if r_kin > 0.0 { fb / r_kin } else { 0.0 };
-            *eb += share * w;
-            *ef += (1.0 - share) * w;
+            r.e_brake[l] += share * w;
+            r.e_friction[l] += (1.0 - share) * w;
         } else {
             // share = 0: the brake's part is +0 and the friction's 1.0 · w = w, bit for bit.
-            *ef += w;
+            r.e_friction[l] += w;
         }
-        *vm = 0.5 * (v0 + vs);
-        *v = vn;
+        let vm = 0.5 * (v0 + vs);
+        r.v_mid[l] = vm;
+        r.v[l] = vn;
+        if BEHIND {
+            // 4. The interface behind: its left carriage's new velocity is already in.
+            r.delta_behind[l] += h * (r.v_behind[l] - vn);
+            r.e_damper[l] += (r.behind[l] - r.force_el_behind[l]) * (h * (r.v_mid_behind[l] - vm));
+        }
+        r.x[l] += h * vn;
     }
 }
 
@@ -952,9 +962,24 @@ pub fn elastic_energy(model: &Model, j: usize, d: f64) -> f64 {
 /// what remains, `|v*| ≤ h·r_static/m`, decides whether it sticks there.
 #[inline(always)]
 pub fn project(v: f64, f: f64, h: f64, m_inv: f64, r_static: f64, r_kin: f64) -> f64 {
+    project_scaled(
+        v,
+        v + h * f * m_inv,
+        f,
+        h * r_kin * m_inv,
+        h * r_static * m_inv,
+        r_static,
+    )
+}
+
+/// [`project`] given the friction-free velocity `vs = v + h·f·m⁻¹` and the velocity changes the
+/// kinetic resistance and the static capacity can make within the step, `dk = h·r_kin·m⁻¹` and
+/// `ds = h·r_static·m⁻¹`. The same bits: the direction `dir` is ±1, so `dir·dk` is exactly the
+/// `dir·h·r_kin·m⁻¹` of the step's definition (rounding is symmetric in sign).
+#[inline(always)]
+fn project_scaled(v: f64, vs: f64, f: f64, dk: f64, ds: f64, r_static: f64) -> f64 {
     // Written with selects rather than early returns so that the row loop in `velocity_row`,
     // which calls it, stays branch-free and vectorises.
-    let vs = v + h * f * m_inv;
     let at_rest = v == 0.0;
     // The applied force alone brings a moving carriage to (or through) zero within the step: it
     // passes through rest, where the static test decides; resistance then acts against the new
@@ -969,9 +994,9 @@ pub fn project(v: f64, f: f64, h: f64, m_inv: f64, r_static: f64, r_kin: f64) ->
     } else {
         v
     });
-    let vk = vs - dir * h * r_kin * m_inv;
+    let vk = vs - dir * dk;
     let vk = if vk * dir > 0.0 { vk } else { 0.0 };
-    let stuck = (at_rest && f.abs() <= r_static) || (crossed && vs.abs() <= h * r_static * m_inv);
+    let stuck = (at_rest && f.abs() <= r_static) || (crossed && vs.abs() <= ds);
     if stuck {
         0.0
     } else {
