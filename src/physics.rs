@@ -855,29 +855,68 @@ fn velocity_row<const BRAKES: bool, const DAVIS: bool, const BEHIND: bool, const
         dc,
         bmax,
     } = *p;
-    let n = r.v.len();
+    // The rows as separate references, each its own function argument: only those are known
+    // not to overlap (which the loop needs to vectorise), fields of a struct are not.
+    velocity_lanes::<BRAKES, DAVIS, BEHIND, AHEAD>(
+        (h, m_inv, m, rs0, rk0, db, dc, bmax),
+        r.v,
+        r.v_mid,
+        r.u,
+        r.x,
+        r.behind,
+        r.ahead,
+        r.e_brake,
+        r.e_friction,
+        r.v_behind,
+        r.v_mid_behind,
+        r.force_el_behind,
+        r.delta_behind,
+        r.e_damper,
+    );
+}
+
+/// The lane loop of [`velocity_row`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn velocity_lanes<const BRAKES: bool, const DAVIS: bool, const BEHIND: bool, const AHEAD: bool>(
+    (h, m_inv, m, rs0, rk0, db, dc, bmax): (f64, f64, f64, f64, f64, f64, f64, f64),
+    v: &mut [f64],
+    v_mid: &mut [f64],
+    u: &[f64],
+    x: &mut [f64],
+    behind: &[f64],
+    ahead: &[f64],
+    e_brake: &mut [f64],
+    e_friction: &mut [f64],
+    v_behind: &[f64],
+    v_mid_behind: &[f64],
+    force_el_behind: &[f64],
+    delta_behind: &mut [f64],
+    e_damper: &mut [f64],
+) {
+    let n = v.len();
     // Every row this pass touches holds `n` lanes: the bounds checks below then go away.
-    assert!(r.v_mid.len() == n && r.u.len() == n && r.x.len() == n);
-    assert!(r.e_brake.len() == n && r.e_friction.len() == n && r.e_damper.len() == n);
+    assert!(v_mid.len() == n && u.len() == n && x.len() == n);
+    assert!(e_brake.len() == n && e_friction.len() == n && e_damper.len() == n);
     if BEHIND {
-        assert!(r.behind.len() == n && r.v_behind.len() == n && r.v_mid_behind.len() == n);
-        assert!(r.force_el_behind.len() == n && r.delta_behind.len() == n);
+        assert!(behind.len() == n && v_behind.len() == n && v_mid_behind.len() == n);
+        assert!(force_el_behind.len() == n && delta_behind.len() == n);
     }
     if AHEAD {
-        assert!(r.ahead.len() == n);
+        assert!(ahead.len() == n);
     }
     for l in 0..n {
         let mut f = 0.0;
         if BEHIND {
-            f += r.behind[l];
+            f += behind[l];
         }
         if AHEAD {
-            f -= r.ahead[l];
+            f -= ahead[l];
         }
-        let v0 = r.v[l];
+        let v0 = v[l];
         let r_davis = if DAVIS { rk0 + db * v0.abs() + dc * v0 * v0 } else { rk0 };
         let (r_kin, r_static, fb) = if BRAKES {
-            let fb = r.u[l] * bmax;
+            let fb = u[l] * bmax;
             (r_davis + fb, rs0 + fb, fb)
         } else {
             // No brake anywhere in the chunk: fb = 0 adds nothing (the sums are never −0).
@@ -892,21 +931,21 @@ fn velocity_row<const BRAKES: bool, const DAVIS: bool, const BEHIND: bool, const
         let w = 0.5 * m * (vs * vs - vn * vn);
         if BRAKES {
             let share = if r_kin > 0.0 { fb / r_kin } else { 0.0 };
-            r.e_brake[l] += share * w;
-            r.e_friction[l] += (1.0 - share) * w;
+            e_brake[l] += share * w;
+            e_friction[l] += (1.0 - share) * w;
         } else {
             // share = 0: the brake's part is +0 and the friction's 1.0 · w = w, bit for bit.
-            r.e_friction[l] += w;
+            e_friction[l] += w;
         }
         let vm = 0.5 * (v0 + vs);
-        r.v_mid[l] = vm;
-        r.v[l] = vn;
+        v_mid[l] = vm;
+        v[l] = vn;
         if BEHIND {
             // 4. The interface behind: its left carriage's new velocity is already in.
-            r.delta_behind[l] += h * (r.v_behind[l] - vn);
-            r.e_damper[l] += (r.behind[l] - r.force_el_behind[l]) * (h * (r.v_mid_behind[l] - vm));
+            delta_behind[l] += h * (v_behind[l] - vn);
+            e_damper[l] += (behind[l] - force_el_behind[l]) * (h * (v_mid_behind[l] - vm));
         }
-        r.x[l] += h * vn;
+        x[l] += h * vn;
     }
 }
 
