@@ -378,8 +378,18 @@ impl LogRange {
         for (c, a) in c.iter_mut().zip(a) {
             *c = self.exponent(a);
         }
+        // A saturated command (a = ±1, common with clipped policies) has one of two exponents,
+        // whose `exp` is taken once here rather than once per lane: the same value.
+        let (y_lo, y_hi) = (self.exponent(-1.0), self.exponent(1.0));
+        let (e_lo, e_hi) = (y_lo.exp(), y_hi.exp());
         for c in c.iter_mut() {
-            *c = c.exp();
+            *c = if *c == y_lo {
+                e_lo
+            } else if *c == y_hi {
+                e_hi
+            } else {
+                c.exp()
+            };
         }
         for c in c.iter_mut() {
             *c = clamp(*c, self.lo, self.hi);
@@ -397,8 +407,16 @@ impl LogRange {
         for (o, &c) in out.iter_mut().zip(c) {
             *o = clamp(c, self.lo, self.hi);
         }
+        // A damper at either end of its range (saturated commands) has the logarithm taken in
+        // `new`: the same value without the call.
         for o in out.iter_mut() {
-            *o = o.ln();
+            *o = if *o == self.lo {
+                self.ln_lo
+            } else if *o == self.hi {
+                self.ln_hi
+            } else {
+                o.ln()
+            };
         }
         for o in out.iter_mut() {
             *o = self.action_of_ln(*o);
