@@ -231,7 +231,8 @@ def max_episode_steps(t: Task) -> int:
     as the core rounds it, where the env truncates itself."""
     from . import _core
 
-    return int(_core.BatchEnv(**t.kwargs).max_steps)
+    cfg = {**_core.env_defaults(t.action_mode), **t.kwargs}
+    return int(_core.max_episode_steps(cfg["max_time"], cfg["control_dt"]))
 
 
 def register() -> None:

@@ -78,6 +78,12 @@ pub struct EnvConfig {
     pub observe_accel: bool,
 }
 
+/// Control steps of an episode at most: the time limit over the control step, rounded (at least
+/// one); the env truncates itself there.
+pub fn max_steps_of(max_time: f64, control_dt: f64) -> u32 {
+    (max_time / control_dt).round().max(1.0) as u32
+}
+
 impl EnvConfig {
     /// The env keyword argument of each field, in the order of the fields; the env's keyword
     /// arguments are `scenario` and these (what the binding's signatures, the Python faces and
@@ -251,7 +257,7 @@ impl EnvSpec {
         Ok(EnvSpec {
             v_scale: (cfg.speed_range_kmh.1 / 3.6).max(1.0 / 3.6),
             gap_scale: cfg.gap_range_m.1.max(1.0),
-            max_steps: (cfg.max_time / cfg.control_dt).round().max(1.0) as u32,
+            max_steps: max_steps_of(cfg.max_time, cfg.control_dt),
             n_sub,
             stroke_scale,
             act_dim,

@@ -59,6 +59,13 @@ fn check_memory(field: &str, value: &str, bytes: u64, what: &str) -> PyResult<()
     Ok(crate::limits::check_bytes(field, value, bytes, what)?)
 }
 
+/// Control steps of an episode at most for a time limit and a control step (s): where the env
+/// truncates itself.
+#[pyfunction]
+fn max_episode_steps(max_time: f64, control_dt: f64) -> u32 {
+    crate::env::max_steps_of(max_time, control_dt)
+}
+
 /// The native module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -69,6 +76,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(batch::env_defaults, m)?)?;
     m.add_function(wrap_pyfunction!(memory_limit, m)?)?;
+    m.add_function(wrap_pyfunction!(max_episode_steps, m)?)?;
     m.add_function(wrap_pyfunction!(set_memory_limit, m)?)?;
     m.add_function(wrap_pyfunction!(check_memory, m)?)?;
     m.add_function(wrap_pyfunction!(simulate::simulation_bytes, m)?)?;
