@@ -103,13 +103,12 @@ def train(args: argparse.Namespace) -> Path:
     try:
         model.learn(total_timesteps=cfg["n_timesteps"], callback=callbacks, progress_bar=False)
     except Exception as e:
-        # A hyperparameter that SB3 only trips over once learning starts: the run never got
-        # anywhere, so nothing of it is kept (an interrupted run keeps its checkpoints).
+        # A hyperparameter that SB3 only trips over once learning starts (n_epochs = 0 leaves a
+        # variable unset, a wrong type fails in arithmetic, ...): the run never got anywhere, so
+        # nothing of it is kept (an interrupted run keeps its checkpoints).
         shutil.rmtree(run_dir, ignore_errors=True)
-        if isinstance(e, (TypeError, ValueError, AssertionError, KeyError, AttributeError)):
-            raise ValueError(f"{cfg['algo']} stopped while learning ({type(e).__name__}: {e}); "
-                             f"check the hyperparameters {sorted(cfg['hyperparams'])}") from None
-        raise
+        raise ValueError(f"{cfg['algo']} stopped while learning ({type(e).__name__}: {e}); "
+                         f"check the hyperparameters {sorted(cfg['hyperparams'])}") from None
     wall = time.time() - t0
     model.save(str(run_dir / "model.zip"))
     if isinstance(train_env, VecNormalize):
