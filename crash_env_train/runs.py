@@ -22,9 +22,19 @@ from .config import env_kwargs_of, normalizes_obs
 
 
 def algo_class(algo: str):
+    """The class whose ``load`` reads a run's model files: SB3's, or the policy search's
+    (:class:`crash_env_train.search.SearchPolicy`, ``.npz`` files)."""
+    if algo == "search":
+        from .search import SearchPolicy
+
+        return SearchPolicy
     from stable_baselines3 import PPO, SAC, TD3
 
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+
+
+#: Suffix of the model files by algorithm (SB3: ``.zip``).
+MODEL_SUFFIX = {"search": ".npz"}
 
 
 def new_run_dir(root: Path, algo: str, label: str) -> Path:
@@ -70,7 +80,7 @@ def is_run_or_model(path: Any) -> bool:
     if not isinstance(path, (str, os.PathLike)):
         return False
     p = Path(path)
-    if p.suffix == ".zip":
+    if p.suffix in (".zip", ".npz"):
         return p.is_file()
     return (p / "config.yml").exists() or (p.name == "latest" and (p.parent / "latest.txt").exists())
 
@@ -94,7 +104,7 @@ def model_path_of(run: str | os.PathLike, which: str = "best") -> tuple[Path, Pa
     """(run folder, model file) for a run folder + ``which`` (``best``, falling back to the final
     model when no best one was saved, or ``final``), or for a model file inside a run folder."""
     p = Path(run)
-    if p.suffix == ".zip" and p.is_file():
+    if p.suffix in (".zip", ".npz") and p.is_file():
         for d in (p.parent, p.parent.parent):
             if (d / "config.yml").exists():
                 return d.resolve(), p.resolve()
@@ -102,8 +112,9 @@ def model_path_of(run: str | os.PathLike, which: str = "best") -> tuple[Path, Pa
     if which not in ("best", "final"):
         raise ValueError(f"which = {which!r}: must be 'best' or 'final'")
     run_dir = resolve_run(p)
-    best = run_dir / "best_model.zip"
-    return run_dir, best if which == "best" and best.exists() else run_dir / "model.zip"
+    suffix = MODEL_SUFFIX.get(read_config(run_dir).get("algo"), ".zip")
+    best = run_dir / f"best_model{suffix}"
+    return run_dir, best if which == "best" and best.exists() else run_dir / f"model{suffix}"
 
 
 def load_vecnormalize(path: str | os.PathLike, venv) -> Any:

@@ -1,0 +1,486 @@
+"""Direct policy search on the native batch: a small closed-loop policy optimised by CMA-ES on the
+task's own objective, the mean over training episodes of the episode's peak deceleration, with
+no gradient and no reward shaping.
+
+The policy (:class:`SearchPolicy`) maps an observation, standardised with statistics fixed at the
+start of the search, to actions through ``tanh``: linear (``a = tanh(W x + b)``) or a one-hidden-
+layer MLP (``a = tanh(W₂ tanh(W₁ x + b₁) + b₂)``). Each generation, CMA-ES (``cma``, ask/tell)
+proposes ``popsize`` parameter vectors; every candidate runs the same ``episodes`` training
+episodes (seeds drawn afresh each generation, from a range disjoint from the evaluation sets),
+all ``popsize × episodes`` of them in **one** native ``TrainCollisionVectorEnv`` stepped together,
+the actions of every lane computed in one batched matrix product per control step. A lane's peak
+is ``infos["peak_decel_g"]`` at the step where its episode ends; a candidate's fitness is the mean
+of its lanes' peaks.
+
+Every ``eval_every`` generations the distribution's mean is scored on a fixed validation set
+(seeded episodes of the task's distribution, never an evaluation episode, in one native batch);
+the best is kept as ``best_model.npz``. A run folder ``runs/search/<Task>_<n>/`` holds ``config.yml``,
+``model.npz`` (the final mean), ``best_model.npz``, ``progress.csv`` and, at the end, the task
+report against the oracle (:func:`crash_env_train.scores.task_report`), so ``evaluate --run``,
+``reference --improve-from`` and the suite's tools load it like an SB3 run
+(:func:`crash_env_train.runs.load_run`).
+
+    python -m crash_env_train.search --task Both2v2-v0
+    python -m crash_env_train.search --task Braking2v2-v0 --seed 1 --generations 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+import crash_env
+from crash_env.tasks import EVAL_SEED, Task, task
+
+from . import prog
+from .config import plain
+
+#: Training episodes are reset with seeds below this (the evaluation sets start at ``EVAL_SEED``).
+TRAIN_SEED_LIMIT = EVAL_SEED
+#: Seeds of the validation episodes (model selection): well away from both.
+VALIDATION_SEED = 3_000_000
+#: Standard deviations of the observation statistics are floored at this (entries constant over the
+#: probe, e.g. a deflection before any contact).
+STD_FLOOR = 1e-2
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """One policy search. Defaults are the packaged ``hyperparams/search.yml``'s fallback."""
+
+    #: ``linear`` or ``mlp`` (one hidden tanh layer of ``hidden`` units).
+    policy: str = "linear"
+    hidden: int = 16
+    #: Append what a braking controller needs to the observation (:func:`approach_features`): the
+    #: deceleration that stops the striking train within the gap over its brake capacity, and the
+    #: inverse time to contact (braking modes with a contact only).
+    features: bool = False
+    #: CMA-ES population (candidates per generation).
+    popsize: int = 24
+    #: Training episodes per candidate and generation (the batch holds ``popsize × episodes`` envs).
+    episodes: int = 48
+    generations: int = 200
+    #: Initial CMA-ES step size, in parameter units (observations are standardised).
+    sigma0: float = 0.5
+    #: Independent restarts (IPOP: population doubled, from the best mean so far) after the first run,
+    #: sharing ``generations``.
+    restarts: int = 0
+    #: Generations between scores of the mean on the validation set.
+    eval_every: int = 10
+    #: Seeded random validation episodes (one native batch, run by the policy alone).
+    validation_episodes: int = 64
+    #: Native worker threads stepping the batch.
+    threads: int = 1
+    seed: int = 0
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SearchSettings:
+        names = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - names)
+        if bad:
+            raise ValueError(f"search settings: unknown keys {bad}; allowed: {sorted(names)}")
+        return cls(**d)
+
+
+def hyperparams_file() -> Any:
+    return resources.files("crash_env_train") / "hyperparams" / "search.yml"
+
+
+def settings_for(t: Task, path: str | Path | None = None) -> SearchSettings:
+    """The settings of task ``t`` in the search hyperparameter file: ``default`` updated by the
+    task's own entry."""
+    src = Path(path) if path else hyperparams_file()
+    data = yaml.safe_load(src.read_text()) or {}
+    d = dict(data.get("default") or {})
+    d.update(data.get(t.id) or data.get(t.name) or {})
+    return SearchSettings.from_dict(d)
+
+
+# --------------------------------------------------------------------------------------------
+# The policy
+# --------------------------------------------------------------------------------------------
+def approach_spec(t: Task) -> np.ndarray:
+    """What :func:`approach_features` needs of task ``t``'s layout: the observation indices of the
+    velocities either side of the contact and of its gap, their scales, and the striking train's
+    brake capacity (m/s²), as 6 floats (read from the native core and the compiled scenario)."""
+    from .baselines import Layout
+
+    L = Layout(t.kwargs)
+    kinds = list(L.model["kind"])
+    if L.action_mode == "damping" or "contact" not in kinds:
+        raise ValueError(f"{t.id}: approach features need a braking action mode and a contact")
+    j = kinds.index("contact")
+    train_of = np.asarray(L.model["train_of"])
+    striking = train_of == train_of[j]
+    a_max = float(np.sum(np.asarray(L.model["brake_max"], dtype=float)[striking]) / L.masses[striking].sum())
+    iv0, iv1, ig = L.names.index(f"v[{j}]"), L.names.index(f"v[{j + 1}]"), L.names.index(f"gap[{j}]")
+    return np.array([iv0, iv1, ig, L.obs_scales[iv0], L.obs_scales[ig], a_max], dtype=np.float64)
+
+
+def approach_features(obs: np.ndarray, spec: np.ndarray) -> np.ndarray:
+    """``[..., 2]``: the deceleration ``v²/(2g)`` that stops the striking train within the open gap
+    ``g`` at its closing speed ``v``, over its brake capacity (clipped to [0, 4]), and the inverse
+    time to contact ``v/g`` (1/s, clipped to [0, 10]); both 0 once the gap has closed."""
+    iv0, iv1, ig = (int(k) for k in spec[:3])
+    v = np.maximum(obs[..., iv0] - obs[..., iv1], 0.0) * spec[3]
+    g = np.maximum(obs[..., ig], 0.0) * spec[4]
+    open_ = g > 1e-3
+    gs = np.maximum(g, 1e-3)
+    need = np.where(open_, np.minimum(v**2 / (2 * gs) / spec[5], 4.0), 0.0)
+    inv_ttc = np.where(open_, np.minimum(v / gs, 10.0), 0.0)
+    return np.stack([need, inv_ttc], axis=-1)
+
+class SearchPolicy:
+    """A deterministic ``tanh`` policy on standardised observations: linear or one hidden layer.
+
+    ``predict(obs, deterministic=True)`` has Stable-Baselines3's signature and returns
+    ``(actions, None)`` for one observation or a batch, so the tools that run SB3 models run it;
+    it takes **raw** observations (the standardisation is part of the policy)."""
+
+    def __init__(self, obs_mean: np.ndarray, obs_std: np.ndarray, act_dim: int, kind: str = "linear",
+                 hidden: int = 16, params: np.ndarray | None = None, features: np.ndarray | None = None):
+        if kind not in ("linear", "mlp"):
+            raise ValueError(f"policy kind {kind!r}: must be 'linear' or 'mlp'")
+        #: :func:`approach_spec` of the task if the inputs include :func:`approach_features`.
+        self.features = None if features is None or len(features) == 0 else np.asarray(features, dtype=np.float64)
+        self.obs_mean = np.asarray(obs_mean, dtype=np.float64)
+        self.obs_std = np.asarray(obs_std, dtype=np.float64)
+        #: Inputs: the observation, then the approach features if any.
+        self.in_dim = len(self.obs_mean)
+        self.obs_dim = self.in_dim - (0 if self.features is None else 2)
+        self.act_dim = int(act_dim)
+        self.kind = kind
+        self.hidden = int(hidden)
+        self.params = np.zeros(self.n_params) if params is None else np.asarray(params, dtype=np.float64)
+        if self.params.shape != (self.n_params,):
+            raise ValueError(f"params: {self.params.shape} values, the {kind} policy has {self.n_params}")
+
+    @property
+    def shapes(self) -> list[tuple[int, ...]]:
+        d, a, h = self.in_dim, self.act_dim, self.hidden
+        return [(d, a), (a,)] if self.kind == "linear" else [(d, h), (h,), (h, a), (a,)]
+
+    @property
+    def n_params(self) -> int:
+        return int(sum(math.prod(s) for s in self.shapes))
+
+    def unpack(self, theta: np.ndarray) -> list[np.ndarray]:
+        """Weights of a batch of parameter vectors ``theta [P, n]``: arrays ``[P, *shape]``."""
+        theta = np.atleast_2d(theta)
+        out, k = [], 0
+        for s in self.shapes:
+            n = math.prod(s)
+            out.append(theta[:, k:k + n].reshape(theta.shape[0], *s))
+            k += n
+        return out
+
+    def batch_actions(self, theta: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Actions ``[P, E, act_dim]`` of ``P`` parameter vectors, each on its ``E`` raw observations
+        ``obs [P, E, obs_dim]``: one batched matrix product per layer."""
+        x = (self.inputs(obs) - self.obs_mean) / self.obs_std
+        w = self.unpack(theta)
+        if self.kind == "linear":
+            return np.tanh(np.matmul(x, w[0]) + w[1][:, None, :])
+        h = np.tanh(np.matmul(x, w[0]) + w[1][:, None, :])
+        return np.tanh(np.matmul(h, w[2]) + w[3][:, None, :])
+
+    def inputs(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's raw inputs: the observation, with the approach features appended if any."""
+        if self.features is None:
+            return obs
+        return np.concatenate([obs, approach_features(obs, self.features)], axis=-1)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Batched controller ``obs [n, obs_dim] -> actions [n, act_dim]`` (float32)."""
+        obs = np.asarray(obs, dtype=np.float64)
+        return self.batch_actions(self.params[None], obs.reshape(1, -1, self.obs_dim))[0].astype(np.float32)
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        obs = np.asarray(observation, dtype=np.float64)
+        a = self(obs.reshape(-1, self.obs_dim))
+        return (a[0] if obs.ndim == 1 else a), None
+
+    def with_params(self, params: np.ndarray) -> SearchPolicy:
+        return SearchPolicy(self.obs_mean, self.obs_std, self.act_dim, self.kind, self.hidden, params, self.features)
+
+    def save(self, path: str | Path) -> None:
+        np.savez(Path(path), params=self.params, obs_mean=self.obs_mean, obs_std=self.obs_std,
+                 act_dim=self.act_dim, kind=self.kind, hidden=self.hidden,
+                 features=np.zeros(0) if self.features is None else self.features)
+
+    @classmethod
+    def load(cls, path: str | Path, device: Any = None, **_: Any) -> SearchPolicy:
+        """A saved policy (``device`` and other keywords are accepted for SB3's ``load`` signature)."""
+        with np.load(Path(path)) as z:
+            return cls(z["obs_mean"], z["obs_std"], int(z["act_dim"]), str(z["kind"]), int(z["hidden"]), z["params"],
+                       z["features"] if "features" in z else None)
+
+    def get_vec_normalize_env(self) -> None:
+        """No ``VecNormalize``: the policy standardises its raw observations itself."""
+        return None
+
+
+# --------------------------------------------------------------------------------------------
+# One native batch per generation
+# --------------------------------------------------------------------------------------------
+class Batch:
+    """``popsize × episodes`` lanes of one native vector env: lane ``p·E + e`` runs candidate ``p`` on
+    training episode ``e``."""
+
+    def __init__(self, t: Task, popsize: int, episodes: int, threads: int = 1):
+        self.t, self.P, self.E = t, int(popsize), int(episodes)
+        self.env = crash_env.TrainCollisionVectorEnv(num_envs=self.P * self.E, num_threads=threads,
+                                                     autoreset_mode="next_step", **t.kwargs)
+        self.max_steps = int(self.env.core.max_steps)
+        self.obs_dim = int(self.env.single_observation_space.shape[0])
+        self.act_dim = int(self.env.core.act_dim)
+        #: Env steps taken (every lane of every step, the lanes past their episode's end included).
+        self.env_steps = 0
+
+    def peaks(self, policy: SearchPolicy, theta: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+        """Peaks ``[P, E]`` of candidates ``theta [P, n]`` on the episodes reset with ``seeds [E]``."""
+        P, E = theta.shape[0], len(seeds)
+        if P * E != self.P * self.E:
+            raise ValueError(f"{P} candidates x {E} episodes do not fill the batch of {self.P * self.E}")
+        obs, _ = self.env.reset(seed=[int(s) for s in np.tile(seeds, P)])
+        peak = np.full(P * E, np.nan)
+        running = np.ones(P * E, dtype=bool)
+        for _ in range(self.max_steps):
+            act = policy.batch_actions(theta, obs.reshape(P, E, -1).astype(np.float64)).reshape(P * E, -1)
+            obs, _, term, trunc, infos = self.env.step(act.astype(np.float32))
+            self.env_steps += P * E
+            ended = (term | trunc) & running
+            if ended.any():
+                peak[ended] = infos["peak_decel_g"][ended]
+                running &= ~ended
+                if not running.any():
+                    break
+        return peak.reshape(P, E)
+
+    def probe(self, policy: SearchPolicy, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``policy`` alone on one episode per lane (``seeds``, as many as lanes): the peaks and every
+        observation the lanes saw before their episode ended."""
+        n = self.P * self.E
+        obs, _ = self.env.reset(seed=[int(s) for s in seeds])
+        running = np.ones(n, dtype=bool)
+        peak = np.full(n, np.nan)
+        seen = []
+        for _ in range(self.max_steps):
+            seen.append(obs[running])
+            obs, _, term, trunc, infos = self.env.step(policy(obs))
+            self.env_steps += n
+            ended = (term | trunc) & running
+            peak[ended] = infos["peak_decel_g"][ended]
+            running &= ~ended
+            if not running.any():
+                break
+        return peak, np.concatenate(seen).astype(np.float64)
+
+
+def validation_seeds(n: int) -> np.ndarray:
+    """Seeds of the ``n`` validation episodes (speeds and gaps drawn from the task's ranges)."""
+    return VALIDATION_SEED + np.arange(n)
+
+
+# --------------------------------------------------------------------------------------------
+# The search
+# --------------------------------------------------------------------------------------------
+def search(t: Task, s: SearchSettings, run_dir: Path | None = None, progress: bool = True,
+           init: SearchPolicy | None = None) -> dict[str, Any]:
+    """CMA-ES over the policy's parameters (:mod:`cma`, ask/tell), one native batch per generation.
+    Returns the final policy (the distribution's mean), the best one on the validation set, the
+    history and the cost; with ``run_dir``, writes ``model.npz``, ``best_model.npz`` and
+    ``progress.csv`` there (the models after every validation)."""
+    import cma
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(s.seed)
+    batch = Batch(t, s.popsize, s.episodes, s.threads)
+    val_batch = Batch(t, 1, s.validation_episodes, s.threads)
+    val_seeds = validation_seeds(s.validation_episodes)
+
+    def draw() -> np.ndarray:
+        return rng.integers(0, TRAIN_SEED_LIMIT, size=s.episodes)
+
+    # Observation statistics, fixed for the whole search: the initial policy (or, without one,
+    # zero parameters: every action 0) on one generation's worth of training episodes.
+    if init is None:
+        spec = approach_spec(t) if s.features else None
+        d = batch.obs_dim + (0 if spec is None else 2)
+        probe = SearchPolicy(np.zeros(d), np.ones(d), batch.act_dim, s.policy, s.hidden, features=spec)
+        seeds = rng.integers(0, TRAIN_SEED_LIMIT, size=s.popsize * s.episodes)
+        _, seen = batch.probe(probe, seeds)
+        seen = probe.inputs(seen)
+        policy = SearchPolicy(seen.mean(axis=0), np.maximum(seen.std(axis=0), STD_FLOOR), batch.act_dim,
+                              s.policy, s.hidden, features=spec)
+    else:
+        policy = init
+    x0 = policy.params.copy()
+    history: list[dict[str, float]] = []
+    best = {"validation_g": math.inf, "generation": -1, "params": x0}
+    writer = _Progress(run_dir)
+    bar = _bar(s.generations, progress)
+    gen, fbest = 0, math.inf
+    runs = s.restarts + 1
+    share = [s.generations // runs + (1 if r < s.generations % runs else 0) for r in range(runs)]
+    x_start = x0
+    for r in range(runs):
+        opts = {"popsize": s.popsize * 2**r, "seed": s.seed * 1000 + r + 1, "verbose": -9, "maxiter": share[r]}
+        if s.popsize * 2**r != batch.P:  # an IPOP restart: a batch for the doubled population
+            steps = batch.env_steps
+            batch = Batch(t, s.popsize * 2**r, s.episodes, s.threads)
+            batch.env_steps = steps
+        es = cma.CMAEvolutionStrategy(x_start, s.sigma0, opts)
+        for _ in range(share[r]):
+            X = np.asarray(es.ask())
+            seeds = draw()
+            f = batch.peaks(policy, X, seeds).mean(axis=1)
+            es.tell(list(X), list(f))
+            fbest = min(fbest, float(f.min()))
+            gen += 1
+            row = {"generation": gen, "restart": r, "env_steps": batch.env_steps,
+                   "wall_time_s": round(time.perf_counter() - t0, 2), "train_mean_g": float(f.mean()),
+                   "train_best_g": float(f.min()), "sigma": float(es.sigma), "validation_g": math.nan}
+            if gen % s.eval_every == 0 or gen == s.generations:
+                cand = policy.with_params(np.asarray(es.mean))
+                v = float(val_batch.peaks(cand, cand.params[None], val_seeds).mean())
+                row["validation_g"] = v
+                if v < best["validation_g"]:
+                    best = {"validation_g": v, "generation": gen, "params": cand.params.copy()}
+                writer.models(cand, policy.with_params(best["params"]))
+            history.append(row)
+            writer.row(row)
+            bar.update(1)
+            bar.set_postfix_str(f"train {row['train_mean_g']:.3f} g, best {best['validation_g']:.3f} g (val)")
+        x_start = best["params"]
+    bar.close()
+    final = policy.with_params(np.asarray(es.mean))
+    writer.models(final, policy.with_params(best["params"]))
+    return {"policy": final, "best": policy.with_params(best["params"]), "best_generation": best["generation"],
+            "best_validation_g": best["validation_g"], "history": history,
+            "env_steps": batch.env_steps + val_batch.env_steps, "validation_env_steps": val_batch.env_steps,
+            "wall_time_s": time.perf_counter() - t0, "n_params": policy.n_params}
+
+
+class _Progress:
+    """``progress.csv`` and the models of a run folder (nothing without one)."""
+
+    def __init__(self, run_dir: Path | None):
+        self.dir = run_dir
+        self.file = None
+        if run_dir is not None:
+            self.file = open(run_dir / "progress.csv", "w", newline="")  # noqa: SIM115 (closed with the process)
+            self.csv: Any = None
+
+    def row(self, row: dict[str, Any]) -> None:
+        if self.file is None:
+            return
+        if self.csv is None:
+            self.csv = csv.DictWriter(self.file, fieldnames=list(row))
+            self.csv.writeheader()
+        self.csv.writerow(row)
+        self.file.flush()
+
+    def models(self, final: SearchPolicy, best: SearchPolicy) -> None:
+        if self.dir is not None:
+            final.save(self.dir / "model.npz")
+            best.save(self.dir / "best_model.npz")
+
+
+def _bar(total: int, show: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc="generations", unit="gen", disable=not show, dynamic_ncols=True)
+
+
+def run_config(t: Task, s: SearchSettings) -> dict[str, Any]:
+    """The run folder's ``config.yml``: what :func:`crash_env_train.config.env_kwargs_of` rebuilds the env
+    from, the task, and the search settings."""
+    kw = plain(dict(t.kwargs))
+    return {"algo": "search", "task": t.id, "scenario": kw.pop("scenario"), "action_mode": kw.pop("action_mode"),
+            "env_kwargs": kw, "seed": s.seed, "search": asdict(s)}
+
+
+def train(t: Task, s: SearchSettings, runs_root: str | Path = "runs", progress: bool = True,
+          evaluate: bool = True, quiet: bool = False) -> dict[str, Any]:
+    """A policy search in a new run folder ``runs_root/search/<Task>_<n>/``, then (``evaluate``) its
+    best policy's task report against the oracle. Returns the search's result and the report."""
+    from .runs import new_run_dir, point_latest
+
+    run_dir = new_run_dir(Path(runs_root), "search", t.name)
+    (run_dir / "config.yml").write_text(yaml.safe_dump(run_config(t, s), sort_keys=False))
+    point_latest(run_dir)
+    res = search(t, s, run_dir, progress)
+    cost = {"env_steps": res["env_steps"], "wall_time_s": round(res["wall_time_s"], 1), "n_params": res["n_params"],
+            "best_generation": res["best_generation"], "best_validation_g": res["best_validation_g"]}
+    (run_dir / "search.yml").write_text(yaml.safe_dump(plain(cost), sort_keys=False))
+    out = {"run": str(run_dir), **cost}
+    if evaluate:
+        from .scores import task_report
+
+        rep = task_report(run_dir, quiet=True)
+        out["report"] = rep
+        if not quiet:
+            print(summary(rep, cost))
+    return out
+
+
+def summary(rep: dict[str, Any], cost: dict[str, Any]) -> str:
+    """The policy against the oracle, ratio first, then the normalised score and the cost."""
+    p = rep["policy"]
+    if rep.get("reference") is None:
+        return f"policy: {p['mean_g']:.3f} g (no reference data for {rep['task']})\n"
+    o = rep["reference"]["oracle"]["mean_g"]
+    lines = [f"{rep['task']}: policy search {p['mean_g']:.3f} g = **{p['over_oracle']:.3f} x the oracle** "
+             f"({o:.3f} g), normalised score {p['normalised_score']:.3f}; mean per-episode ratio "
+             f"{p['ratio_to_oracle_mean']:.3f}, worst grid ratio {p['ratio_to_oracle_grid_worst']:.3f} at "
+             f"{p['ratio_to_oracle_grid_worst_kmh']:g} km/h; below the oracle on {p['episodes_below_oracle']} of "
+             f"{rep['episodes']} episodes",
+             f"cost: {cost['env_steps']:,} env steps, {cost['wall_time_s']:.0f} s, {cost['n_params']} parameters "
+             f"(best on validation at generation {cost['best_generation']})", "",
+             "| controller | mean / oracle's mean | mean peak (g) | normalised score | mean ratio to oracle | "
+             "worst grid ratio |", "|---|---:|---:|---:|---:|---:|"]
+    for label, r in list(rep["reference"].items()) + [("**policy search**", p)]:
+        lines.append(f"| {label} | {r['over_oracle']:.3f} | {r['mean_g']:.3f} | {r['normalised_score']:.3f} | "
+                     f"{r['ratio_to_oracle_mean']:.3f} | {r['ratio_to_oracle_grid_worst']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=prog("crash_env_train.search"), description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", required=True, help="a task of the suite, e.g. Both2v2-v0")
+    ap.add_argument("--hyperparams", default=None, help="settings file (default: the packaged hyperparams/search.yml)")
+    ap.add_argument("--runs", default="runs", help="root of the run folders (default ./runs)")
+    ap.add_argument("--seed", type=int, default=None)
+    for f in fields(SearchSettings):
+        if f.name != "seed":
+            ap.add_argument("--" + f.name.replace("_", "-"), type=type(f.default) if f.name != "policy" else str,
+                            default=None, help=f"override the file's {f.name}")
+    ap.add_argument("--no-evaluate", action="store_true", help="skip the task report at the end")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    args = ap.parse_args(argv)
+    try:
+        t = task(args.task)
+        s = settings_for(t, args.hyperparams)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+    over = {f.name: getattr(args, f.name) for f in fields(SearchSettings) if getattr(args, f.name) is not None}
+    s = replace(s, **over)
+    out = train(t, s, args.runs, progress=not args.quiet, evaluate=not args.no_evaluate, quiet=args.quiet)
+    print(f"run folder: {out['run']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
