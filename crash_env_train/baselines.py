@@ -113,3 +113,52 @@ def feedback_law(layout: Layout, margin: float = 0.9, brake: float = -1.0) -> Co
         return layout.full(layout.damping_action(c), brake)
 
     return act
+
+
+def braking_law(layout: Layout, release_ttc: float | None = 0.0, safety: float = 0.9, struck_brake: float = -1.0,
+                margin: float | None = None) -> Controller:
+    """"Stop short if you can, else brake and release before the contact", on the striking train's
+    closing speed ``v`` and open gap ``g`` at the contact: the deceleration that stops it within
+    the gap is ``a_req = v²/(2g)``. While that is within ``safety`` × the train's brake capacity
+    (its brake forces, adhesion-limited, over its mass), command the brake level that delivers it,
+    ``u = a_req/(safety·a_max)`` (closed loop: the train stops at about the contact with the
+    least deceleration); otherwise brake fully until the time to contact ``g/v`` falls below
+    ``release_ttc`` (s), then release, so that the brakes (build-up lag) no longer add to the
+    striking train's deceleration in the impact (``0``: release at the contact; ``None``: hold
+    them through the impact). The other trains' brakes are held at
+    ``struck_brake``; in ``both`` modes the dampers follow :func:`feedback_law` at ``margin``
+    (passive if ``None``)."""
+    if layout.action_mode == "damping":
+        raise ValueError("the braking law needs a braking action mode")
+    kinds = list(layout.model["kind"])
+    if "contact" not in kinds:
+        raise ValueError("the braking law needs a contact between trains")
+    j = kinds.index("contact")
+    train_of = np.asarray(layout.model["train_of"])
+    striking = train_of == train_of[j]
+    a_max = float(np.sum(np.asarray(layout.model["brake_max"], dtype=float)[striking]) / layout.masses[striking].sum())
+    iv = [layout.names.index(f"v[{i}]") for i in (j, j + 1)]
+    ig = layout.names.index(f"gap[{j}]")
+    v_scale, g_scale = layout.obs_scales[iv], layout.obs_scales[ig]
+    damper = feedback_law(layout, margin) if margin is not None and layout.action_mode == "both" else None
+    n_semi = len(layout.semi) if layout.action_mode == "both" else 0
+    own = int(train_of[j])
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        v = np.maximum(obs[:, iv[0]] * v_scale[0] - obs[:, iv[1]] * v_scale[1], 0.0)
+        g = np.maximum(obs[:, ig] * g_scale, 0.0)
+        a_req = v**2 / (2 * np.maximum(g, 1e-3))
+        ttc = np.where(v > 1e-3, g / np.maximum(v, 1e-3), np.inf)
+        if release_ttc is None:  # brakes held through the impact
+            u = np.where(a_req <= safety * a_max, a_req / (safety * a_max), 1.0)
+            u = np.where(g <= 0.0, 1.0, u)
+        else:
+            u = np.where(a_req <= safety * a_max, a_req / (safety * a_max), np.where(ttc > release_ttc, 1.0, 0.0))
+            u = np.where(g <= 0.0, 0.0, u)  # in contact: released
+        out = layout.full(damper(obs)[:, :n_semi] if damper is not None else
+                          np.repeat(layout.damping_action(layout.passive_damping[None]), len(obs), axis=0),
+                          struck_brake)
+        out[:, n_semi + own] = 2 * np.clip(u, 0.0, 1.0) - 1
+        return out
+
+    return act

@@ -304,6 +304,10 @@ def _warm_sequences(ep: Episode, settings: OracleSettings) -> dict[str, np.ndarr
             seqs[f"brake {b:+.2f}"] = np.full((1, ep.act_dim), b, dtype=np.float32)
     if mode == "both":
         seqs["full braking"] = baselines.emergency_braking(L)[None]
+    if mode in ("braking", "both") and ep.contact is not None:
+        for m in (MARGINS if mode == "both" else (None,)):
+            name = "braking law" + ("" if m is None else f", feedback law {m:g}")
+            seqs[name] = ep.rollout(baselines.braking_law(L, None, 1.0, -1.0, margin=m))["actions"]
     return seqs
 
 

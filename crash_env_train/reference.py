@@ -49,9 +49,15 @@ REFERENCE_FILE = Path(__file__).resolve().parent / "data" / "reference_scores.js
 #: Format version of the data file.
 VERSION = 1
 
-PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, ORACLE, BOUND = (
+PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, BRAKING_FEEDBACK, BRAKING_LAW, ORACLE, BOUND = (
     "passive", "best fixed (global)", "feedback law", "full braking", "full braking + best fixed (global)",
-    "oracle", "lower bound")
+    "full braking + feedback law", "braking law", "oracle", "lower bound")
+#: The braking law's parameter grid (:func:`crash_env_train.baselines.braking_law`), searched on the
+#: evaluation set as the feedback law's margin is: release before the contact (s of time to
+#: contact), the stop-short safety factor, the other train's brakes.
+RELEASE_TTC = (None, 0.0, 0.1, 0.25, 0.5)
+SAFETY = (0.85, 1.0, 1.2, 1.5, 2.0)
+STRUCK_BRAKE = (-1.0, 1.0)
 
 
 def normalised_score(passive: Any, policy: Any, oracle_: Any) -> Any:
@@ -112,13 +118,14 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     if mode == "both":
         c, p = _best_fixed(t, layout, 1.0)
         ctrl[BRAKING_FIXED] = _entry(p, damping_N_s_per_m=c)
+    ctrl |= braking_references(t, layout)
     t_ref = time.perf_counter() - t0
     res = oracle.oracle_peaks(t, settings, layout=layout, progress=progress)
     p_oracle = np.array([r["peak_g"] for r in res])
     ctrl[ORACLE] = _entry(p_oracle, evaluations=[r["evaluations"] for r in res],
                           source=[r["source"] for r in res])
     # Safety net: the oracle replays every warm start, so it is never above them per episode.
-    for label in (PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED):
+    for label in (PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, BRAKING_FEEDBACK, BRAKING_LAW):
         if label in ctrl:
             worse = p_oracle > np.asarray(ctrl[label]["peaks_g"]) + 1e-6
             if worse.any():
@@ -144,6 +151,67 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
         "wall_time_s": {"baselines": round(t_ref, 1), "oracle": round(time.perf_counter() - t0 - t_ref, 1),
                         "total": round(time.perf_counter() - t0, 1)},
     }
+
+
+def braking_references(t: Task, layout: Layout | None = None) -> dict[str, dict[str, Any]]:
+    """The closed-loop controllers that use the brakes, on task ``t``'s evaluation set (none in
+    damping mode): ``both`` tasks, full braking with the feedback law's damping (margin tuned);
+    braking and ``both`` tasks, the braking law (:func:`crash_env_train.baselines.braking_law`, its
+    parameters the best of the grid, in ``both`` mode with the feedback law's margin searched with
+    them)."""
+    layout = layout or Layout(t.kwargs)
+    mode = layout.action_mode
+    out: dict[str, dict[str, Any]] = {}
+    if mode == "damping":
+        return out
+    margins: tuple[float | None, ...] = (None,)
+    if mode == "both":
+        margins = MARGINS
+        scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m, brake=1.0))[0])) for m in MARGINS}
+        m_best = min(scores, key=scores.get)
+        out[BRAKING_FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, m_best, brake=1.0))[0],
+                                       margin=m_best)
+    best: tuple[float, dict[str, Any], np.ndarray] | None = None
+    for margin in margins:
+        for ttc in RELEASE_TTC:
+            for safety in SAFETY:
+                for struck in STRUCK_BRAKE:
+                    par = {"release_ttc": ttc, "safety": safety, "struck_brake": struck, "margin": margin}
+                    p = eval_peaks(t, baselines.braking_law(layout, **par))[0]
+                    if best is None or p.mean() < best[0]:
+                        best = (float(p.mean()), par, p)
+    assert best is not None
+    out[BRAKING_LAW] = _entry(best[2], **best[1])
+    return out
+
+
+def add_braking_references(t: Task, entry: dict[str, Any]) -> dict[str, Any]:
+    """Compute :func:`braking_references` into an existing entry of task ``t`` (its oracle kept);
+    where one of them ends an episode below the oracle, the oracle is improved around its actions
+    (:func:`improve_entry`). Returns the pass's record (``None`` if no episode changed)."""
+    t0 = time.perf_counter()
+    layout = Layout(t.kwargs)
+    new = braking_references(t, layout)
+    entry["controllers"] = _ordered(entry["controllers"] | new)
+    settings = oracle.OracleSettings(**entry["oracle_settings"])
+    laws = {}
+    if BRAKING_LAW in new:
+        par = {k: new[BRAKING_LAW][k] for k in ("release_ttc", "safety", "struck_brake", "margin")}
+        laws[BRAKING_LAW] = baselines.braking_law(layout, **par)
+    if BRAKING_FEEDBACK in new:
+        laws[BRAKING_FEEDBACK] = baselines.feedback_law(layout, new[BRAKING_FEEDBACK]["margin"], brake=1.0)
+    changed = improve_entry(t, entry, laws, settings)
+    _set_oracle(entry, np.asarray(entry["controllers"][ORACLE]["peaks_g"], dtype=float))
+    wall = _add_wall_time(entry, "baselines", t0)
+    if not changed:
+        return {}
+    return {"controllers": list(laws), "episodes": changed, "wall_time_s": wall,
+            "date": datetime.date.today().isoformat()}
+
+
+def _ordered(ctrl: dict[str, Any]) -> dict[str, Any]:
+    """Controllers in the table's order (the columns, then anything else)."""
+    return {k: ctrl[k] for k in COLUMNS if k in ctrl} | {k: v for k, v in ctrl.items() if k not in COLUMNS}
 
 
 def convergence(t: Task, entry: dict[str, Any], factor: float, episodes: list[int] | None = None) -> dict[str, Any]:
@@ -269,7 +337,7 @@ def machine() -> str:
 
 
 #: Columns of the reference table (docs/tasks.md).
-COLUMNS = (PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, ORACLE, BOUND)
+COLUMNS = (PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, BRAKING_FEEDBACK, BRAKING_LAW, ORACLE, BOUND)
 
 
 def markdown(data: dict[str, Any]) -> str:
@@ -342,8 +410,12 @@ def improvements_markdown(data: dict[str, Any]) -> str:
             rows.append((imp, before.mean(), after.mean()))
             after = before
         for imp, b, a in reversed(rows):
-            how = (f"around {len(imp['runs'])} policies" if "runs" in imp else
-                   "solved again (seed {seed}, budget {budget} + {refine_budget})".format(**imp["settings"]))
+            if "runs" in imp:
+                how = f"around {len(imp['runs'])} policies"
+            elif "controllers" in imp:
+                how = "around the " + " and the ".join(imp["controllers"])
+            else:
+                how = "solved again (seed {seed}, budget {budget} + {refine_budget})".format(**imp["settings"])
             lines.append(f"| {tid.split('/', 1)[1]} | {how} | {len(imp['episodes'])} of "
                          f"{len(e['episodes'])} | {b:.4f} | {a:.4f} | {100 * (a / b - 1):+.2f} % | "
                          f"{imp['wall_time_s']:.0f} s |")
@@ -372,6 +444,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resolve", action="store_true",
                     help="instead: solve the oracle of each task again with its current settings "
                          "(crash_env_train.oracle.TASK_SETTINGS) and keep the lower peak per episode")
+    ap.add_argument("--controllers", action="store_true",
+                    help="instead: compute the braking controllers (full braking + feedback law, the braking law) of "
+                         "each task into its entry, the oracle kept (improved around them where they beat it)")
     ap.add_argument("--seed", type=int, default=None,
                     help="with --resolve: the search's seed instead of the settings' one (an independent restart)")
     ap.add_argument("--episodes", type=int, nargs="+", default=None,
@@ -393,6 +468,17 @@ def main(argv: list[str] | None = None) -> int:
             imp["command"] = ("python -m crash_env_train.reference --improve-from " + " ".join(rs)
                               + " --out crash_env_train/data/reference_scores.json")
             _add_pass(t, entry, imp)
+        return 0
+    if args.controllers:
+        for t, entry in _each_entry(Path(args.out), args.tasks, "add controllers to"):
+            rec = add_braking_references(t, entry)
+            if rec:
+                rec["command"] = (f"python -m crash_env_train.reference --controllers --tasks {t.name}"
+                                  " --out crash_env_train/data/reference_scores.json")
+                _add_pass(t, entry, rec)
+            print(f"  {t.id}: " + ", ".join(f"{k} {entry['controllers'][k]['mean_g']:.3f}"
+                                            for k in (BRAKING_FEEDBACK, BRAKING_LAW) if k in entry["controllers"]),
+                  flush=True)
         return 0
     if args.resolve:
         for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
