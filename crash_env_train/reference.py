@@ -157,29 +157,38 @@ def braking_references(t: Task, layout: Layout | None = None) -> dict[str, dict[
     """The closed-loop controllers that use the brakes, on task ``t``'s evaluation set (none in
     damping mode): ``both`` tasks, full braking with the feedback law's damping (margin tuned);
     braking and ``both`` tasks, the braking law (:func:`crash_env_train.baselines.braking_law`, its
-    parameters the best of the grid, in ``both`` mode with the feedback law's margin searched with
-    them)."""
+    brake parameters the best of the grid, in ``both`` mode at the margin of full braking + the
+    feedback law, then the margin the best at those and the brake parameters again)."""
     layout = layout or Layout(t.kwargs)
     mode = layout.action_mode
     out: dict[str, dict[str, Any]] = {}
     if mode == "damping":
         return out
-    margins: tuple[float | None, ...] = (None,)
+    margin = None
     if mode == "both":
-        margins = MARGINS
         scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m, brake=1.0))[0])) for m in MARGINS}
-        m_best = min(scores, key=scores.get)
-        out[BRAKING_FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, m_best, brake=1.0))[0],
-                                       margin=m_best)
+        margin = min(scores, key=scores.get)
+        out[BRAKING_FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, margin, brake=1.0))[0],
+                                       margin=margin)
     best: tuple[float, dict[str, Any], np.ndarray] | None = None
-    for margin in margins:
+
+    def offer(par: dict[str, Any]) -> None:
+        nonlocal best
+        p = eval_peaks(t, baselines.braking_law(layout, **par))[0]
+        if best is None or p.mean() < best[0]:
+            best = (float(p.mean()), par, p)
+
+    # The brake parameters at the margin of full braking + the feedback law; in both tasks then the
+    # margin at the best of them, and the brake parameters again at that margin.
+    for rnd in range(2 if mode == "both" else 1):
+        if rnd:
+            for m in MARGINS:
+                offer(best[1] | {"margin": m})
+            margin = best[1]["margin"]
         for ttc in RELEASE_TTC:
             for safety in SAFETY:
                 for struck in STRUCK_BRAKE:
-                    par = {"release_ttc": ttc, "safety": safety, "struck_brake": struck, "margin": margin}
-                    p = eval_peaks(t, baselines.braking_law(layout, **par))[0]
-                    if best is None or p.mean() < best[0]:
-                        best = (float(p.mean()), par, p)
+                    offer({"release_ttc": ttc, "safety": safety, "struck_brake": struck, "margin": margin})
     assert best is not None
     out[BRAKING_LAW] = _entry(best[2], **best[1])
     return out

@@ -2,8 +2,8 @@
 task's own objective, the mean over training episodes of the episode's peak deceleration, with
 no gradient and no reward shaping.
 
-The policy (:class:`SearchPolicy`) maps an observation, standardised with statistics fixed at the
-start of the search, to actions through ``tanh``: linear (``a = tanh(W x + b)``) or a one-hidden-
+The policy (:class:`SearchPolicy`) maps an observation (the env's, already scaled to order one;
+optionally standardised with statistics fixed at the start of the search) to actions through ``tanh``: linear (``a = tanh(W x + b)``) or a one-hidden-
 layer MLP (``a = tanh(W₂ tanh(W₁ x + b₁) + b₂)``). Each generation, CMA-ES (``cma``, ask/tell)
 proposes ``popsize`` parameter vectors; every candidate runs the same ``episodes`` training
 episodes (seeds drawn afresh each generation, from a range disjoint from the evaluation sets),
@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import time
 from dataclasses import asdict, dataclass, fields, replace
@@ -50,7 +51,7 @@ TRAIN_SEED_LIMIT = EVAL_SEED
 VALIDATION_SEED = 3_000_000
 #: Standard deviations of the observation statistics are floored at this (entries constant over the
 #: probe, e.g. a deflection before any contact).
-STD_FLOOR = 1e-2
+STD_FLOOR = 0.1
 
 
 @dataclass(frozen=True)
@@ -60,10 +61,19 @@ class SearchSettings:
     #: ``linear`` or ``mlp`` (one hidden tanh layer of ``hidden`` units).
     policy: str = "linear"
     hidden: int = 16
+    #: Standardise the inputs with their mean and standard deviation over a probe run of the
+    #: initial policy (floored at ``STD_FLOOR``). Off by default: the env's observations are already
+    #: scaled to order one, and entries the probe holds constant (a damping command, a deflection
+    #: before the contact) would be amplified by the floor.
+    normalize: bool = False
     #: Append what a braking controller needs to the observation (:func:`approach_features`): the
     #: deceleration that stops the striking train within the gap over its brake capacity, and the
     #: inverse time to contact (braking modes with a contact only).
     features: bool = False
+    #: A reference controller the policy's output is added to (``a = clip(base(obs) + tanh(…))``,
+    #: so zero parameters are that controller exactly): ``""`` (none) or ``"braking law"`` (with
+    #: the parameters the task's reference data tuned it to, :func:`base_spec`).
+    base: str = ""
     #: CMA-ES population (candidates per generation).
     popsize: int = 24
     #: Training episodes per candidate and generation (the batch holds ``popsize × episodes`` envs).
@@ -74,6 +84,8 @@ class SearchSettings:
     #: Independent restarts (IPOP: population doubled, from the best mean so far) after the first run,
     #: sharing ``generations``.
     restarts: int = 0
+    #: Draw fresh training episodes every generation (else one fixed set for the whole search).
+    resample: bool = True
     #: Generations between scores of the mean on the validation set.
     eval_every: int = 10
     #: Seeded random validation episodes (one native batch, run by the policy alone).
@@ -126,6 +138,27 @@ def approach_spec(t: Task) -> np.ndarray:
     return np.array([iv0, iv1, ig, L.obs_scales[iv0], L.obs_scales[ig], a_max], dtype=np.float64)
 
 
+def base_spec(t: Task, name: str) -> dict[str, Any]:
+    """The reference controller ``name`` of task ``t`` as the shipped reference data tuned it: what
+    :func:`base_controller` rebuilds it from."""
+    from . import reference
+
+    if name != reference.BRAKING_LAW:
+        raise ValueError(f"base = {name!r}: must be '' or {reference.BRAKING_LAW!r}")
+    entry = reference.load()["tasks"].get(t.id, {}).get("controllers", {}).get(name)
+    if entry is None:
+        raise ValueError(f"{t.id}: no {name!r} in the reference data (python -m crash_env_train.reference --controllers)")
+    return {"task": t.id, "controller": name,
+            "params": {k: entry[k] for k in ("release_ttc", "safety", "struck_brake", "margin")}}
+
+
+def base_controller(spec: dict[str, Any]):
+    """The controller of a :func:`base_spec`."""
+    from .baselines import Layout, braking_law
+
+    return braking_law(Layout(task(spec["task"]).kwargs), **spec["params"])
+
+
 def approach_features(obs: np.ndarray, spec: np.ndarray) -> np.ndarray:
     """``[..., 2]``: the deceleration ``v²/(2g)`` that stops the striking train within the open gap
     ``g`` at its closing speed ``v``, over its brake capacity (clipped to [0, 4]), and the inverse
@@ -147,9 +180,13 @@ class SearchPolicy:
     it takes **raw** observations (the standardisation is part of the policy)."""
 
     def __init__(self, obs_mean: np.ndarray, obs_std: np.ndarray, act_dim: int, kind: str = "linear",
-                 hidden: int = 16, params: np.ndarray | None = None, features: np.ndarray | None = None):
+                 hidden: int = 16, params: np.ndarray | None = None, features: np.ndarray | None = None,
+                 base: dict[str, Any] | None = None):
         if kind not in ("linear", "mlp"):
             raise ValueError(f"policy kind {kind!r}: must be 'linear' or 'mlp'")
+        #: :func:`base_spec` of the controller the output is added to, if any.
+        self.base = base or None
+        self._base = base_controller(self.base) if self.base else None
         #: :func:`approach_spec` of the task if the inputs include :func:`approach_features`.
         self.features = None if features is None or len(features) == 0 else np.asarray(features, dtype=np.float64)
         self.obs_mean = np.asarray(obs_mean, dtype=np.float64)
@@ -189,9 +226,14 @@ class SearchPolicy:
         x = (self.inputs(obs) - self.obs_mean) / self.obs_std
         w = self.unpack(theta)
         if self.kind == "linear":
-            return np.tanh(np.matmul(x, w[0]) + w[1][:, None, :])
-        h = np.tanh(np.matmul(x, w[0]) + w[1][:, None, :])
-        return np.tanh(np.matmul(h, w[2]) + w[3][:, None, :])
+            out = np.tanh(np.matmul(x, w[0]) + w[1][:, None, :])
+        else:
+            h = np.tanh(np.matmul(x, w[0]) + w[1][:, None, :])
+            out = np.tanh(np.matmul(h, w[2]) + w[3][:, None, :])
+        if self._base is None:
+            return out
+        base = np.asarray(self._base(obs.reshape(-1, obs.shape[-1])), dtype=np.float64).reshape(out.shape)
+        return np.clip(base + out, -1.0, 1.0)
 
     def inputs(self, obs: np.ndarray) -> np.ndarray:
         """The policy's raw inputs: the observation, with the approach features appended if any."""
@@ -211,19 +253,22 @@ class SearchPolicy:
         return (a[0] if obs.ndim == 1 else a), None
 
     def with_params(self, params: np.ndarray) -> SearchPolicy:
-        return SearchPolicy(self.obs_mean, self.obs_std, self.act_dim, self.kind, self.hidden, params, self.features)
+        return SearchPolicy(self.obs_mean, self.obs_std, self.act_dim, self.kind, self.hidden, params, self.features,
+                            self.base)
 
     def save(self, path: str | Path) -> None:
         np.savez(Path(path), params=self.params, obs_mean=self.obs_mean, obs_std=self.obs_std,
                  act_dim=self.act_dim, kind=self.kind, hidden=self.hidden,
-                 features=np.zeros(0) if self.features is None else self.features)
+                 features=np.zeros(0) if self.features is None else self.features,
+                 base=json.dumps(self.base or {}))
 
     @classmethod
     def load(cls, path: str | Path, device: Any = None, **_: Any) -> SearchPolicy:
         """A saved policy (``device`` and other keywords are accepted for SB3's ``load`` signature)."""
         with np.load(Path(path)) as z:
             return cls(z["obs_mean"], z["obs_std"], int(z["act_dim"]), str(z["kind"]), int(z["hidden"]), z["params"],
-                       z["features"] if "features" in z else None)
+                       z["features"] if "features" in z else None,
+                       json.loads(str(z["base"])) if "base" in z else None)
 
     def get_vec_normalize_env(self) -> None:
         """No ``VecNormalize``: the policy standardises its raw observations itself."""
@@ -309,25 +354,30 @@ def search(t: Task, s: SearchSettings, run_dir: Path | None = None, progress: bo
     val_batch = Batch(t, 1, s.validation_episodes, s.threads)
     val_seeds = validation_seeds(s.validation_episodes)
 
+    fixed = rng.integers(0, TRAIN_SEED_LIMIT, size=s.episodes)
+
     def draw() -> np.ndarray:
-        return rng.integers(0, TRAIN_SEED_LIMIT, size=s.episodes)
+        return rng.integers(0, TRAIN_SEED_LIMIT, size=s.episodes) if s.resample else fixed
 
     # Observation statistics, fixed for the whole search: the initial policy (or, without one,
     # zero parameters: every action 0) on one generation's worth of training episodes.
     if init is None:
         spec = approach_spec(t) if s.features else None
+        base = base_spec(t, s.base) if s.base else None
         d = batch.obs_dim + (0 if spec is None else 2)
-        probe = SearchPolicy(np.zeros(d), np.ones(d), batch.act_dim, s.policy, s.hidden, features=spec)
+        probe = SearchPolicy(np.zeros(d), np.ones(d), batch.act_dim, s.policy, s.hidden, features=spec, base=base)
         seeds = rng.integers(0, TRAIN_SEED_LIMIT, size=s.popsize * s.episodes)
         _, seen = batch.probe(probe, seeds)
         seen = probe.inputs(seen)
-        policy = SearchPolicy(seen.mean(axis=0), np.maximum(seen.std(axis=0), STD_FLOOR), batch.act_dim,
-                              s.policy, s.hidden, features=spec)
+        mean, std = (seen.mean(axis=0), np.maximum(seen.std(axis=0), STD_FLOOR)) if s.normalize else \
+            (np.zeros(d), np.ones(d))
+        policy = SearchPolicy(mean, std, batch.act_dim, s.policy, s.hidden, features=spec, base=base)
     else:
         policy = init
     x0 = policy.params.copy()
     history: list[dict[str, float]] = []
-    best = {"validation_g": math.inf, "generation": -1, "params": x0}
+    # Generation 0: the initial policy on the validation set, so the best is never worse than it.
+    best = {"validation_g": float(val_batch.peaks(policy, x0[None], val_seeds).mean()), "generation": 0, "params": x0}
     writer = _Progress(run_dir)
     bar = _bar(s.generations, progress)
     gen, fbest = 0, math.inf
@@ -456,6 +506,14 @@ def summary(rep: dict[str, Any], cost: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _yes_no(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"{text!r}: must be 1/true/yes or 0/false/no")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=prog("crash_env_train.search"), description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -465,8 +523,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=None)
     for f in fields(SearchSettings):
         if f.name != "seed":
-            ap.add_argument("--" + f.name.replace("_", "-"), type=type(f.default) if f.name != "policy" else str,
-                            default=None, help=f"override the file's {f.name}")
+            kind = _yes_no if isinstance(f.default, bool) else type(f.default)
+            ap.add_argument("--" + f.name.replace("_", "-"), type=kind, default=None,
+                            help=f"override the file's {f.name}")
     ap.add_argument("--no-evaluate", action="store_true", help="skip the task report at the end")
     ap.add_argument("--quiet", action="store_true", help="no progress bar or table")
     args = ap.parse_args(argv)

@@ -121,3 +121,28 @@ def test_braking_law_stops_short_with_less_deceleration_than_full_braking():
 def test_braking_law_needs_brakes():
     with pytest.raises(ValueError, match="braking action mode"):
         baselines.braking_law(baselines.Layout(TASKS["crash_env/Damping2v2-v0"].kwargs))
+
+
+def test_restarts_double_the_population():
+    s = search.SearchSettings(popsize=4, episodes=2, generations=4, restarts=1, eval_every=2, validation_episodes=2)
+    res = search.search(BRAKING, s, progress=False)
+    assert [h["restart"] for h in res["history"]] == [0, 0, 1, 1]
+    steps = np.diff([0] + [h["env_steps"] for h in res["history"]])
+    assert steps[2] > steps[1]  # twice the candidates per generation after the restart
+
+
+def test_zero_residual_on_a_base_is_the_base():
+    """With a base controller, zero parameters reproduce it exactly, and it survives save/load."""
+    import tempfile
+    from pathlib import Path
+
+    spec = search.base_spec(BRAKING, reference.BRAKING_LAW)
+    probe = search.Batch(BRAKING, 1, 1)
+    pol = search.SearchPolicy(np.zeros(probe.obs_dim), np.ones(probe.obs_dim), probe.act_dim, base=spec)
+    law = search.base_controller(spec)
+    seeds = [5, 6, 7]
+    np.testing.assert_array_equal(peaks(run_episodes(BRAKING.kwargs, pol, seeds=seeds)),
+                                  peaks(run_episodes(BRAKING.kwargs, law, seeds=seeds)))
+    with tempfile.TemporaryDirectory() as d:
+        pol.save(Path(d) / "p.npz")
+        assert search.SearchPolicy.load(Path(d) / "p.npz").base == spec

@@ -5,11 +5,15 @@
 default:
   policy: linear
   hidden: 16
+  normalize: false
+  features: false
+  base: ""
   popsize: 24
   episodes: 48
   generations: 200
   sigma0: 0.5
   restarts: 0
+  resample: true
   eval_every: 10
   validation_episodes: 64
   threads: 1
