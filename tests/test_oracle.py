@@ -113,6 +113,9 @@ def test_data_file():
         for imp in e.get("oracle_improvements", []):
             if "runs" in imp:
                 assert imp["command"].startswith("python -m crash_env_train.reference --improve-from")
+            elif "controllers" in imp:
+                assert imp["command"].startswith("python -m crash_env_train.reference --controllers")
+                assert set(imp["controllers"]) <= set(ctrl)
             else:
                 assert imp["command"].startswith("python -m crash_env_train.reference --resolve")
                 # A pass searched the task's schedule as it is now: its settings differ from the
