@@ -21,6 +21,8 @@ default:
 Braking2v2-v0:
   generations: 120
 Both2v2-v0:
+  policy: mlp
   generations: 250
 BothRealistic-v0:
-  generations: 250
+  generations: 80
+  episodes: 24
