@@ -19,8 +19,9 @@ The search, per episode (:func:`solve`):
 
 1. **warm starts**, replayed open loop: passive, a log grid of constant dampings (with the
    brakes off and, where braking is an action, fully on), constant brake levels, and the
-   feedback law of :mod:`crash_env_train.baselines` at every stroke margin (its closed-loop action
-   sequence recorded and replayed); each both at full resolution and projected onto the knots;
+   feedback law of :mod:`crash_env_train.baselines` at every stroke margin and, where braking is an
+   action, the braking law (their closed-loop action sequences recorded and replayed); each both
+   at full resolution and projected onto the knots;
 2. **CMA-ES** (``cma``) from the best projected warm start, with IPOP restarts (the population
    doubles at each restart, from the best point so far);
 3. **refinement** on a schedule with twice the knots (the current schedule embedded exactly),

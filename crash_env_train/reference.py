@@ -3,7 +3,8 @@
 For each task of :mod:`crash_env.tasks`: the passive dampers, the best global fixed damping
 (one constant for the whole task, searched on a log grid), the feedback law of
 :mod:`crash_env_train.baselines` (stroke margin tuned on the evaluation set), full emergency braking
-where braking is an action, full braking + the best fixed damping (``both`` tasks), the oracle
+where braking is an action, full braking + the best fixed damping and full braking + the
+feedback law (``both`` tasks), the braking law (braking modes), the oracle
 (:mod:`crash_env_train.oracle`) and the physical lower bound where one is derived (damping tasks:
 :mod:`crash_env_train.bounds`, exact for the single interface). Episodes run through
 :func:`crash_env_train.evaluation.run_episodes`.
@@ -16,7 +17,9 @@ Regenerate the versioned data file (merged per task into an existing file)::
     python -m crash_env_train.reference --tasks Damping1v1-v0 Damping2v2-v0 --out crash_env_train/data/reference_scores.json
 
 The oracle only improves afterwards, by passes recorded in the file: ``--improve-from RUN...``
-(a search around trained policies' actions where they beat it), ``--resolve`` (the search
+(a search around trained policies' actions where they beat it, SB3 or policy-search runs),
+``--controllers`` (the braking controllers' rows added to existing entries, the oracle improved
+around them where they beat it), ``--resolve`` (the search
 again with the task's current settings, keeping the lower peak per episode); ``--convergence 2``
 checks it at twice the budget.
 """
