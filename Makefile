@@ -75,11 +75,14 @@ figures: $(BUILT)
 	for f in $(FIGURES); do p=$${f%%:*}; d=$${f##*:}; \
 	  $(BIN)/python -m crash_env simulate $$p --duration $$d --plot docs/$$p.png > /dev/null || exit 1; done
 
+# Tasks of the suite, each ending in its table against the oracle (ratio to the oracle first):
+# PPO on the damping task (a shortened run of the task's own hyperparameters), then the policy
+# search on the combined braking + damping task and on the braking task.
 train: $(BUILT)
-	$(BIN)/python -m crash_env_train.train --algo ppo --action-mode damping
+	$(BIN)/python -m crash_env_train.train --task Damping2v2-v0 --n-timesteps 300000 --eval-freq 50000
 	$(BIN)/python -m crash_env_train.evaluate --run runs/ppo/latest
-	$(BIN)/python -m crash_env_train.train --algo ppo --action-mode damping --scenario single-1v1
-	$(BIN)/python -m crash_env_train.evaluate --run runs/ppo/latest
+	$(BIN)/python -m crash_env_train.search --task Both2v2-v0 --policy linear --generations 60
+	$(BIN)/python -m crash_env_train.search --task Braking2v2-v0 --generations 40
 
 bench: $(BUILT)
 	$(BIN)/python benchmarks/bench_envs.py

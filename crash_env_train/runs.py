@@ -206,8 +206,10 @@ def policy_fn(model, norm):
     def act(obs: np.ndarray) -> np.ndarray:
         return np.asarray(act1(obs), dtype=np.float32).reshape(obs.shape[0], -1)
 
-    # The model's spaces, so that crash_env.rollout refuses an env of other spaces by name.
-    act.observation_space, act.action_space = model.observation_space, model.action_space
+    # An SB3 model's spaces, so that crash_env.rollout refuses an env of other spaces by name (a
+    # search policy has none; crash_env.run_episodes still refuses actions of the wrong shape).
+    if hasattr(model, "observation_space"):
+        act.observation_space, act.action_space = model.observation_space, model.action_space
     return act
 
 

@@ -15,7 +15,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 ENV_PKG, TRAIN_PKG = ROOT / "crash_env", ROOT / "crash_env_train"
 #: Every command of the training package (a module with ``main``, run as ``python -m``).
-COMMANDS = ["train", "evaluate", "enjoy", "suite", "reference", "generalise", "en15227", "rllib", "sweep"]
+COMMANDS = ["train", "evaluate", "enjoy", "suite", "reference", "generalise", "en15227", "rllib", "sweep", "search",
+            "braking_study"]
 
 
 def _imports(path: Path) -> set[str]:

@@ -9,9 +9,9 @@ import pytest
 
 pytest.importorskip("cma")
 
+from crash_env import run_episodes  # noqa: E402
 from crash_env.tasks import TASKS  # noqa: E402
 from crash_env_train import baselines, reference, search  # noqa: E402
-from crash_env_train.evaluation import peaks, run_episodes  # noqa: E402
 
 BRAKING = TASKS["crash_env/Braking2v2-v0"]
 BOTH = TASKS["crash_env/Both2v2-v0"]
@@ -44,7 +44,7 @@ def test_batch_matches_the_episode_runner(features):
     seeds = np.array([11, 12, 13])
     got = search.Batch(BOTH, 2, 3).peaks(pol, theta, seeds)
     for p in range(2):
-        want = peaks(run_episodes(BOTH.kwargs, pol.with_params(theta[p]), seeds=list(seeds)))
+        want = run_episodes(BOTH.kwargs, pol.with_params(theta[p]), seeds=list(seeds)).peaks
         np.testing.assert_allclose(got[p], want, rtol=1e-12)
 
 
@@ -141,8 +141,8 @@ def test_zero_residual_on_a_base_is_the_base():
     pol = search.SearchPolicy(np.zeros(probe.obs_dim), np.ones(probe.obs_dim), probe.act_dim, base=spec)
     law = search.base_controller(spec)
     seeds = [5, 6, 7]
-    np.testing.assert_array_equal(peaks(run_episodes(BRAKING.kwargs, pol, seeds=seeds)),
-                                  peaks(run_episodes(BRAKING.kwargs, law, seeds=seeds)))
+    np.testing.assert_array_equal(run_episodes(BRAKING.kwargs, pol, seeds=seeds).peaks,
+                                  run_episodes(BRAKING.kwargs, law, seeds=seeds).peaks)
     with tempfile.TemporaryDirectory() as d:
         pol.save(Path(d) / "p.npz")
         assert search.SearchPolicy.load(Path(d) / "p.npz").base == spec
