@@ -76,13 +76,14 @@ figures: $(BUILT)
 	  $(BIN)/python -m crash_env simulate $$p --duration $$d --plot docs/$$p.png > /dev/null || exit 1; done
 
 # Tasks of the suite, each ending in its table against the oracle (ratio to the oracle first):
-# PPO on the damping task (a shortened run of the task's own hyperparameters), then the policy
-# search on the combined braking + damping task and on the braking task.
+# PPO on the damping task (1 M of the suite's 2.4 M steps, the task's own hyperparameters), then
+# the policy search (its settings in hyperparams/search.yml) on the combined braking + damping
+# task and on the braking task.
 train: $(BUILT)
-	$(BIN)/python -m crash_env_train.train --task Damping2v2-v0 --n-timesteps 300000 --eval-freq 50000
+	$(BIN)/python -m crash_env_train.train --task Damping2v2-v0 --n-timesteps 1000000 --eval-freq 100000
 	$(BIN)/python -m crash_env_train.evaluate --run runs/ppo/latest
-	$(BIN)/python -m crash_env_train.search --task Both2v2-v0 --policy linear --generations 60
-	$(BIN)/python -m crash_env_train.search --task Braking2v2-v0 --generations 40
+	$(BIN)/python -m crash_env_train.search --task Both2v2-v0
+	$(BIN)/python -m crash_env_train.search --task Braking2v2-v0
 
 bench: $(BUILT)
 	$(BIN)/python benchmarks/bench_envs.py

@@ -490,11 +490,11 @@ def summary(rep: dict[str, Any], cost: dict[str, Any]) -> str:
              f"{rep['episodes']} episodes",
              f"cost: {cost['env_steps']:,} env steps, {cost['wall_time_s']:.0f} s, {cost['n_params']} parameters "
              f"(best on validation at generation {cost['best_generation']})", "",
-             "| controller | mean / oracle's mean | mean peak (g) | normalised score | mean ratio to oracle | "
-             "worst grid ratio |", "|---|---:|---:|---:|---:|---:|"]
+             "| controller | mean / oracle's mean | mean ratio to oracle | worst grid ratio | mean peak (g) | "
+             "normalised score |", "|---|---:|---:|---:|---:|---:|"]
     for label, r in list(rep["reference"].items()) + [("**policy search**", p)]:
-        lines.append(f"| {label} | {r['over_oracle']:.3f} | {r['mean_g']:.3f} | {r['normalised_score']:.3f} | "
-                     f"{r['ratio_to_oracle_mean']:.3f} | {r['ratio_to_oracle_grid_worst']:.3f} |")
+        lines.append(f"| {label} | {r['over_oracle']:.3f} | {r['ratio_to_oracle_mean']:.3f} | "
+                     f"{r['ratio_to_oracle_grid_worst']:.3f} | {r['mean_g']:.3f} | {r['normalised_score']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
