@@ -113,6 +113,39 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
     return run_dir
 
 
+def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, command: str) -> list[str]:
+    """Where a finished run of the suite beats its task's oracle on an episode, improve the oracle
+    of ``ref_file`` there around the run's policy (``reference --improve-from``), then score that
+    task's runs again, so that no published ratio to the oracle is below 1. Returns the tasks
+    whose oracle changed (the file, its version raised, is written once at the end)."""
+    data = reference.load(ref_file)
+    changed = []
+    for name, algos in suite["tasks"].items():
+        t = task(name)
+        entry = data["tasks"].get(t.id)
+        if not entry or entry.get("status") != "ok":
+            continue
+        runs = [d for a in algos for s in suite["seeds"] if (d := find_run(root, a, t, int(s))) is not None]
+        below = [d for d in runs
+                 if json.loads((d / "task_report.json").read_text())["policy"]["episodes_below_oracle"] > 0]
+        if not below:
+            continue
+        imp = reference.improve_from(entry, below)
+        imp["command"] = command + " (the suite's automatic oracle improvement)"
+        reference._add_pass(t, entry, imp)
+        if imp["episodes"]:
+            changed.append(t.id)
+    if changed:
+        reference._write(Path(ref_file), data)
+        for name, algos in suite["tasks"].items():
+            if task(name).id in changed:
+                for a in algos:
+                    for s in suite["seeds"]:
+                        if (d := find_run(root, a, task(name), int(s))) is not None:
+                            task_report(d, ref_file=ref_file, quiet=True)
+    return changed
+
+
 def _train_job(root: Path, extra: list[str], ref_file: str, job: tuple[str, Task, int]) -> Path:
     """:func:`train_one` of one ``(algo, task, seed)`` (what a local worker or a Ray task runs)."""
     algo, t, seed = job
@@ -300,6 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="runs/suite", help="output folder: runs/ and the leaderboard files")
     ap.add_argument("--reference", default=str(reference.REFERENCE_FILE), help="reference data file")
     ap.add_argument("--leaderboard-only", action="store_true", help="only rewrite the leaderboard from finished runs")
+    ap.add_argument("--keep-oracle", action="store_true",
+                    help="do not improve --reference's oracle where a run beats it (by default it is, and the runs "
+                         "of that task are scored again, so that no ratio to the oracle is below 1)")
     ap.add_argument("--rescore", default=None, metavar="LEADERBOARD_JSON",
                     help="instead: print a finished leaderboard's normalised scores and mean / oracle's mean "
                          "against --reference as it stands")
@@ -333,8 +369,13 @@ def main(argv: list[str] | None = None) -> int:
         for (a, t, s), d in zip(jobs, dirs, strict=True):
             print(f"  {a} {t.name} seed {s}: {d}", flush=True)
         print(f"{len(jobs)} runs in {time.time() - t0:.0f} s", flush=True)
+    command = "python -m crash_env_train.suite " + " ".join(argv if argv is not None else sys.argv[1:])
+    if not args.leaderboard_only and not args.keep_oracle:
+        changed = improve_oracle(root, suite, args.reference, command)
+        if changed:
+            print(f"oracle improved around the runs on {', '.join(changed)}; their runs scored again", flush=True)
     board = leaderboard(root, suite, args.reference)
-    board["command"] = "python -m crash_env_train.suite " + " ".join(argv if argv is not None else sys.argv[1:])
+    board["command"] = command
     write_report(out, "leaderboard", board, markdown(board))
     return 0
 

@@ -222,11 +222,36 @@ def test_evaluate_refuses_a_task_with_other_spaces(task_run: Path, tmp_path: Pat
 # --- the suite ----------------------------------------------------------------------------------
 
 
-def _suite(out: Path, *extra: str) -> dict:
+def _suite(out: Path, *extra: str, seeds: tuple[str, ...] = ("0", "1")) -> dict:
+    """The suite on Damping1v1-v0 with tiny runs; the shipped oracle is left as it is unless
+    ``--reference`` names another file."""
     train_args = [f"--train-arg={a}={b}" for a, b in zip(TINY[::2], TINY[1::2], strict=True)]
-    assert suite.main(["--tasks", "Damping1v1-v0", "--algos", "ppo", "--seeds", "0", "1", "--jobs", "2",
-                       "--out", str(out), *train_args, *extra]) == 0
+    keep = [] if "--reference" in extra else ["--keep-oracle"]
+    assert suite.main(["--tasks", "Damping1v1-v0", "--algos", "ppo", "--seeds", *seeds, "--jobs", "2",
+                       "--out", str(out), *train_args, *keep, *extra]) == 0
     return json.loads((out / "leaderboard.json").read_text())
+
+
+def test_suite_improves_the_oracle_where_a_run_beats_it(tmp_path: Path):
+    """At the end of the suite the oracle is improved around every run that beats it on an
+    episode, the data file's version goes up, and the runs are scored again: none below the oracle."""
+    data = json.loads(reference.REFERENCE_FILE.read_text())
+    entry = data["tasks"][T1.id]
+    k = len(T1.eval_speeds_kmh) - 1  # the 60 km/h grid episode: any damping policy beats the passive dampers
+    raised = np.asarray(entry["controllers"][reference.ORACLE]["peaks_g"], dtype=float)
+    raised[k] = entry["controllers"][reference.PASSIVE]["peaks_g"][k]  # an oracle no better than passive there
+    reference._set_oracle(entry, raised)
+    ref = tmp_path / "ref.json"
+    ref.write_text(json.dumps(data))
+    _suite(tmp_path / "suite", "--reference", str(ref), seeds=("0",))
+    new = reference.load(ref)
+    assert new["version"] == data["version"] + 1
+    (d,) = _run_dirs(tmp_path / "suite")
+    rep = json.loads((d / "task_report.json").read_text())
+    got = new["tasks"][T1.id]["controllers"][reference.ORACLE]["peaks_g"][k]
+    assert got < raised[k] and got <= rep["policy"]["peaks_g"][k] + 1e-6
+    assert rep["policy"]["episodes_below_oracle"] == 0
+    assert new["tasks"][T1.id]["oracle_improvements"][-1]["command"].startswith("python -m crash_env_train.suite")
 
 
 def _run_dirs(out: Path) -> list[Path]:
