@@ -466,6 +466,8 @@ def train(t: Task, s: SearchSettings, runs_root: str | Path = "runs", progress: 
     cost = {"env_steps": res["env_steps"], "wall_time_s": round(res["wall_time_s"], 1), "n_params": res["n_params"],
             "best_generation": res["best_generation"], "best_validation_g": res["best_validation_g"]}
     (run_dir / "search.yml").write_text(yaml.safe_dump(plain(cost), sort_keys=False))
+    # As SB3 runs record it, for the suite's leaderboard.
+    (run_dir / "train_summary.json").write_text(json.dumps(plain(cost), indent=1))
     out = {"run": str(run_dir), **cost}
     if evaluate:
         from .scores import task_report

@@ -93,7 +93,7 @@ def find_run(root: Path, algo: str, t: Task, seed: int) -> Path | None:
 
 
 def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
-              ref_file: str | Path = reference.REFERENCE_FILE) -> Path:
+              ref_file: str | Path = reference.REFERENCE_FILE, search_extra: list[str] | None = None) -> Path:
     """Train (in a subprocess, so runs are isolated and parallel) and evaluate one run."""
     done = find_run(root, algo, t, seed)
     if done is not None:
@@ -101,8 +101,12 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
     slot = _slot(root, algo, t, seed)
     slot.mkdir(parents=True, exist_ok=True)
     before = set((slot / algo).glob(f"{t.name}_*"))
-    cmd = [sys.executable, "-m", "crash_env_train.train", "--algo", algo, "--task", t.name, "--seed", str(seed),
-           "--runs", str(slot), "--no-progress", *extra]
+    if algo == "search":  # the policy search, at the task's settings of hyperparams/search.yml
+        cmd = [sys.executable, "-m", "crash_env_train.search", "--task", t.name, "--seed", str(seed),
+               "--runs", str(slot), "--quiet", "--no-evaluate", *(search_extra or [])]
+    else:
+        cmd = [sys.executable, "-m", "crash_env_train.train", "--algo", algo, "--task", t.name, "--seed", str(seed),
+               "--runs", str(slot), "--no-progress", *extra]
     log = slot / "train.log"
     with open(log, "w") as f:
         r = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT)
@@ -146,10 +150,11 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
     return changed
 
 
-def _train_job(root: Path, extra: list[str], ref_file: str, job: tuple[str, Task, int]) -> Path:
+def _train_job(root: Path, extra: list[str], ref_file: str, search_extra: list[str],
+               job: tuple[str, Task, int]) -> Path:
     """:func:`train_one` of one ``(algo, task, seed)`` (what a local worker or a Ray task runs)."""
     algo, t, seed = job
-    return train_one(root, algo, t, seed, extra, ref_file)
+    return train_one(root, algo, t, seed, extra, ref_file, search_extra)
 
 
 def _rel(path: str) -> str:
@@ -341,6 +346,8 @@ def main(argv: list[str] | None = None) -> int:
                          "against --reference as it stands")
     ap.add_argument("--train-arg", action="append", default=[], metavar="ARG",
                     help="extra argument passed to every training run (repeatable, e.g. --train-arg=--n-timesteps=50000)")
+    ap.add_argument("--search-arg", action="append", default=[], metavar="ARG",
+                    help="extra argument passed to every policy search (repeatable, e.g. --search-arg=--generations=50)")
     args = ap.parse_args(argv)
     if args.rescore:
         board = json.loads(Path(args.rescore).read_text(encoding="utf-8"))
@@ -364,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.time()
         where = f"as Ray tasks on {args.address}" if args.address else f"{args.jobs} at a time"
         print(f"{len(jobs)} runs, {where} -> {root}", flush=True)
-        dirs = run_all(partial(_train_job, root, args.train_arg, str(Path(args.reference).resolve())), jobs,
+        dirs = run_all(partial(_train_job, root, args.train_arg, str(Path(args.reference).resolve()), args.search_arg), jobs,
                        args.address, jobs=max(1, args.jobs))
         for (a, t, s), d in zip(jobs, dirs, strict=True):
             print(f"  {a} {t.name} seed {s}: {d}", flush=True)

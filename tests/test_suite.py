@@ -232,6 +232,20 @@ def _suite(out: Path, *extra: str, seeds: tuple[str, ...] = ("0", "1")) -> dict:
     return json.loads((out / "leaderboard.json").read_text())
 
 
+def test_suite_trains_and_scores_the_policy_search(tmp_path: Path):
+    """The suite runs the policy search like an algorithm: its runs get task reports and their own
+    leaderboard rows."""
+    out = tmp_path / "suite"
+    tiny = [f"--search-arg={a}" for a in ("--generations=2", "--popsize=4", "--episodes=2",
+                                          "--validation-episodes=4", "--eval-every=1")]
+    assert suite.main(["--tasks", "Braking2v2-v0", "--algos", "search", "--seeds", "0", "--out", str(out),
+                       "--keep-oracle", *tiny]) == 0
+    board = json.loads((out / "leaderboard.json").read_text())
+    a = board["tasks"]["Braking2v2-v0"]["algos"]["search"]
+    assert a["seeds"] == [0] and 1.0 <= a["over_oracle"]["mean"] < 1.5 and "met" in a["target"]
+    assert "| Braking2v2-v0 | **SEARCH** (1 seeds) |" in (out / "leaderboard.md").read_text()
+
+
 def test_suite_improves_the_oracle_where_a_run_beats_it(tmp_path: Path):
     """At the end of the suite the oracle is improved around every run that beats it on an
     episode, the data file's version goes up, and the runs are scored again: none below the oracle."""
