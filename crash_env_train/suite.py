@@ -135,6 +135,7 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
         if not below:
             continue
         imp = reference.improve_from(entry, below)
+        imp["runs"] = [_rel(str(d)) for d in below]
         imp["command"] = command + " (the suite's automatic oracle improvement)"
         reference._add_pass(t, entry, imp)
         if imp["episodes"]:

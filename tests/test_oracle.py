@@ -108,8 +108,9 @@ def test_data_file():
         # The settings recorded are the ones the code solves the task with now.
         assert oracle.OracleSettings(**e["oracle_settings"]) == oracle.settings_for(tid), tid
         for imp in e.get("oracle_improvements", []):
-            if "runs" in imp:
-                assert imp["command"].startswith("python -m crash_env_train.reference --improve-from")
+            if "runs" in imp:  # around trained policies: by hand, or at the end of the suite
+                assert imp["command"].startswith(("python -m crash_env_train.reference --improve-from",
+                                                  "python -m crash_env_train.suite "))
             elif "controllers" in imp:
                 assert imp["command"].startswith("python -m crash_env_train.reference --controllers")
                 assert set(imp["controllers"]) <= set(ctrl)
