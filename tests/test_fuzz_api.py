@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, Phase, given, settings
+from fuzz_cases import LONG, PROFILE, collect
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -56,8 +56,6 @@ import crash_env
 import crash_env.tasks
 from crash_env import Scenario
 
-PROFILE = os.environ.get("CRASH_ENV_FUZZ", "short")
-LONG = PROFILE == "long"
 PROBE = Path(__file__).with_name("fuzz_probe.py")
 ROOT = Path(__file__).resolve().parents[1]
 BATCH = 400  # cases per probe subprocess
@@ -78,20 +76,6 @@ EXAMPLES = {
 
 def n_examples(kind: str) -> int:
     return EXAMPLES[kind][1 if LONG else 0]
-
-
-def collect(strategy: st.SearchStrategy, n: int) -> list:
-    """``n`` cases drawn by Hypothesis (derandomized in the short profile)."""
-    cases: list = []
-
-    @settings(max_examples=n, deadline=None, derandomize=not LONG, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
-    @given(strategy)
-    def gather(case):
-        cases.append(case)
-
-    gather()
-    return cases
 
 
 # --------------------------------------------------------------------------------------------

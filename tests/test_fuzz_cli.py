@@ -14,14 +14,13 @@ import sys
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from fuzz_cases import LONG, collect
 from hypothesis import strategies as st
 
 pytest.importorskip("stable_baselines3")
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBE = Path(__file__).with_name("cli_probe.py")
-LONG = os.environ.get("CRASH_ENV_FUZZ", "short") == "long"
 #: Cases per test: (short, long).
 EXAMPLES = {"hp": (24, 600), "file": (16, 400), "run": (16, 400)}
 
@@ -51,19 +50,6 @@ MODEL_BYTES = [None, b"", b"not a zip", b"PK\x03\x04garbage"]
 RUN_ARGVS = [["evaluate", "--episodes", "1", "--grid", "30", "--c-grid-size", "2", "--no-plots"],
              ["enjoy", "--episodes", "1", "--no-compare"], ["enjoy", "--episodes", "1", "--gif", "/nonexistent/x.gif"],
              ["evaluate", "--which", "final", "--episodes", "1", "--grid", "30", "--no-plots"]]
-
-
-def collect(strategy: st.SearchStrategy, n: int) -> list:
-    cases: list = []
-
-    @settings(max_examples=n, deadline=None, derandomize=not LONG, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
-    @given(strategy)
-    def gather(case):
-        cases.append(case)
-
-    gather()
-    return cases
 
 
 def run_cases(cases: list[dict]) -> list[dict]:
