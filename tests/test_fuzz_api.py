@@ -45,6 +45,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium
+import gymnasium.utils.passive_env_checker
 import numpy as np
 import pytest
 import yaml
@@ -112,6 +114,18 @@ _SB3 = "import crash_env\nfrom crash_env.sb3 import TrainCollisionVecEnv\nv = Tr
 # simulate's controls; max_episode_steps beyond range; a seed list on the single env; SB3's
 # env_method('reset', options=<not a dict>) and step(None); SB3 indices out of range or not integers. Their cases stay in the strategies.
 KNOWN: list[Known] = [
+    # Not crash_env's: Gymnasium 1.4's PassiveEnvChecker (what gym.make wraps every env in) marks its
+    # first reset as checked before running it, so when that reset is refused (a ValueError), the
+    # first step after a later reset compares against data it never stored. CartPole does the same.
+    *([Known(
+        id="gymnasium-passive-checker-after-a-refused-first-reset",
+        ops=("env:make",),
+        exc=("TypeError",),
+        pattern=r"cannot unpack non-iterable NoneType object @ passive_env_checker\.py:\d+ env_data_reuse_passive_checker",
+        reproducer=("import gymnasium as gym\nenv = gym.make('CartPole-v1')\ntry:\n    env.reset(seed=-1)\n"
+                    "except Exception:\n    pass\nenv.reset(seed=0)\nenv.step(0)\n"),
+        symptom="gym.make's PassiveEnvChecker fails a step after its first reset was refused",
+    )] if hasattr(gymnasium.utils.passive_env_checker, "env_data_reuse_passive_checker") else []),
 ]
 
 
