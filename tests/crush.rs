@@ -3,46 +3,23 @@
 //! the elastic energy `F²/(2·k_u)`, the crush never recovers, the ledger's plastic term closes the
 //! balance, and a scenario without crush elements keeps every bit.
 
-use crash_env::scenario::{Carriage, Crush, Interface, Resistance, Train};
-use crash_env::{preset, Chunk, Model, Scenario, ValidScenario};
+use crash_env::scenario::{Crush, Interface};
+use crash_env::{preset, Chunk, Model, ValidScenario};
+
+mod common;
 
 /// One carriage of `m` kg at `v` m/s into a fixed barrier through a crush element of constant
 /// force `f` and unloading stiffness `k_u`; no friction, no spring, no damper.
 fn into_wall(m: f64, v: f64, f: f64, k_u: f64, h: f64) -> ValidScenario {
-    ValidScenario::new(Scenario {
-        name: "crush into a wall".into(),
-        description: String::new(),
-        trains: vec![Train {
-            carriages: vec![Carriage {
-                mass: m,
-                length: 20.0,
-                brake_force: 0.0,
-                brake_lag: 0.0,
-            }],
-            coupler: Interface::default(),
-            speed_kmh: v * 3.6,
-            vehicles: vec![],
-        }],
-        contact: Interface::default(),
-        barrier: Some(Interface {
-            crush: Some(Crush {
-                curve: vec![[0.0, f], [100.0, f]],
-                unloading_stiffness: k_u,
-                tension_force: None,
-            }),
-            ..Interface::default()
+    let barrier = Interface {
+        crush: Some(Crush {
+            curve: vec![[0.0, f], [100.0, f]],
+            unloading_stiffness: k_u,
+            tension_force: None,
         }),
-        resistance: Resistance {
-            mu_s: 0.0,
-            mu_k: 0.0,
-            ..Default::default()
-        },
-        adhesion: 0.0,
-        g: 9.81,
-        substep: h,
-        gap: 0.0,
-    })
-    .unwrap()
+        ..Interface::default()
+    };
+    common::mass_into_barrier(m, 20.0, v, barrier, h)
 }
 
 /// Run until the carriage has left the wall again; (largest deflection, final permanent crush,

@@ -17,36 +17,11 @@ use common::cfg;
 
 /// One mass `m` at `v` into a barrier carrying `law`; no friction.
 fn mass_on_wall(m: f64, v: f64, law: Elastic, h: f64) -> ValidScenario {
-    ValidScenario::new(Scenario {
-        name: "mass on a wall".into(),
-        description: String::new(),
-        trains: vec![Train {
-            carriages: vec![Carriage {
-                mass: m,
-                length: 10.0,
-                brake_force: 0.0,
-                brake_lag: 0.0,
-            }],
-            coupler: Interface::default(),
-            speed_kmh: v * 3.6,
-            vehicles: vec![],
-        }],
-        contact: Interface::default(),
-        barrier: Some(Interface {
-            elastic: Some(law),
-            ..Interface::default()
-        }),
-        resistance: Resistance {
-            mu_s: 0.0,
-            mu_k: 0.0,
-            ..Default::default()
-        },
-        adhesion: 0.0,
-        g: 9.81,
-        substep: h,
-        gap: 0.0,
-    })
-    .unwrap()
+    let barrier = Interface {
+        elastic: Some(law),
+        ..Interface::default()
+    };
+    common::mass_into_barrier(m, 10.0, v, barrier, h)
 }
 
 fn power(k: f64, n: f64, hysteresis: Hysteresis, e: f64) -> Elastic {

@@ -7,7 +7,7 @@ use pyo3::types::PyDict;
 use super::convert::number;
 use super::errors::interruptible;
 use super::scenario::PyScenario;
-use crate::error::Domain;
+use crate::error::{Domain, Error};
 use crate::sim::{simulate_with, Controls};
 
 fn controls_rows(a: Option<PyReadonlyArray2<'_, f64>>) -> Option<(usize, Vec<f64>)> {
@@ -18,6 +18,19 @@ fn controls_rows(a: Option<PyReadonlyArray2<'_, f64>>) -> Option<(usize, Vec<f64
 }
 
 /// Simulate a scenario open-loop; returns a dict of numpy arrays (see `crash_env.simulate`).
+/// The run length and sampling interval of a simulation, s, as numbers (the core checks their
+/// ranges against the scenario).
+fn times(duration: &Bound<'_, PyAny>, sample_dt: &Bound<'_, PyAny>) -> Result<(f64, f64), Error> {
+    let duration = number(duration, Domain::Config, "duration", "must be a finite number > 0 (s)")?;
+    let sample_dt = number(
+        sample_dt,
+        Domain::Config,
+        "sample_dt",
+        "must be a finite number > 0 (s), a whole multiple of the substep",
+    )?;
+    Ok((duration, sample_dt))
+}
+
 #[pyfunction]
 #[pyo3(signature = (scenario, duration, sample_dt, damping=None, brake=None))]
 pub(crate) fn simulate<'py>(
@@ -28,13 +41,7 @@ pub(crate) fn simulate<'py>(
     damping: Option<PyReadonlyArray2<'py, f64>>,
     brake: Option<PyReadonlyArray2<'py, f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let duration = number(duration, Domain::Config, "duration", "must be a finite number > 0 (s)")?;
-    let sample_dt = number(
-        sample_dt,
-        Domain::Config,
-        "sample_dt",
-        "must be a finite number > 0 (s), a whole multiple of the substep",
-    )?;
+    let (duration, sample_dt) = times(duration, sample_dt)?;
     let controls = Controls {
         damping: controls_rows(damping),
         brake: controls_rows(brake),
@@ -79,12 +86,6 @@ pub(crate) fn simulation_bytes(
     duration: &Bound<'_, PyAny>,
     sample_dt: &Bound<'_, PyAny>,
 ) -> PyResult<u64> {
-    let duration = number(duration, Domain::Config, "duration", "must be a finite number > 0 (s)")?;
-    let sample_dt = number(
-        sample_dt,
-        Domain::Config,
-        "sample_dt",
-        "must be a finite number > 0 (s), a whole multiple of the substep",
-    )?;
+    let (duration, sample_dt) = times(duration, sample_dt)?;
     Ok(crate::sim::simulation_bytes(&scenario.inner, duration, sample_dt)?)
 }
