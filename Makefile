@@ -49,7 +49,7 @@ build: $(BUILT)
 
 test-rust:
 	cargo test --profile ci
-	cargo clippy --all-targets --features python -- -D warnings
+	cargo clippy --all-targets --features python,bench -- -D warnings
 	cargo fmt --check
 
 lint: $(STAMP)
@@ -92,7 +92,7 @@ bench-quick: $(BUILT)
 	$(BIN)/python benchmarks/bench_envs.py --quick
 
 bench-rust:
-	cargo bench --bench step
+	cargo bench --features bench --bench step
 
 bench-training: $(BUILT)
 	$(BIN)/python benchmarks/bench_training.py

@@ -8,7 +8,7 @@
 //! * `chunk_substep/<preset>`: the bare physics, [`Chunk::advance`] by one control step's
 //!   substeps ([`SUBSTEPS`]) over one chunk of [`MAX_LANES`] lanes, single-threaded.
 //!
-//! Run with `cargo bench --bench step` (add `-- --quick` for a short run). Besides criterion's
+//! Run with `cargo bench --features bench --bench step` (add `-- --quick` for a short run). Besides criterion's
 //! own report, a one-line summary per benchmark with ns per carriage-substep is printed at the end.
 
 use std::hint::black_box;

@@ -117,11 +117,15 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
             "{name}, {num_envs} envs, {threads} threads: {n} allocations in {steps} steps"
         );
     }
-    // Whatever a step allocates is freed by the time it returns (a queue block rayon keeps for
-    // reuse may be in flight at either end of the window). Live bytes may fall: the worker
-    // threads of the previous batches' pools exit, and free what they held, in the background.
+    // Whatever a step allocates is freed by the time it returns, up to what rayon holds between
+    // steps: a queue block kept for reuse, and job memory whose release the epoch-based
+    // reclamation of its queues defers (on a busy machine, until a worker thread is scheduled
+    // again). That stays bounded; a leak of more than about 200 bytes a step (64 KiB over a window
+    // of 300 steps or more) exceeds the bound. Live bytes may fall: the worker threads of the previous
+    // batches' pools exit, and free what they held, in the background.
+    let bound = if threads == 1 { 0 } else { 64 * 1024 };
     assert!(
-        growth <= 4096,
+        growth <= bound,
         "{name}, {num_envs} envs, {threads} threads: live bytes grew by {growth} in {steps} steps"
     );
     eprintln!("{name}, {num_envs} envs, {threads} threads: {n} allocations in {steps} steps, live bytes {growth:+}");
