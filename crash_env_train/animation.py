@@ -52,7 +52,6 @@ class FrameAnnotator:
         a = float(np.max(np.abs(np.asarray(state["a"], dtype=float)))) / self.g
         speeds = ", ".join(f"train {t}: {s:5.1f}" for t, s in enumerate(self.speeds_kmh(v)))
         self.im.set_data(frame)
-        self.text.set_text(f"{label}\n" if label else "")
         self.text.set_text(
             (f"{label}\n" if label else "")
             + f"t = {float(state['time']):5.2f} s   speed (km/h) {speeds}\n"

@@ -130,11 +130,6 @@ def apply_overrides(hp: dict, items: list[str] | None) -> dict:
     return hp
 
 
-def env_defaults(action_mode: str) -> dict[str, Any]:
-    """The env's own defaults for ``action_mode`` (speed and gap ranges, control step, ...)."""
-    return dict(crash_env.env_defaults(action_mode))
-
-
 def resolve_config(args: Any) -> dict[str, Any]:
     """The run config from parsed ``train`` arguments: the hyperparameter entry, its overrides,
     the run keys split off. ``env_kwargs`` holds only the env arguments this run sets; the env's
@@ -201,14 +196,12 @@ def resolve_config(args: Any) -> dict[str, Any]:
         "noise_std": run.get("noise_std", 0.1),
         "hyperparams": hp,
     }
-    # At least one evaluation, so that the run has a best model: an evaluation interval beyond
-    # the whole run is cut to the run's length (evaluated once, at its end).
-    cfg["eval_freq"] = min(cfg["eval_freq"], cfg["n_timesteps"])
     if isinstance(cfg["normalize"], bool):
         cfg["normalize"] = {"norm_obs": cfg["normalize"], "norm_reward": False}
     if not isinstance(cfg["normalize"], dict):
         raise ValueError(f"normalize = {cfg['normalize']!r}: must be a boolean or a mapping (norm_obs, norm_reward, ...)")
-    # At least one evaluation, at the end, so that every run selects a best model.
+    # At least one evaluation, so that every run selects a best model: an evaluation interval
+    # beyond the whole run is cut to the run's length (evaluated once, at its end).
     cfg["eval_freq"] = min(cfg["eval_freq"], cfg["n_timesteps"])
     return cfg
 

@@ -79,16 +79,6 @@ def resolve_run(path: str | os.PathLike) -> Path:
     return p
 
 
-def is_run_or_model(path: Any) -> bool:
-    """Whether ``path`` names a run folder (or ``latest``) or a model file inside one."""
-    if not isinstance(path, (str, os.PathLike)):
-        return False
-    p = Path(path)
-    if p.suffix in (".zip", ".npz"):
-        return p.is_file()
-    return (p / "config.yml").exists() or (p.name == "latest" and (p.parent / "latest.txt").exists())
-
-
 #: What a run's ``config.yml`` must hold, and the type of each.
 CONFIG_KEYS = {"algo": str, "scenario": (str, dict), "action_mode": str}
 
