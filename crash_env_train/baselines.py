@@ -19,6 +19,8 @@ Controller = Callable[[np.ndarray], np.ndarray]
 
 #: The stroke margins the feedback law is tuned over (evaluation, reference data, oracle warm starts).
 MARGINS = (0.6, 0.7, 0.8, 0.9, 1.0)
+#: The parameters of :func:`braking_law` that the reference data records of its tuned law.
+BRAKING_LAW_PARAMS = ("release_ttc", "safety", "struck_brake", "margin")
 
 
 class Layout:
@@ -35,6 +37,9 @@ class Layout:
         self.action_mode = core.action_mode
         self.act_dim = core.act_dim
         self.semi = list(self.model["semi"])
+        kinds = list(self.model["kind"])
+        #: The interface of the first contact between trains (``None``: none, e.g. a barrier only).
+        self.contact = kinds.index("contact") if "contact" in kinds else None
         n_if = sc.n_interfaces
         self.idx_def = [self.names.index(f"deflection[{j}]") for j in range(n_if)]
         self.idx_rate = [self.names.index(f"closing_rate[{j}]") for j in range(n_if)]
@@ -50,6 +55,21 @@ class Layout:
         for j in range(n_if):
             left, right = m[: j + 1].sum(), m[j + 1:].sum()
             self.mu[j] = left if right == 0 else left * right / (left + right)
+
+    def c_grid(self, n: int) -> np.ndarray:
+        """``n`` constant dampings (N·s/m) on a log grid spanning every semi-active damper's range."""
+        return np.geomspace(min(r[0] for r in self.c_range), max(r[1] for r in self.c_range), n)
+
+    def approach(self) -> tuple[int, int, int, float, int]:
+        """What a law of the approach reads at the first contact ``j``: the observation indices of
+        ``v[j]``, ``v[j+1]`` and ``gap[j]``, the striking train's brake capacity (m/s²: its brake
+        forces over its mass) and that train's index."""
+        j = self.contact
+        train_of = np.asarray(self.model["train_of"])
+        striking = train_of == train_of[j]
+        a_max = float(np.sum(np.asarray(self.model["brake_max"], dtype=float)[striking]) / self.masses[striking].sum())
+        return self.names.index(f"v[{j}]"), self.names.index(f"v[{j + 1}]"), self.names.index(f"gap[{j}]"), a_max, \
+            int(train_of[j])
 
     def damping_action(self, c: np.ndarray) -> np.ndarray:
         """Normalised actions for damping values ``c [n, S]`` (the core's map, clipped to the range)."""
@@ -133,19 +153,12 @@ def braking_law(layout: Layout, release_ttc: float | None = 0.0, safety: float =
     (passive if ``None``)."""
     if layout.action_mode == "damping":
         raise ValueError("the braking law needs a braking action mode")
-    kinds = list(layout.model["kind"])
-    if "contact" not in kinds:
+    if layout.contact is None:
         raise ValueError("the braking law needs a contact between trains")
-    j = kinds.index("contact")
-    train_of = np.asarray(layout.model["train_of"])
-    striking = train_of == train_of[j]
-    a_max = float(np.sum(np.asarray(layout.model["brake_max"], dtype=float)[striking]) / layout.masses[striking].sum())
-    iv = [layout.names.index(f"v[{i}]") for i in (j, j + 1)]
-    ig = layout.names.index(f"gap[{j}]")
+    *iv, ig, a_max, own = layout.approach()
     v_scale, g_scale = layout.obs_scales[iv], layout.obs_scales[ig]
     damper = feedback_law(layout, margin) if margin is not None and layout.action_mode == "both" else None
     n_semi = len(layout.semi) if layout.action_mode == "both" else 0
-    own = int(train_of[j])
 
     def act(obs: np.ndarray) -> np.ndarray:
         v = np.maximum(obs[:, iv[0]] * v_scale[0] - obs[:, iv[1]] * v_scale[1], 0.0)
@@ -165,3 +178,15 @@ def braking_law(layout: Layout, release_ttc: float | None = 0.0, safety: float =
         return out
 
     return act
+
+
+def tuned_braking_law(layout: Layout, entry: dict[str, Any]) -> Controller:
+    """:func:`braking_law` with the parameters (:data:`BRAKING_LAW_PARAMS`) of a reference entry."""
+    return braking_law(layout, **{k: entry[k] for k in BRAKING_LAW_PARAMS})
+
+
+def tune_margin(mean_peak: Callable[[float], float]) -> tuple[float, dict[float, float]]:
+    """The stroke margin of :data:`MARGINS` with the lowest ``mean_peak(margin)`` (the first of
+    equals), and every margin's score."""
+    scores = {m: float(mean_peak(m)) for m in MARGINS}
+    return min(scores, key=scores.get), scores

@@ -27,7 +27,7 @@ def brake_statistics(t: Task, controller: Any) -> dict[str, Any]:
     The episodes are recorded by :func:`crash_env.run_episodes`; a step belongs to the approach when
     the contact's deflection was negative (the gap open) before it."""
     layout = baselines.Layout(t.kwargs)
-    j = list(layout.model["kind"]).index("contact")
+    j = layout.contact
     n_semi = len(layout.semi) if layout.action_mode == "both" else 0
     es = t.eval_set()
     ep = crash_env.run_episodes(t.kwargs, controller, seeds=[s for s, _ in es], speeds_kmh=[v for _, v in es],
@@ -62,9 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     ctrl: dict[str, Any] = {reference.BRAKING: baselines.emergency_braking(layout)}
     ref = reference.load()["tasks"][t.id]["controllers"]
     if reference.BRAKING_LAW in ref:
-        e = ref[reference.BRAKING_LAW]
-        ctrl[reference.BRAKING_LAW] = baselines.braking_law(
-            layout, **{k: e[k] for k in ("release_ttc", "safety", "struck_brake", "margin")})
+        ctrl[reference.BRAKING_LAW] = baselines.tuned_braking_law(layout, ref[reference.BRAKING_LAW])
     for r in args.runs:
         model, _, norm, _ = load_run(r)
         ctrl[str(r)] = policy_fn(model, norm)

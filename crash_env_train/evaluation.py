@@ -102,9 +102,7 @@ def damping_baselines(env_kwargs: dict[str, Any], layout: Layout, sets: dict[str
     global value (a log grid of ``c_grid_size`` values), and the feedback law (its stroke margin
     tuned on the random set). Returns their infos per set and label, and what was chosen."""
     infos: dict[str, dict[str, list[dict]]] = {name: {} for name in sets}
-    lo_c = min(r[0] for r in layout.c_range)
-    hi_c = max(r[1] for r in layout.c_range)
-    c_grid = np.geomspace(lo_c, hi_c, c_grid_size)
+    c_grid = layout.c_grid(c_grid_size)
     tables = fixed_damping_search(env_kwargs, layout, c_grid, sets, num_threads)
     _, c_glob = best_global(tables["random"], c_grid)
     chosen: dict[str, Any] = {"fixed_damping_grid_N_s_per_m": [float(c) for c in c_grid],
@@ -119,10 +117,8 @@ def damping_baselines(env_kwargs: dict[str, Any], layout: Layout, sets: dict[str
         infos[name][FIXED_SPEED] = per
         infos[name][FIXED_GLOBAL] = episode_infos(env_kwargs, baselines.constant_damping(layout, c_glob), spec,
                                                   num_threads)
-    scores = {m: float(np.mean(peaks(episode_infos(env_kwargs, baselines.feedback_law(layout, m), sets["random"],
-                                                   num_threads))))
-              for m in baselines.MARGINS}
-    m_best = min(scores, key=scores.get)
+    m_best, scores = baselines.tune_margin(lambda m: np.mean(peaks(episode_infos(
+        env_kwargs, baselines.feedback_law(layout, m), sets["random"], num_threads))))
     chosen["feedback_margin"] = m_best
     chosen["feedback_margin_scores"] = scores
     for name, spec in sets.items():

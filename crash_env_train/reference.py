@@ -92,9 +92,7 @@ def _entry(p: np.ndarray, **extra: Any) -> dict[str, Any]:
 
 
 def _best_fixed(t: Task, layout: Layout, brake: float) -> tuple[float, np.ndarray]:
-    lo = min(r[0] for r in layout.c_range)
-    hi = max(r[1] for r in layout.c_range)
-    grid = np.geomspace(lo, hi, C_GRID_SIZE)
+    grid = layout.c_grid(C_GRID_SIZE)
     table = np.stack([eval_peaks(t, baselines.constant_damping(layout, c, brake=brake))[0] for c in grid])
     k = int(np.argmin(table.mean(axis=1)))
     return float(grid[k]), table[k]
@@ -114,8 +112,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     if mode in ("damping", "both"):
         c, p = _best_fixed(t, layout, -1.0)
         ctrl[FIXED] = _entry(p, damping_N_s_per_m=c)
-        scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m))[0])) for m in baselines.MARGINS}
-        m_best = min(scores, key=scores.get)
+        m_best, _ = baselines.tune_margin(lambda m: np.mean(eval_peaks(t, baselines.feedback_law(layout, m))[0]))
         ctrl[FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, m_best))[0], margin=m_best)
     if mode in ("braking", "both"):
         p_brake, inf_brake = eval_peaks(t, baselines.emergency_braking(layout))
@@ -171,8 +168,7 @@ def braking_references(t: Task, layout: Layout | None = None) -> dict[str, dict[
         return out
     margin = None
     if mode == "both":
-        scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m, brake=1.0))[0])) for m in baselines.MARGINS}
-        margin = min(scores, key=scores.get)
+        margin, _ = baselines.tune_margin(lambda m: np.mean(eval_peaks(t, baselines.feedback_law(layout, m, brake=1.0))[0]))
         out[BRAKING_FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, margin, brake=1.0))[0],
                                        margin=margin)
     best: tuple[float, dict[str, Any], np.ndarray] | None = None
@@ -210,8 +206,7 @@ def add_braking_references(t: Task, entry: dict[str, Any]) -> dict[str, Any]:
     settings = oracle.OracleSettings(**entry["oracle_settings"])
     laws = {}
     if BRAKING_LAW in new:
-        par = {k: new[BRAKING_LAW][k] for k in ("release_ttc", "safety", "struck_brake", "margin")}
-        laws[BRAKING_LAW] = baselines.braking_law(layout, **par)
+        laws[BRAKING_LAW] = baselines.tuned_braking_law(layout, new[BRAKING_LAW])
     if BRAKING_FEEDBACK in new:
         laws[BRAKING_FEEDBACK] = baselines.feedback_law(layout, new[BRAKING_FEEDBACK]["margin"], brake=1.0)
     changed = improve_entry(t, entry, laws, settings)

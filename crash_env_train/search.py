@@ -126,14 +126,9 @@ def approach_spec(t: Task) -> np.ndarray:
     from .baselines import Layout
 
     L = Layout(t.kwargs)
-    kinds = list(L.model["kind"])
-    if L.action_mode == "damping" or "contact" not in kinds:
+    if L.action_mode == "damping" or L.contact is None:
         raise ValueError(f"{t.id}: approach features need a braking action mode and a contact")
-    j = kinds.index("contact")
-    train_of = np.asarray(L.model["train_of"])
-    striking = train_of == train_of[j]
-    a_max = float(np.sum(np.asarray(L.model["brake_max"], dtype=float)[striking]) / L.masses[striking].sum())
-    iv0, iv1, ig = L.names.index(f"v[{j}]"), L.names.index(f"v[{j + 1}]"), L.names.index(f"gap[{j}]")
+    iv0, iv1, ig, a_max, _ = L.approach()
     return np.array([iv0, iv1, ig, L.obs_scales[iv0], L.obs_scales[ig], a_max], dtype=np.float64)
 
 
@@ -141,6 +136,7 @@ def base_spec(t: Task, name: str) -> dict[str, Any]:
     """The reference controller ``name`` of task ``t`` as the shipped reference data tuned it: what
     :func:`base_controller` rebuilds it from."""
     from . import reference
+    from .baselines import BRAKING_LAW_PARAMS
 
     if name != reference.BRAKING_LAW:
         raise ValueError(f"base = {name!r}: must be '' or {reference.BRAKING_LAW!r}")
@@ -148,7 +144,7 @@ def base_spec(t: Task, name: str) -> dict[str, Any]:
     if entry is None:
         raise ValueError(f"{t.id}: no {name!r} in the reference data (python -m crash_env_train.reference --controllers)")
     return {"task": t.id, "controller": name,
-            "params": {k: entry[k] for k in ("release_ttc", "safety", "struck_brake", "margin")}}
+            "params": {k: entry[k] for k in BRAKING_LAW_PARAMS}}
 
 
 def base_controller(spec: dict[str, Any]):
