@@ -137,8 +137,7 @@ class Episode:
         probe = self.env(1)
         self.max_steps = int(probe.core.max_steps)
         self.act_dim = int(probe.core.act_dim)
-        kinds = list(self.layout.model["kind"])
-        self.contact = kinds.index("contact") if "contact" in kinds else None
+        self.contact = self.layout.contact
 
     def env(self, n: int) -> crash_env.TrainCollisionVectorEnv:
         """The native batch of ``n`` lanes of the task, kept for the next call of that size."""
@@ -230,8 +229,13 @@ class Schedule:
         return np.concatenate([np.interp(fk, k, p[0]) for k, fk, p in zip(self.knots, finer.knots, parts, strict=True)])
 
 
-def episode_schedule(ep: Episode, settings: OracleSettings, ref: dict[str, Any]) -> Schedule:
-    """Knots for this episode, placed from a reference rollout ``ref`` (its first contact and length)."""
+def episode_schedule(ep: Episode, settings: OracleSettings, ref: dict[str, Any] | None = None) -> Schedule:
+    """Knots for this episode, placed from a reference rollout ``ref`` (its first contact and length;
+    default: the run whose contact comes latest, passive in damping mode, where the approach does
+    not depend on the dampers, else full braking)."""
+    if ref is None:
+        L = ep.layout
+        ref = ep.rollout(L.passive if L.action_mode == "damping" else baselines.emergency_braking(L))
     T = ep.max_steps
     c0 = ref["contact_step"] if ref["contact_step"] is not None else 0
     start = max(c0 - 1, 0)
@@ -272,9 +276,7 @@ def _warm_sequences(ep: Episode, settings: OracleSettings) -> dict[str, np.ndarr
     seqs: dict[str, np.ndarray] = {"passive": np.asarray(L.passive, dtype=np.float32)[None]}
     brakes = [-1.0] if mode == "damping" else [-1.0, 1.0]
     if mode in ("damping", "both"):
-        lo = min(r[0] for r in L.c_range)
-        hi = max(r[1] for r in L.c_range)
-        for c in np.geomspace(lo, hi, settings.n_constants):
+        for c in L.c_grid(settings.n_constants):
             for b in brakes:
                 seqs[f"constant {c:.3g} N·s/m, brake {b:+g}"] = baselines.constant_damping(L, c, brake=b)[None]
         for m in baselines.MARGINS:
@@ -355,17 +357,31 @@ def _pattern(ep: Episode, sched: Schedule, x: np.ndarray, fx: float, budget: int
     return x
 
 
+def _refine(ep: Episode, sched: Any, x: np.ndarray, fx: float | None, budget: int, seed: int, best: _Best,
+            source: str, history: list, combine: bool) -> None:
+    """Half of ``budget`` for a small-step CMA-ES from ``x`` on ``sched`` (if that buys three
+    generations), the rest for a pattern search from the better of its result and ``x`` (``fx``:
+    the peak at ``x``, evaluated here if ``None``)."""
+    half = budget // 2
+    lam = 4 + int(3 * math.log(sched.dim))
+    if half >= 3 * lam:
+        xc = _cma(ep, sched, x, 0.05, lam, half, seed, best, source, history)
+        fc = float(ep.peaks(sched.actions(xc))[0])
+        if fx is None:
+            fx = float(ep.peaks(sched.actions(x))[0])
+        if fc < fx:
+            x, fx = xc, fc
+    elif fx is None:
+        fx = float(ep.peaks(sched.actions(x))[0])
+    _pattern(ep, sched, x, fx, budget - half, best, history, combine=combine)
+
+
 def solve(ep: Episode, settings: OracleSettings = OracleSettings()) -> dict[str, Any]:
     """The oracle on one episode: its best peak (g), where it came from, the evaluations used."""
     t0 = time.perf_counter()
-    L = ep.layout
     best = _Best()
     history: list[tuple[int, float]] = []
-    # Knot placement from the run whose contact comes latest: passive (damping: the approach does
-    # not depend on the dampers) or full braking.
-    ref_ctrl = L.passive if L.action_mode == "damping" else baselines.emergency_braking(L)
-    ref = ep.rollout(ref_ctrl)
-    sched = episode_schedule(ep, settings, ref)
+    sched = episode_schedule(ep, settings)
     T = sched.T
     # 1. Warm starts, at full resolution and projected onto the knots.
     warm = _warm_sequences(ep, settings)
@@ -397,19 +413,8 @@ def solve(ep: Episode, settings: OracleSettings = OracleSettings()) -> dict[str,
     # 3. Refinement on doubled knots: small-step CMA-ES, then pattern search.
     if settings.refine_budget > 0:
         fine = sched.doubled()
-        xf = sched.embed(x, fine)
-        half = settings.refine_budget // 2
-        lam = 4 + int(3 * math.log(fine.dim))
-        if half >= 3 * lam:
-            xc = _cma(ep, fine, xf, 0.05, lam, half, settings.seed + 100, best, "refinement CMA-ES", history)
-            fc = float(ep.peaks(fine.actions(xc))[0])
-            fxf = float(ep.peaks(fine.actions(xf))[0])
-            if fc < fxf:
-                xf, fxf = xc, fc
-        else:
-            fxf = float(ep.peaks(fine.actions(xf))[0])
-        _pattern(ep, fine, xf, fxf, settings.refine_budget - half, best, history,
-                 combine=settings.combine_moves)
+        _refine(ep, fine, sched.embed(x, fine), None, settings.refine_budget, settings.seed + 100, best,
+                "refinement CMA-ES", history, settings.combine_moves)
     return {
         "peak_g": best.peak,
         "source": best.source,
@@ -450,21 +455,10 @@ def improve(ep: Episode, sequences: dict[str, np.ndarray], settings: OracleSetti
     f = ep.peaks(raw)
     k = int(np.nanargmin(f))
     best.offer(f[k:k + 1], raw[k:k + 1], f"warm start: {names[k]}")
-    ref_ctrl = ep.layout.passive if ep.layout.action_mode == "damping" else baselines.emergency_braking(ep.layout)
-    fine = episode_schedule(ep, settings, ep.rollout(ref_ctrl)).doubled()
-    res = Residual(raw[k], fine)
+    res = Residual(raw[k], episode_schedule(ep, settings).doubled())
     budget = settings.refine_budget if budget is None else int(budget)
-    half = budget // 2
-    x = np.zeros(fine.dim)
-    fx = float(f[k])
-    lam = 4 + int(3 * math.log(fine.dim))
-    if half >= 3 * lam:
-        xc = _cma(ep, res, x, 0.05, lam, half, settings.seed + 200, best, "CMA-ES around the warm start",
-                  history)
-        fc = float(ep.peaks(res.actions(xc))[0])
-        if fc < fx:
-            x, fx = xc, fc
-    _pattern(ep, res, x, fx, budget - half, best, history, combine=settings.combine_moves)
+    _refine(ep, res, np.zeros(res.dim), float(f[k]), budget, settings.seed + 200, best,
+            "CMA-ES around the warm start", history, settings.combine_moves)
     return {"peak_g": best.peak, "source": best.source, "evaluations": ep.evaluations, "actions": best.actions,
             "wall_time_s": time.perf_counter() - t0}
 
