@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--task", required=True)
     ap.add_argument("--runs", nargs="*", default=[], help="run folders (SB3 or policy search) trained on the task")
     args = ap.parse_args(argv)
-    from .runs import load_run, policy_fn
+    from .runs import run_policy
 
     t = task(args.task)
     layout = baselines.Layout(t.kwargs)
@@ -64,8 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     if reference.BRAKING_LAW in ref:
         ctrl[reference.BRAKING_LAW] = baselines.tuned_braking_law(layout, ref[reference.BRAKING_LAW])
     for r in args.runs:
-        model, _, norm, _ = load_run(r)
-        ctrl[str(r)] = policy_fn(model, norm)
+        ctrl[str(r)] = run_policy(r)[0]
     print("| controller | mean peak (g) | brake, approach (striking, struck) | brake, contact | full-brake share "
           "of the approach | episodes with a contact |")
     print("|---|---:|---|---|---|---:|")

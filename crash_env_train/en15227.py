@@ -87,12 +87,9 @@ def en15227(run: str | Path | None = None, speeds: list[float] = (36.0,), budget
     settings = oracle.settings_for(t.id).scaled(budget_factor)
     policy = None
     if run is not None:
-        from .runs import load_run, model_path_of, policy_fn
+        from .runs import model_path_of, run_policy
 
-        model, cfg, norm, _ = load_run(run)
-        if cfg.get("task") != t.id:
-            raise ValueError(f"{run}: trained on {cfg.get('task')}, not {t.id}")
-        policy = policy_fn(model, norm)
+        policy, _ = run_policy(run, task_id=t.id)
         out = out or model_path_of(run)[0]
     rows = []
     for v in speeds:

@@ -28,7 +28,7 @@ from crash_env.tasks import Task, task
 
 from . import oracle, reference
 from .cli import command, prog
-from .runs import load_run, model_path_of, policy_fn, write_report
+from .runs import model_path_of, run_policy, write_report
 from .scores import check_spaces, compare
 
 
@@ -45,9 +45,8 @@ def mass_variant(t: Task, factor: float, n_grid: int = 9, n_random: int = 8) -> 
         for c in tr["carriages"]:
             c["mass"] *= factor
     sc["name"] = f"{sc['name']}-mass-x{factor:g}"
-    lo, hi = t.kwargs["speed_range_kmh"]
-    return replace(t, id=f"{t.id} @ masses x{factor:g}", kwargs=t.kwargs | {"scenario": sc},
-                   eval_speeds_kmh=tuple(float(v) for v in np.linspace(lo, hi, n_grid)), eval_random_episodes=n_random)
+    v = speed_variant(t, *t.kwargs["speed_range_kmh"], n_grid, n_random)  # the task's speeds, on a smaller set
+    return replace(v, id=f"{t.id} @ masses x{factor:g}", kwargs=v.kwargs | {"scenario": sc})
 
 
 def default_variants(t: Task) -> list[Task]:
@@ -59,11 +58,10 @@ def default_variants(t: Task) -> list[Task]:
 
 def generalise(run: str | Path, budget_factor: float = 0.25, which: str = "best", out: Path | None = None,
                variants: list[Task] | None = None, quiet: bool = False) -> dict[str, Any]:
-    model, cfg, norm, _ = load_run(run, which)
+    policy, cfg = run_policy(run, which)
     if not cfg.get("task"):
         raise ValueError(f"{run}: not trained on a task (train --task)")
     t = task(cfg["task"])
-    policy = policy_fn(model, norm)
     settings = oracle.settings_for(t.id).scaled(budget_factor)
     rows = []
     for v in variants or default_variants(t):

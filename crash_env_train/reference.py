@@ -50,8 +50,9 @@ from .cli import command, prog
 from .config import plain
 from .evaluation import C_GRID_SIZE
 
-#: The shipped data file.
+#: The shipped data file, and its path in the repository (as reports and recorded commands name it).
 REFERENCE_FILE = Path(__file__).resolve().parent / "data" / "reference_scores.json"
+REFERENCE_PATH = "crash_env_train/data/reference_scores.json"
 #: The data file's ``version`` numbers its reference peaks: every write that changes any of them
 #: (an oracle pass above all) adds one (:func:`_write`), and ``peaks_sha256`` records the peaks it
 #: numbers, so a peak edited by hand without a new version is caught. Every report scored against
@@ -251,21 +252,31 @@ def improve_entry(t: Task, entry: dict[str, Any], policies: dict[str, Any],
     recomputed. Returns the episodes changed."""
     layout = Layout(t.kwargs)
     peaks = {name: eval_peaks(t, pol)[0] for name, pol in policies.items()}
+    p_oracle = np.asarray(entry["controllers"][ORACLE]["peaks_g"], dtype=float)
+    results, best = {}, {}
+    for i, (seed, speed) in enumerate(t.eval_set()):
+        below = [n for n, p in peaks.items() if p[i] < p_oracle[i] - 1e-9]
+        if below:
+            ep = oracle.Episode(t, seed, speed, layout)
+            results[i] = oracle.improve(ep, {n: ep.rollout(policies[n])["actions"] for n in below}, settings)
+            best[i] = {"best_policy_g": float(min(peaks[n][i] for n in below))}
+    return _lower_oracle(entry, results, "around a policy's actions", best)
+
+
+def _lower_oracle(entry: dict[str, Any], results: dict[int, dict[str, Any]], how: str,
+                  extra: dict[int, dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """The oracle searches' ``results`` (by episode) into the entry's oracle: the evaluations added,
+    a lower peak in place of its own (source ``how``); returns the episodes changed (+ ``extra``)."""
     o = entry["controllers"][ORACLE]
     p_oracle = np.asarray(o["peaks_g"], dtype=float)
     changed = []
-    for i, (seed, speed) in enumerate(t.eval_set()):
-        below = [n for n, p in peaks.items() if p[i] < p_oracle[i] - 1e-9]
-        if not below:
-            continue
-        ep = oracle.Episode(t, seed, speed, layout)
-        res = oracle.improve(ep, {n: ep.rollout(policies[n])["actions"] for n in below}, settings)
-        if res["peak_g"] < p_oracle[i]:
-            changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": res["peak_g"],
-                            "best_policy_g": float(min(peaks[n][i] for n in below))})
-            p_oracle[i] = res["peak_g"]
-            o["source"][i] = f"around a policy's actions ({res['source']})"
-        o["evaluations"][i] += res["evaluations"]
+    for i, r in results.items():
+        if r["peak_g"] < p_oracle[i]:
+            changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": r["peak_g"],
+                            **(extra or {}).get(i, {})})
+            p_oracle[i] = r["peak_g"]
+            o["source"][i] = f"{how} ({r['source']})"
+        o["evaluations"][i] += r["evaluations"]
     _set_oracle(entry, p_oracle)
     return changed
 
@@ -298,16 +309,7 @@ def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSetting
     t0 = time.perf_counter()
     run = settings if seed is None else replace(settings, seed=int(seed))
     res = oracle.oracle_peaks(t, run, progress=progress, address=address)
-    o = entry["controllers"][ORACLE]
-    p_oracle = np.asarray(o["peaks_g"], dtype=float)
-    changed = []
-    for i, r in enumerate(res):
-        if r["peak_g"] < p_oracle[i]:
-            changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": r["peak_g"]})
-            p_oracle[i] = r["peak_g"]
-            o["source"][i] = f"solved again ({r['source']})"
-        o["evaluations"][i] += r["evaluations"]
-    _set_oracle(entry, p_oracle)
+    changed = _lower_oracle(entry, dict(enumerate(res)), "solved again")
     entry["oracle_settings"] = oracle.settings_dict(settings)
     wall = _add_wall_time(entry, "oracle_resolve", t0)
     return {"settings": oracle.settings_dict(run), "episodes": changed, "wall_time_s": wall,
@@ -317,16 +319,11 @@ def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSetting
 def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: float = 1.0) -> dict[str, Any]:
     """:func:`improve_entry` with the policies of trained runs of the entry's task; records the
     wall time in the entry and returns what changed."""
-    from .runs import load_run, policy_fn
+    from .runs import run_policy
 
     t = task(entry["task"])
     settings = oracle.OracleSettings(**entry["oracle_settings"]).scaled(budget_factor)
-    pols = {}
-    for r in runs:
-        model, cfg, norm, _ = load_run(r)
-        if cfg.get("task") != t.id:
-            raise ValueError(f"{r}: trained on {cfg.get('task')}, not {t.id}")
-        pols[str(r)] = policy_fn(model, norm)
+    pols = {str(r): run_policy(r, task_id=t.id)[0] for r in runs}
     t0 = time.perf_counter()
     changed = improve_entry(t, entry, pols, settings)
     wall = _add_wall_time(entry, "oracle_improvement", t0)
@@ -493,7 +490,7 @@ def peaks_digest(data: dict[str, Any]) -> str:
 
 def version_line(data: dict[str, Any]) -> str:
     """The sentence every report scored against ``data`` carries."""
-    return f"Reference data version {data.get('version', 'unrecorded')} (crash_env_train/data/reference_scores.json)."
+    return f"Reference data version {data.get('version', 'unrecorded')} ({REFERENCE_PATH})."
 
 
 @command("crash_env_train.reference")
@@ -538,16 +535,14 @@ def main(argv: list[str] | None = None) -> int:
         for t, entry in _each_entry(Path(args.out), list(by_task), "improve"):
             rs = by_task[t.id]
             imp = improve_from(entry, rs, args.budget_factor)
-            imp["command"] = ("python -m crash_env_train.reference --improve-from " + " ".join(rs)
-                              + " --out crash_env_train/data/reference_scores.json")
+            imp["command"] = _command("--improve-from", *rs)
             _add_pass(t, entry, imp)
         return 0
     if args.controllers:
         for t, entry in _each_entry(Path(args.out), args.tasks, "add controllers to"):
             rec = add_braking_references(t, entry)
             if rec:
-                rec["command"] = (f"python -m crash_env_train.reference --controllers --tasks {t.name}"
-                                  " --out crash_env_train/data/reference_scores.json")
+                rec["command"] = _command("--controllers --tasks", t.name)
                 _add_pass(t, entry, rec)
             print(f"  {t.id}: " + ", ".join(f"{k} {entry['controllers'][k]['mean_g']:.3f}"
                                             for k in (BRAKING_FEEDBACK, BRAKING_LAW) if k in entry["controllers"]),
@@ -557,17 +552,15 @@ def main(argv: list[str] | None = None) -> int:
         for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
             res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet,
                                 args.seed, args.address)
-            res["command"] = (f"python -m crash_env_train.reference --resolve --tasks {t.name}"
-                              + ("" if args.seed is None else f" --seed {args.seed}")
-                              + _factor_flag(args.budget_factor) + " --out crash_env_train/data/reference_scores.json")
+            res["command"] = _command("--resolve --tasks", t.name, "" if args.seed is None else f"--seed {args.seed}",
+                                      _factor_flag(args.budget_factor))
             _add_pass(t, entry, res)
         return 0
     if args.convergence is not None:
         for t, entry in _each_entry(Path(args.out), args.tasks, "compare with"):
             conv = convergence(t, entry, args.convergence, args.episodes, args.address)
-            conv["command"] = (f"python -m crash_env_train.reference --convergence {args.convergence:g} --tasks {t.name}"
-                               + ("" if args.episodes is None else " --episodes " + " ".join(map(str, args.episodes)))
-                               + " --out crash_env_train/data/reference_scores.json")
+            conv["command"] = _command(f"--convergence {args.convergence:g} --tasks", t.name,
+                                       "" if args.episodes is None else "--episodes " + " ".join(map(str, args.episodes)))
             entry["convergence"] = conv
             print(f"  {t.id}: mean {conv['mean_at_budget_g']:.4f} -> {conv['mean_at_factor_g']:.4f} g "
                   f"({100 * conv['relative_change']:+.2f} %), {conv['wall_time_s']:.0f} s", flush=True)
@@ -584,8 +577,7 @@ def main(argv: list[str] | None = None) -> int:
                                 address=args.address)
         entry["date"] = datetime.date.today().isoformat()
         entry["machine"] = machine()
-        entry["command"] = ("python -m crash_env_train.reference --tasks " + t.name
-                            + _factor_flag(args.budget_factor) + " --out crash_env_train/data/reference_scores.json")
+        entry["command"] = _command("--tasks", t.name, _factor_flag(args.budget_factor))
         data["tasks"][t.id] = entry
         print(f"  {t.id}: " + ", ".join(f"{k} {v['mean_g']:.3f}" for k, v in entry["controllers"].items())
               + f"  ({entry['wall_time_s']['total']:.0f} s)", flush=True)
@@ -601,7 +593,12 @@ def _add_pass(t: Task, entry: dict[str, Any], record: dict[str, Any]) -> None:
 
 
 def _factor_flag(factor: float) -> str:
-    return f" --budget-factor {factor:g}" if factor != 1 else ""
+    return f"--budget-factor {factor:g}" if factor != 1 else ""
+
+
+def _command(*args: str) -> str:
+    """The command line that wrote (a pass of) the shipped data file: ``args`` (empty ones left out)."""
+    return " ".join(["python -m crash_env_train.reference", *(a for a in args if a), "--out", REFERENCE_PATH])
 
 
 def _each_entry(out: Path, names: list[str], what: str) -> Iterator[tuple[Task, dict[str, Any]]]:
@@ -628,8 +625,7 @@ def _write(out: Path, data: dict[str, Any]) -> None:
                            "(passive - oracle). Tasks with status 'missing' have not been generated. 'version' "
                            "goes up by one with every change of any peak (the oracle's above all); "
                            f"'{DIGEST_KEY}' is the digest of the peaks it numbers.")
-    data["command"] = "python -m crash_env_train.reference --tasks " + " ".join(t.split("/", 1)[1] for t in TASKS) \
-        + " --out crash_env_train/data/reference_scores.json"
+    data["command"] = _command("--tasks", *(t.split("/", 1)[1] for t in TASKS))
     data["total_wall_time_s"] = round(sum(data["tasks"][t]["wall_time_s"]["total"] for t in done), 1)
     data = {k: data[k] for k in ("version", DIGEST_KEY, "description", "command", "total_wall_time_s", "tasks")}
     out.parent.mkdir(parents=True, exist_ok=True)

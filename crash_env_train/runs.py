@@ -182,8 +182,16 @@ def load_policy(run: str | os.PathLike, which: str = "best"):
     its model (see :func:`load_run`): what :func:`crash_env.rollout`, :func:`crash_env.run_episodes`
     and :func:`crash_env.plot_episode` take as a policy. ``run``: a run folder (``runs/ppo/latest``)
     or a model file inside one."""
-    model, _, norm, _ = load_run(run, which)
-    return policy_fn(model, norm)
+    return run_policy(run, which)[0]
+
+
+def run_policy(run: str | os.PathLike, which: str = "best", task_id: str | None = None):
+    """``(policy, run config)``: :func:`load_policy` and the config beside it; with ``task_id``, a
+    ``ValueError`` unless the run was trained on that task."""
+    model, cfg, norm, _ = load_run(run, which)
+    if task_id is not None and cfg.get("task") != task_id:
+        raise ValueError(f"{run}: trained on {cfg.get('task')}, not {task_id}")
+    return policy_fn(model, norm), cfg
 
 
 def policy_fn(model, norm):
