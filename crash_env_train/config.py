@@ -29,9 +29,10 @@ RUN_KEYS = (
 )
 
 
-def hyperparams_file(algo: str) -> Any:
-    """The packaged ``hyperparams/<algo>.yml`` (a path-like ``importlib.resources`` traversable)."""
-    return resources.files("crash_env_train") / "hyperparams" / f"{algo}.yml"
+def hyperparams_file(name: str) -> Any:
+    """The packaged ``hyperparams/<name>.yml`` (an algorithm's, ``search`` or ``suite``; a path-like
+    ``importlib.resources`` traversable)."""
+    return resources.files("crash_env_train") / "hyperparams" / f"{name}.yml"
 
 
 def load_hyperparams(algo: str, env_id: str, action_mode: str, scenario: str,
@@ -134,7 +135,7 @@ def resolve_config(args: Any) -> dict[str, Any]:
     """The run config from parsed ``train`` arguments: the hyperparameter entry, its overrides,
     the run keys split off. ``env_kwargs`` holds only the env arguments this run sets; the env's
     resolved configuration (defaults included, as the core reports it) is ``env_config``."""
-    t = task_of(args)
+    t = task_of(args.task)
     if t is not None:
         # A task fixes the env; its hyperparameters are under its id (the configurable env's
         # entry for its action mode where the file has none).
@@ -232,9 +233,8 @@ def plain(kwargs: dict[str, Any]) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in kwargs.items()}
 
 
-def task_of(args: Any):
-    """The task a run's arguments name (``--task``), or ``None``."""
-    name = getattr(args, "task", None)
+def task_of(name: str | None):
+    """The task ``--task`` names, or ``None``."""
     if name is None:
         return None
     from crash_env.tasks import task

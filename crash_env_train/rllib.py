@@ -101,7 +101,7 @@ def eval_grid(env_id: str) -> tuple[list[float], list[int]]:
     from crash_env import tasks
 
     t = tasks.TASKS.get(bare_id(env_id))
-    speeds = list(t.eval_speeds_kmh) if t is not None else [float(v) for v in np.linspace(20.0, 60.0, 17)]
+    speeds = list(t.eval_speeds_kmh if t is not None else tasks.GRID_20_60)
     return speeds, [tasks.EVAL_SEED + k for k in range(len(speeds))]
 
 

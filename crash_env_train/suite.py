@@ -31,7 +31,6 @@ import sys
 import time
 from collections.abc import Callable
 from functools import partial
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +40,7 @@ from crash_env.tasks import TASKS, Task, task
 
 from . import reference
 from .cli import command, prog
-from .config import load_yaml
+from .config import hyperparams_file, load_yaml
 from .distributed import run_all
 from .runs import write_report
 from .scores import compare, task_report
@@ -51,12 +50,8 @@ DAMPING_TARGET = (1.03, 1.08)
 BRAKING_TARGET = 1.02
 
 
-def suite_file() -> Any:
-    return resources.files("crash_env_train") / "hyperparams" / "suite.yml"
-
-
 def load_suite(path: str | Path | None = None) -> dict[str, Any]:
-    src = Path(path) if path else suite_file()
+    src = Path(path) if path else hyperparams_file("suite")
     suite = load_yaml(src.read_text(), str(src))
     if not isinstance(suite, dict) or not isinstance(suite.get("tasks"), dict):
         raise ValueError(f"{src}: a suite file is a mapping with a 'tasks' mapping")
@@ -123,13 +118,13 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
     task's runs again, so that no published ratio to the oracle is below 1. Returns the tasks
     whose oracle changed (the file, its version raised, is written once at the end)."""
     data = reference.load(ref_file)
-    changed = []
+    changed, runs_of = [], {}
     for name, algos in suite["tasks"].items():
         t = task(name)
         entry = data["tasks"].get(t.id)
         if not entry or entry.get("status") != "ok":
             continue
-        runs = [d for a in algos for s in suite["seeds"] if (d := find_run(root, a, t, int(s))) is not None]
+        runs = runs_of[t.id] = [d for a in algos for s in suite["seeds"] if (d := find_run(root, a, t, int(s)))]
         below = [d for d in runs
                  if json.loads((d / "task_report.json").read_text())["policy"]["episodes_below_oracle"] > 0]
         if not below:
@@ -142,12 +137,8 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
             changed.append(t.id)
     if changed:
         reference._write(Path(ref_file), data)
-        for name, algos in suite["tasks"].items():
-            if task(name).id in changed:
-                for a in algos:
-                    for s in suite["seeds"]:
-                        if (d := find_run(root, a, task(name), int(s))) is not None:
-                            task_report(d, ref_file=ref_file, quiet=True)
+        for d in (d for tid in changed for d in runs_of[tid]):
+            task_report(d, ref_file=ref_file, quiet=True)
     return changed
 
 
@@ -207,10 +198,8 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
             grid = np.mean([np.asarray(p["peaks_g"])[: len(t.eval_speeds_kmh)] for p in pol], axis=0)
             per_grid[(t.name, algo)] = grid
             if "normalised_score" in pol[0]:
-                a["normalised_score"] = _stats([p["normalised_score"] for p in pol])
-                a["over_oracle"] = _stats([p["over_oracle"] for p in pol])
-                a["ratio_to_oracle_mean"] = _stats([p["ratio_to_oracle_mean"] for p in pol])
-                a["ratio_to_oracle_grid_worst"] = _stats([p["ratio_to_oracle_grid_worst"] for p in pol])
+                for key in ("normalised_score", "over_oracle", "ratio_to_oracle_mean", "ratio_to_oracle_grid_worst"):
+                    a[key] = _stats([p[key] for p in pol])
             entry["algos"][algo] = a
         board["tasks"][t.name] = entry
     # Targets, once every policy is in.

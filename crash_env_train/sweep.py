@@ -350,13 +350,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     passive: dict[tuple[str, str], float] = {}
     for res in grid:
         c, m = res.config, res.metrics or {}
-        key = (c["env_id"], json.dumps(c.get("env_config") or {}, sort_keys=True))
+        env_config = c.get("env_config") or {}
+        key = (c["env_id"], json.dumps(env_config, sort_keys=True))
         if key not in passive:
-            pa = rl.passive_action(c["env_id"], c.get("env_config") or {})
-            sp, se = rl.eval_grid(c["env_id"])
-            passive[key] = float(rl.grid_peaks(pa, c["env_id"], c.get("env_config") or {}, sp, se).mean())
+            passive[key] = evaluate_policy(rl.passive_action(c["env_id"], env_config), c["env_id"], env_config)[METRIC]
         rows.append({
-            "env_id": c["env_id"], "seed": c["seed"], "hp": _flat_hp(c.get("hp")),
+            "env_id": c["env_id"], "seed": c["seed"], "hp": dict(c.get("hp") or {}),
             METRIC: m.get(METRIC) if m.get("done") else None,
             "timesteps": m.get("timesteps"), "restored_from_chunk": m.get("restored_from_chunk"),
             "error": None if res.error is None else repr(res.error)[:300], "path": res.path,
@@ -375,10 +374,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if errors:
         print(f"resume with: python -m crash_env_train.sweep --storage {storage} --name {args.name} --resume", flush=True)
     return out
-
-
-def _flat_hp(hp: Any) -> dict[str, Any]:
-    return dict(hp or {})
 
 
 def _json_default(o: Any) -> Any:
