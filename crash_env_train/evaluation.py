@@ -4,8 +4,9 @@ the policy beside the baselines (:mod:`crash_env_train.baselines`) and the lower
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -266,27 +267,34 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_peaks(results: dict, path: Path, title: str, bound_kind: str | None = None) -> None:
+@contextlib.contextmanager
+def peak_plot(path: Path, xlabel: str, title: str) -> Iterator[Any]:
+    """The axes of a peak-deceleration plot against ``xlabel``, saved to ``path`` after the block."""
     from crash_env.plotting import pyplot
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    for k, (label, s) in enumerate(results["grid"].items()):
-        colour = "k" if label == BOUND else f"C{k}"
-        style = "--" if label == BOUND else "-"
-        name = f"{label}, {bound_kind}" if label == BOUND and bound_kind else label
-        ax.plot(s["impact_speed_kmh"], s["peaks_g"], style, color=colour, lw=1.6, label=name)
-        rs = results["random"].get(label)
-        if rs is not None and label != BOUND:
-            ax.plot(rs["impact_speed_kmh"], rs["peaks_g"], ".", color=colour, ms=3, alpha=0.5)
-    ax.set_xlabel("impact speed (km/h)")
+    yield ax
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("peak deceleration (g)")
-    ax.set_title(title + ": lines = speed grid, dots = random speeds", fontsize=9)
+    ax.set_title(title, fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def plot_peaks(results: dict, path: Path, title: str, bound_kind: str | None = None) -> None:
+    with peak_plot(path, "impact speed (km/h)", title + ": lines = speed grid, dots = random speeds") as ax:
+        for k, (label, s) in enumerate(results["grid"].items()):
+            colour = "k" if label == BOUND else f"C{k}"
+            style = "--" if label == BOUND else "-"
+            name = f"{label}, {bound_kind}" if label == BOUND and bound_kind else label
+            ax.plot(s["impact_speed_kmh"], s["peaks_g"], style, color=colour, lw=1.6, label=name)
+            rs = results["random"].get(label)
+            if rs is not None and label != BOUND:
+                ax.plot(rs["impact_speed_kmh"], rs["peaks_g"], ".", color=colour, ms=3, alpha=0.5)
 
 
 def plot_crash(env_kwargs: dict, model, norm, path: Path, seed: int = 1) -> None:

@@ -18,7 +18,8 @@ from crash_env.tasks import Task, task
 
 from . import reference
 from .baselines import Layout
-from .runs import load_run, model_path_of, policy_fn, write_report
+from .config import env_kwargs_of, task_of
+from .runs import model_path_of, run_policy, write_report
 
 POLICY = "policy"
 
@@ -34,15 +35,13 @@ def check_spaces(trained: dict[str, Any], t: Task) -> None:
 
 def policy_peaks(run: str | Path, t: Task | None = None, which: str = "best") -> tuple[Task, np.ndarray, dict]:
     """Peaks (g) of a run's policy on the evaluation set of ``t`` (default: the run's own task)."""
-    from .config import env_kwargs_of
-
-    model, cfg, norm, _ = load_run(run, which)
+    policy, cfg = run_policy(run, which)
     if t is None:
         if not cfg.get("task"):
             raise ValueError(f"{run}: not trained on a task (train --task); give the task to evaluate on")
         t = task(cfg["task"])
     check_spaces(env_kwargs_of(cfg), t)
-    p, _ = reference.eval_peaks(t, policy_fn(model, norm))
+    p, _ = reference.eval_peaks(t, policy)
     return t, p, cfg
 
 
@@ -57,42 +56,48 @@ def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[s
     ctrl = ref["controllers"]
     passive = np.asarray(ctrl[reference.PASSIVE]["peaks_g"])
     oracle = np.asarray(ctrl[reference.ORACLE]["peaks_g"])
+
+    def vs_oracle(pk: np.ndarray) -> dict[str, float]:
+        # The mean over the oracle's mean (the targets' measure: episodes the oracle ends with
+        # almost no deceleration, e.g. a train braked to a stop before the contact, would dominate
+        # a mean of per-episode ratios), the mean of the per-episode ratios, the worst on the grid.
+        r = pk / oracle
+        return {"over_oracle": float(pk.mean() / oracle.mean()), "ratio_to_oracle_mean": float(np.mean(r)),
+                "ratio_to_oracle_grid_worst": float(np.max(r[:n_grid]))}
+
     ratio = p_policy / oracle
     out["policy"] |= {
         "normalised_score": reference.normalised_score(passive.mean(), p_policy.mean(), oracle.mean()),
-        # The task's mean over the oracle's (the targets' measure: episodes the oracle ends with
-        # almost no deceleration, e.g. a train braked to a stop before the contact, would dominate
-        # a mean of per-episode ratios), and the mean of the per-episode ratios.
-        "over_oracle": float(p_policy.mean() / oracle.mean()),
-        "ratio_to_oracle_mean": float(np.mean(ratio)),
-        "ratio_to_oracle_grid_worst": float(np.max(ratio[:n_grid])),
+        **vs_oracle(p_policy),
         "ratio_to_oracle_grid_worst_kmh": float(t.eval_speeds_kmh[int(np.argmax(ratio[:n_grid]))]),
         # Where the policy is below the oracle, the oracle has not converged on that episode.
         "episodes_below_oracle": int(np.sum(p_policy < oracle - 1e-6)),
     }
-    rows = {}
-    for label, e in ctrl.items():
-        pk = np.asarray(e["peaks_g"])
-        r = pk / oracle
-        rows[label] = {"mean_g": float(pk.mean()), "normalised_score": e["normalised_score"],
-                       "over_oracle": float(pk.mean() / oracle.mean()), "ratio_to_oracle_mean": float(np.mean(r)), "ratio_to_oracle_grid_worst": float(np.max(r[:n_grid]))}
-    out["reference"] = rows
+    out["reference"] = {label: {"mean_g": float(np.mean(e["peaks_g"])), "normalised_score": e["normalised_score"],
+                                **vs_oracle(np.asarray(e["peaks_g"]))} for label, e in ctrl.items()}
     out["reference_date"] = ref.get("date")
     return out
 
 
+#: The head of the controller table against the oracle.
+ORACLE_TABLE = ["| controller | mean / oracle's mean | mean ratio to oracle | worst grid ratio | mean peak (g) | "
+                "normalised score |", "|---|---:|---:|---:|---:|---:|"]
+
+
+def oracle_table(rep: dict[str, Any], policy_label: str = f"**{POLICY}**") -> list[str]:
+    """The rows of a report's reference controllers and then its policy (``policy_label``)."""
+    return [f"| {label} | {s['over_oracle']:.3f} | {s['ratio_to_oracle_mean']:.3f} | "
+            f"{s['ratio_to_oracle_grid_worst']:.3f} | {s['mean_g']:.3f} | {s['normalised_score']:.3f} |"
+            for label, s in list(rep["reference"].items()) + [(policy_label, rep["policy"])]]
+
+
 def markdown(rep: dict[str, Any], title: str) -> str:
     lines = [f"### {title}", "", reference.version_line({"version": rep.get("reference_version", "unrecorded")}), "",
-             "| controller | mean / oracle's mean | mean ratio to oracle | worst grid ratio | mean peak (g) | "
-             "normalised score |",
-             "|---|---:|---:|---:|---:|---:|"]
+             *ORACLE_TABLE]
     if rep["reference"] is None:
         lines.append(f"| {POLICY} | – | – | – | {rep['policy']['mean_g']:.3f} | – |")
         return "\n".join(lines) + "\n\n(no reference data for this task)\n"
-    for label, s in list(rep["reference"].items()) + [(POLICY, rep["policy"])]:
-        name = f"**{label}**" if label == POLICY else label
-        lines.append(f"| {name} | {s['over_oracle']:.3f} | {s['ratio_to_oracle_mean']:.3f} | "
-                     f"{s['ratio_to_oracle_grid_worst']:.3f} | {s['mean_g']:.3f} | {s['normalised_score']:.3f} |")
+    lines += oracle_table(rep)
     p = rep["policy"]
     lines += ["", f"- policy / oracle: {p['over_oracle']:.3f} (means); {p['ratio_to_oracle_mean']:.3f} on average per "
               f"episode, worst on the grid "
@@ -105,31 +110,22 @@ def markdown(rep: dict[str, Any], title: str) -> str:
 def plot(t: Task, rep: dict[str, Any], ref: dict[str, Any] | None, path: Path, title: str) -> None:
     """Peak against speed on the task's grid: the reference controllers, the oracle (bold) and
     the policy."""
-    from crash_env.plotting import pyplot
+    from .evaluation import peak_plot
 
-    plt = pyplot()
     n = len(t.eval_speeds_kmh)
     v = np.asarray(t.eval_speeds_kmh)
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
     styles = ["-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1))]
-    if ref is not None and ref.get("status") == "ok":
-        k = 0
-        for label, e in ref["controllers"].items():
-            pk = np.asarray(e["peaks_g"])[:n]
-            if label == reference.ORACLE:
-                ax.plot(v, pk, "-", color="k", lw=2.4, label="oracle (open loop, per episode)")
-            else:
-                ax.plot(v, pk, linestyle=styles[k % len(styles)], color=f"C{k + 1}", lw=1.3, label=label)
-                k += 1
-    ax.plot(v, np.asarray(rep["policy"]["peaks_g"])[:n], "o-", color="C0", lw=1.8, ms=4, label=POLICY)
-    ax.set_xlabel("initial speed (km/h)")
-    ax.set_ylabel("peak deceleration (g)")
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    with peak_plot(path, "initial speed (km/h)", title) as ax:
+        if ref is not None and ref.get("status") == "ok":
+            k = 0
+            for label, e in ref["controllers"].items():
+                pk = np.asarray(e["peaks_g"])[:n]
+                if label == reference.ORACLE:
+                    ax.plot(v, pk, "-", color="k", lw=2.4, label="oracle (open loop, per episode)")
+                else:
+                    ax.plot(v, pk, linestyle=styles[k % len(styles)], color=f"C{k + 1}", lw=1.3, label=label)
+                    k += 1
+        ax.plot(v, np.asarray(rep["policy"]["peaks_g"])[:n], "o-", color="C0", lw=1.8, ms=4, label=POLICY)
 
 
 def task_report(run: str | Path, task_id: str | None = None, which: str = "best", out: Path | None = None,
@@ -139,11 +135,7 @@ def task_report(run: str | Path, task_id: str | None = None, which: str = "best"
     ``task_report.json``, ``task_report.md`` and ``task_peak_vs_speed.png`` into ``out`` (default:
     the run folder, files suffixed with the task's name when it is not the run's own)."""
     run_dir, _ = model_path_of(run, which)
-    try:
-        named = task(task_id) if task_id else None
-    except ValueError as e:
-        raise ValueError(f"--task: {e}") from None
-    t, p, cfg = policy_peaks(run, named, which)
+    t, p, cfg = policy_peaks(run, task_of(task_id or None), which)
     own = cfg.get("task") == t.id
     data = reference.load(ref_file)
     ref = data["tasks"].get(t.id)

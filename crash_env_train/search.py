@@ -32,7 +32,6 @@ import json
 import math
 import time
 from dataclasses import asdict, dataclass, fields, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +41,7 @@ import crash_env
 from crash_env.tasks import EVAL_SEED, Task, task
 
 from .cli import command, prog
-from .config import load_yaml, plain
+from .config import hyperparams_file, load_yaml, plain
 
 #: Training episodes are reset with seeds below this (the evaluation sets start at ``EVAL_SEED``).
 TRAIN_SEED_LIMIT = EVAL_SEED
@@ -102,14 +101,10 @@ class SearchSettings:
         return cls(**d)
 
 
-def hyperparams_file() -> Any:
-    return resources.files("crash_env_train") / "hyperparams" / "search.yml"
-
-
 def settings_for(t: Task, path: str | Path | None = None) -> SearchSettings:
     """The settings of task ``t`` in the search hyperparameter file: ``default`` updated by the
     task's own entry."""
-    src = Path(path) if path else hyperparams_file()
+    src = Path(path) if path else hyperparams_file("search")
     data = load_yaml(src.read_text(), str(src)) or {}
     d = dict(data.get("default") or {})
     d.update(data.get(t.id) or data.get(t.name) or {})
@@ -477,6 +472,8 @@ def train(t: Task, s: SearchSettings, runs_root: str | Path = "runs", progress: 
 
 def summary(rep: dict[str, Any], cost: dict[str, Any]) -> str:
     """The policy against the oracle, ratio first, then the normalised score and the cost."""
+    from .scores import ORACLE_TABLE, oracle_table
+
     p = rep["policy"]
     if rep.get("reference") is None:
         return f"policy: {p['mean_g']:.3f} g (no reference data for {rep['task']})\n"
@@ -488,11 +485,7 @@ def summary(rep: dict[str, Any], cost: dict[str, Any]) -> str:
              f"{rep['episodes']} episodes",
              f"cost: {cost['env_steps']:,} env steps, {cost['wall_time_s']:.0f} s, {cost['n_params']} parameters "
              f"(best on validation at generation {cost['best_generation']})", "",
-             "| controller | mean / oracle's mean | mean ratio to oracle | worst grid ratio | mean peak (g) | "
-             "normalised score |", "|---|---:|---:|---:|---:|---:|"]
-    for label, r in list(rep["reference"].items()) + [("**policy search**", p)]:
-        lines.append(f"| {label} | {r['over_oracle']:.3f} | {r['ratio_to_oracle_mean']:.3f} | "
-                     f"{r['ratio_to_oracle_grid_worst']:.3f} | {r['mean_g']:.3f} | {r['normalised_score']:.3f} |")
+             *ORACLE_TABLE, *oracle_table(rep, "**policy search**")]
     return "\n".join(lines) + "\n"
 
 
