@@ -7,6 +7,7 @@ Only the commands exit the process: the library functions they call raise ``Valu
 
 from __future__ import annotations
 
+import argparse
 import functools
 import os
 import sys
@@ -24,6 +25,15 @@ def prog(module: str) -> str:
     (``crash-env-train``) when run as one, else ``python -m <module>``."""
     name = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
     return name if name.startswith("crash-env-") else f"python -m {module}"
+
+
+def parser(module: str, doc: str, raw: bool = False, epilog: bool = False) -> argparse.ArgumentParser:
+    """A command's argument parser: usage under :func:`prog`, the first paragraph of its module's
+    docstring ``doc`` as the description (``raw``: as written) and, with ``epilog``, the rest after
+    the options."""
+    kw = {"epilog": doc.split("\n\n", 1)[1]} if epilog else {}
+    formatter = argparse.RawDescriptionHelpFormatter if raw or epilog else argparse.HelpFormatter
+    return argparse.ArgumentParser(prog=prog(module), description=doc.split("\n\n")[0], formatter_class=formatter, **kw)
 
 
 def missing_extra(e: ModuleNotFoundError) -> str | None:

@@ -17,7 +17,6 @@ policy's actions where the policy is below it) and, with ``--run``, a trained po
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +28,7 @@ from crash_env.tasks import EVAL_SEED, Task, task
 
 from . import baselines, oracle, reference
 from .baselines import Layout
-from .cli import command, prog
+from .cli import command, parser
 from .runs import write_report
 
 TASK = "DampingEN15227-v0"
@@ -124,7 +123,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 @command("crash_env_train.en15227")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.en15227"), description=__doc__.split("\n\n")[0])
+    ap = parser("crash_env_train.en15227", __doc__)
     ap.add_argument("--run", default=None, help="a run trained on DampingEN15227-v0 (its policy is added)")
     ap.add_argument("--speeds", type=float, nargs="+", default=[36.0])
     ap.add_argument("--budget-factor", type=float, default=1.0, help="the oracle's budget")

@@ -12,7 +12,7 @@ import numpy as np
 
 import crash_env
 
-from .cli import command, prog
+from .cli import command, parser
 from .config import env_kwargs_of, env_label
 from .runs import load_run, policy_fn
 
@@ -95,7 +95,7 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("crash_env_train.enjoy"), description=__doc__.split("\n\n")[0])
+    p = parser("crash_env_train.enjoy", __doc__)
     p.add_argument("--run", required=True, help="run folder (runs/<algo>/latest works) or a model file in one")
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (then +1 per episode)")

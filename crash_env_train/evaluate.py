@@ -37,12 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import command, prog
+from .cli import command, parser
 from .evaluation import C_GRID_SIZE, evaluate
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("crash_env_train.evaluate"), description=__doc__.split("\n\n")[0])
+    p = parser("crash_env_train.evaluate", __doc__)
     p.add_argument("--run", required=True, help="run folder (runs/<algo>/latest works) or a model file in one")
     p.add_argument("--episodes", type=int, default=100, help="random-speed episodes")
     p.add_argument("--seed", type=int, default=10_000, help="first env seed of the random-speed set")

@@ -15,7 +15,6 @@ run folder (or ``--out``).
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -27,7 +26,7 @@ import crash_env
 from crash_env.tasks import Task, task
 
 from . import oracle, reference
-from .cli import command, prog
+from .cli import command, parser
 from .runs import model_path_of, run_policy, write_report
 from .scores import check_spaces, compare
 
@@ -103,7 +102,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 @command("crash_env_train.generalise")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.generalise"), description=__doc__.split("\n\n")[0])
+    ap = parser("crash_env_train.generalise", __doc__)
     ap.add_argument("--run", required=True, help="a run trained on a task (train --task)")
     ap.add_argument("--budget-factor", type=float, default=0.25, help="the oracle's budget on the variants")
     ap.add_argument("--which", choices=("best", "final"), default="best")

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .cli import command, prog
+from .cli import command, parser
 from .config import parse_pairs, plain
 
 #: Used until a task is named: the configurable env on the single-interface damping case.
@@ -335,8 +335,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("crash_env_train.rllib"), description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    p = parser("crash_env_train.rllib", __doc__, epilog=True)
     p.add_argument("--task", default=None,
                    help=f"any registered crash_env id (default {DEFAULT_TASK}, or crash_env/TrainCollision-v0 "
                         "with scenario=single-1v1, action_mode=damping where the task suite is missing)")

@@ -40,7 +40,7 @@ import numpy as np
 import crash_env
 from crash_env.tasks import EVAL_SEED, Task, task
 
-from .cli import command, prog
+from .cli import command, parser
 from .config import hyperparams_file, load_yaml, plain
 
 #: Training episodes are reset with seeds below this (the evaluation sets start at ``EVAL_SEED``).
@@ -499,8 +499,7 @@ def _yes_no(text: str) -> bool:
 
 @command("crash_env_train.search")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.search"), description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = parser("crash_env_train.search", __doc__, raw=True)
     ap.add_argument("--task", required=True, help="a task of the suite, e.g. Both2v2-v0")
     ap.add_argument("--hyperparams", default=None, help="settings file (default: the packaged hyperparams/search.yml)")
     ap.add_argument("--runs", default="runs", help="root of the run folders (default ./runs)")

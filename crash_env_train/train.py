@@ -34,12 +34,11 @@ import numpy as np
 import crash_env
 
 from . import config, runs
-from .cli import command, prog
+from .cli import command, parser
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("crash_env_train.train"), description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = parser("crash_env_train.train", __doc__, raw=True)
     p.add_argument("--algo", choices=config.ALGOS, default="ppo")
     p.add_argument("--task", default=None,
                    help="a task of the suite (e.g. Damping2v2-v0): fixes the scenario, action mode, speed range and "
