@@ -74,6 +74,6 @@ def lower_bounds_g(scenario: Any, impact_speeds_kmh: Sequence[float]) -> np.ndar
     return None if any(x is None for x in b) else np.asarray(b, dtype=float)
 
 
-def is_exact(scenario: Any) -> bool:
-    """Whether :func:`lower_bound_g` is exact for ``scenario`` (a single interface)."""
-    return crash_env.as_scenario(scenario).n_interfaces == 1
+def bound_kind(scenario: Any) -> str:
+    """How tight :func:`lower_bound_g` is for ``scenario``: exact for a single interface."""
+    return "exact (single interface)" if crash_env.as_scenario(scenario).n_interfaces == 1 else "loose (centre of mass)"

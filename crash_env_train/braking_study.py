@@ -8,30 +8,26 @@ whether the trains met; for comparing a trained policy's braking with the refere
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
 
 import numpy as np
 
-import crash_env
 from crash_env.tasks import Task, task
 
 from . import baselines, reference
-from .cli import command, prog
+from .cli import command, parser
 
 
 def brake_statistics(t: Task, controller: Any) -> dict[str, Any]:
     """Brake use of ``controller`` (obs batch -> actions) on the evaluation set of ``t``: per train
     the mean command ``u = (a+1)/2`` over the approach (the gap open) and over the contact, the share
     of approach steps with ``u > 0.95``, averaged over the episodes, and the episodes with a contact.
-    The episodes are recorded by :func:`crash_env.run_episodes`; a step belongs to the approach when
+    The episodes are recorded by :func:`crash_env_train.reference.eval_episodes`; a step belongs to the approach when
     the contact's deflection was negative (the gap open) before it."""
     layout = baselines.Layout(t.kwargs)
     j = layout.contact
     n_semi = len(layout.semi) if layout.action_mode == "both" else 0
-    es = t.eval_set()
-    ep = crash_env.run_episodes(t.kwargs, controller, seeds=[s for s, _ in es], speeds_kmh=[v for _, v in es],
-                                summaries=False, record=True)
+    ep = reference.eval_episodes(t, controller, summaries=False, record=True)
     nb = layout.act_dim - n_semi
     means: dict[str, list[np.ndarray]] = {"approach": [], "contact": []}
     full, met = [], []
@@ -42,7 +38,7 @@ def brake_statistics(t: Task, controller: Any) -> dict[str, Any]:
             means[k].append(u[m].mean(axis=0) if m.any() else np.full(nb, np.nan))
         full.append((u[open_] > 0.95).sum(axis=0) / max(int(open_.sum()), 1))
         met.append(bool((~open_).any()))
-    out: dict[str, Any] = {"episodes_with_contact": int(sum(met)), "episodes": len(es)}
+    out: dict[str, Any] = {"episodes_with_contact": int(sum(met)), "episodes": len(met)}
     for k, rows in means.items():
         out[f"brake_{k}"] = [float(np.nanmean(np.stack(rows)[:, b])) for b in range(nb)]
     out["full_brake_share_approach"] = [float(np.mean(np.stack(full)[:, b])) for b in range(nb)]
@@ -51,7 +47,7 @@ def brake_statistics(t: Task, controller: Any) -> dict[str, Any]:
 
 @command("crash_env_train.braking_study")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.braking_study"), description=__doc__.split("\n\n")[0])
+    ap = parser("crash_env_train.braking_study", __doc__)
     ap.add_argument("--task", required=True)
     ap.add_argument("--runs", nargs="*", default=[], help="run folders (SB3 or policy search) trained on the task")
     args = ap.parse_args(argv)

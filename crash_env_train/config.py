@@ -155,7 +155,7 @@ def resolve_config(args: Any) -> dict[str, Any]:
         hp.pop("eval_speeds_kmh", None)
     apply_overrides(hp, args.hp)
     run = {k: hp.pop(k) for k in list(hp) if k in RUN_KEYS}
-    for key in ("n_envs", "n_timesteps", "eval_freq"):
+    for key in ("n_envs", "n_timesteps", "eval_freq", "torch_threads"):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)
     env_kwargs: dict[str, Any] = {}
@@ -177,8 +177,6 @@ def resolve_config(args: Any) -> dict[str, Any]:
     }
     env_config = resolved_env_config(cfg)
     speed_lo, speed_hi = env_config["speed_range_kmh"]
-    if args.torch_threads is not None:
-        run["torch_threads"] = args.torch_threads
     cfg |= {
         "env_config": env_config,
         "seed": args.seed,

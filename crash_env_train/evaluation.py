@@ -164,7 +164,7 @@ def goals_of(results: dict[str, Any], scenario: Any) -> dict[str, Any]:
     if BOUND in r:
         goals["policy_mean_over_bound_mean"] = r[POLICY]["mean_g"] / r[BOUND]["mean_g"]
         goals["policy_ratio_to_bound_mean"] = r[POLICY]["ratio_to_bound_mean"]
-        goals["bound_kind"] = "exact (single interface)" if bounds.is_exact(scenario) else "loose (centre of mass)"
+        goals["bound_kind"] = bounds.bound_kind(scenario)
     return goals
 
 

@@ -449,9 +449,8 @@ def improve(ep: Episode, sequences: dict[str, np.ndarray], settings: OracleSetti
     t0 = time.perf_counter()
     best = _Best()
     history: list[tuple[int, float]] = []
-    T = ep.max_steps
     names = list(sequences)
-    raw = _pad([np.asarray(sequences[k], dtype=np.float32) for k in names], T)
+    raw = _pad([np.asarray(sequences[k], dtype=np.float32) for k in names], ep.max_steps)
     f = ep.peaks(raw)
     k = int(np.nanargmin(f))
     best.offer(f[k:k + 1], raw[k:k + 1], f"warm start: {names[k]}")

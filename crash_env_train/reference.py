@@ -26,7 +26,6 @@ checks it at twice the budget.
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import hashlib
 import json
@@ -46,9 +45,9 @@ from crash_env.tasks import TASKS, Task, task
 
 from . import baselines, bounds, oracle
 from .baselines import Layout
-from .cli import command, prog
+from .cli import command, parser
 from .config import plain
-from .evaluation import C_GRID_SIZE
+from .evaluation import C_GRID_SIZE, best_global
 
 #: The shipped data file, and its path in the repository (as reports and recorded commands name it).
 REFERENCE_FILE = Path(__file__).resolve().parent / "data" / "reference_scores.json"
@@ -79,11 +78,16 @@ def normalised_score(passive: Any, policy: Any, oracle_: Any) -> Any:
     return float(out) if out.ndim == 0 else out
 
 
-def eval_peaks(t: Task, controller: baselines.Controller | np.ndarray) -> tuple[np.ndarray, list[dict]]:
-    """Peaks (g) and final infos of ``controller`` on the task's evaluation set, in its order
-    (the speed grid, then the seeded random episodes), one native batch."""
+def eval_episodes(t: Task, controller: baselines.Controller | np.ndarray, **kw: Any) -> crash_env.Episodes:
+    """``controller`` on the task's evaluation set, in its order (the speed grid, then the seeded
+    random episodes), one native batch (:func:`crash_env.run_episodes`, given ``kw``)."""
     es = t.eval_set()
-    ep = crash_env.run_episodes(t.kwargs, controller, seeds=[s for s, _ in es], speeds_kmh=[v for _, v in es])
+    return crash_env.run_episodes(t.kwargs, controller, seeds=[s for s, _ in es], speeds_kmh=[v for _, v in es], **kw)
+
+
+def eval_peaks(t: Task, controller: baselines.Controller | np.ndarray) -> tuple[np.ndarray, list[dict]]:
+    """Peaks (g) and final infos of ``controller`` on the task's evaluation set (:func:`eval_episodes`)."""
+    ep = eval_episodes(t, controller)
     return ep.peaks, ep.infos
 
 
@@ -95,8 +99,8 @@ def _entry(p: np.ndarray, **extra: Any) -> dict[str, Any]:
 def _best_fixed(t: Task, layout: Layout, brake: float) -> tuple[float, np.ndarray]:
     grid = layout.c_grid(C_GRID_SIZE)
     table = np.stack([eval_peaks(t, baselines.constant_damping(layout, c, brake=brake))[0] for c in grid])
-    k = int(np.argmin(table.mean(axis=1)))
-    return float(grid[k]), table[k]
+    k, c = best_global(table, grid)
+    return c, table[k]
 
 
 def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = True,
@@ -137,8 +141,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     if mode == "damping":
         b = bounds.lower_bounds_g(t.kwargs["scenario"], [i["impact_speed_kmh"] for i in inf_passive])
         if b is not None:
-            kind = "exact (single interface)" if bounds.is_exact(t.kwargs["scenario"]) else "loose (centre of mass)"
-            ctrl[BOUND] = _entry(b, kind=kind)
+            ctrl[BOUND] = _entry(b, kind=bounds.bound_kind(t.kwargs["scenario"]))
     else:
         bound_note = "not derived: braking acts on the trains during the impact, outside the bound's assumptions"
     for e in ctrl.values():
@@ -495,7 +498,7 @@ def version_line(data: dict[str, Any]) -> str:
 
 @command("crash_env_train.reference")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.reference"), description=__doc__.split("\n\n")[0])
+    ap = parser("crash_env_train.reference", __doc__)
     ap.add_argument("--tasks", nargs="+", default=[t.split("/", 1)[1] for t in TASKS])
     ap.add_argument("--out", default=str(REFERENCE_FILE))
     ap.add_argument("--budget-factor", type=float, default=1.0, help="scale the oracle's search budgets")

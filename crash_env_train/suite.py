@@ -23,7 +23,6 @@ and the ratio to the oracle, and states the task's target as met or missed:
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
 import subprocess
@@ -39,7 +38,7 @@ import numpy as np
 from crash_env.tasks import TASKS, Task, task
 
 from . import reference
-from .cli import command, prog
+from .cli import command, parser
 from .config import hyperparams_file, load_yaml
 from .distributed import run_all
 from .runs import write_report
@@ -58,16 +57,10 @@ def load_suite(path: str | Path | None = None) -> dict[str, Any]:
     return suite
 
 
-def kind(t: Task) -> str:
-    return t.action_mode
-
-
 def damping_twin(t: Task) -> Task | None:
     """The damping-only task on the same scenario as ``both`` task ``t``."""
-    for u in TASKS.values():
-        if u.action_mode == "damping" and u.kwargs["scenario"] == t.kwargs["scenario"]:
-            return u
-    return None
+    return next((u for u in TASKS.values() if u.action_mode == "damping" and u.kwargs["scenario"] == t.kwargs["scenario"]),
+                None)
 
 
 def _slot(root: Path, algo: str, t: Task, seed: int) -> Path:
@@ -175,7 +168,7 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
     for name, algos in suite["tasks"].items():
         t = task(name)
         ref = refs.get(t.id, {})
-        entry: dict[str, Any] = {"kind": kind(t), "reference_status": ref.get("status", "missing"), "algos": {}}
+        entry: dict[str, Any] = {"kind": t.action_mode, "reference_status": ref.get("status", "missing"), "algos": {}}
         if ref.get("status") == "ok":
             entry["reference"] = {k: {"mean_g": v["mean_g"], "normalised_score": v["normalised_score"]}
                                   for k, v in ref["controllers"].items()}
@@ -210,12 +203,12 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
                 a["target"] = {"status": "no reference data"}
                 continue
             m, w = a["over_oracle"]["mean"], a["ratio_to_oracle_grid_worst"]["mean"]
-            if kind(t) == "damping":
+            if t.action_mode == "damping":
                 ok = m <= DAMPING_TARGET[0] and w <= DAMPING_TARGET[1]
                 a["target"] = {"rule": f"mean / oracle's mean <= {DAMPING_TARGET[0]}, worst grid ratio <= "
                                        f"{DAMPING_TARGET[1]}",
                                "met": bool(ok)}
-            elif kind(t) == "braking":
+            elif t.action_mode == "braking":
                 a["target"] = {"rule": f"mean / oracle's mean <= {BRAKING_TARGET}", "met": bool(m <= BRAKING_TARGET)}
             else:
                 ref = entry["reference"]
@@ -316,7 +309,7 @@ def markdown(board: dict[str, Any]) -> str:
 
 @command("crash_env_train.suite")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.suite"), description=__doc__.split("\n\n")[0])
+    ap = parser("crash_env_train.suite", __doc__)
     ap.add_argument("--suite", default=None, help="suite file (default: the packaged hyperparams/suite.yml)")
     ap.add_argument("--tasks", nargs="+", default=None, help="only these tasks of the suite")
     ap.add_argument("--algos", nargs="+", default=None, help="only these algorithms")

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from . import rllib as rl
-from .cli import command, prog
+from .cli import command, parser
 from .config import parse_value, plain
 
 METRIC = "mean_peak_g"
@@ -267,15 +267,12 @@ def param_space(args: argparse.Namespace) -> dict[str, Any]:
     from ray import tune
 
     env_config = rl.parse_env_config(args.env_config)
-    ids = []
-    for t in args.tasks:
-        env_id, cfg = rl.resolve_env(t, env_config)
-        ids.append(env_id)
+    ids = [rl.resolve_env(t, env_config)[0] for t in args.tasks]  # a named task takes env_config as it is
     grid = parse_grid(args.grid)
     hp = {k: tune.grid_search(v) for k, v in grid.items()}
     return {
         "env_id": tune.grid_search(ids) if len(ids) > 1 else ids[0],
-        "env_config": plain(cfg),
+        "env_config": plain(env_config),
         "seed": tune.grid_search(list(args.seeds)) if len(args.seeds) > 1 else args.seeds[0],
         "hp": hp,
         "trainer": args.trainer,
@@ -385,9 +382,7 @@ def _json_default(o: Any) -> Any:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("crash_env_train.sweep"), description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog=__doc__.split("\n\n", 1)[1])
+    p = parser("crash_env_train.sweep", __doc__, epilog=True)
     p.add_argument("--tasks", nargs="+", default=[rl.DEFAULT_TASK], help="crash_env ids (or task names)")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--grid", action="append", metavar="KEY=V1,V2",
