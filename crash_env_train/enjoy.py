@@ -26,10 +26,9 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
     info of each. With ``gif``, one frame every ``round(1 / (fps·control_dt))`` control steps,
     each shown for that much simulated time (rounded to the GIF's 10 ms), the last one of every
     episode held ``HOLD_MS`` longer."""
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes = {episodes!r}: must be a whole number >= 1")
-    if isinstance(fps, bool) or not isinstance(fps, int) or fps < 1:
-        raise ValueError(f"fps = {fps!r}: must be a whole number >= 1")
+    for name, v in (("episodes", episodes), ("fps", fps)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} = {v!r}: must be a whole number >= 1")
     if gif:
         from .animation import check_gif_path
 

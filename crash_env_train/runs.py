@@ -132,17 +132,6 @@ def model_path_of(run: str | os.PathLike, which: str = "best") -> tuple[Path, Pa
     return run_dir, best if which == "best" and best.exists() else run_dir / f"model{suffix}"
 
 
-def load_vecnormalize(path: str | os.PathLike, venv) -> Any:
-    """Saved ``VecNormalize`` statistics over ``venv``, frozen for evaluation (no updates, raw
-    rewards)."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    norm = VecNormalize.load(str(path), venv)
-    norm.training = False
-    norm.norm_reward = False
-    return norm
-
-
 def load_run(run: str | os.PathLike, which: str = "best"):
     """``(model, config, VecNormalize or None, model path)`` of a run folder (``runs/ppo/latest``
     works) or of a model file inside one. ``which``: ``best`` (the model that scored best on the
@@ -162,13 +151,16 @@ def load_run(run: str | os.PathLike, which: str = "best"):
     stats = stats_path_for(model_path)
     norm = None
     if stats.exists():
+        from stable_baselines3.common.vec_env import VecNormalize
+
         from crash_env.sb3 import TrainCollisionVecEnv
 
         venv = TrainCollisionVecEnv(1, 1, **env_kwargs_of(cfg))
         try:
-            norm = load_vecnormalize(stats, venv)
+            norm = VecNormalize.load(str(stats), venv)
         except Exception as e:  # not a pickle of VecNormalize statistics
             raise ValueError(f"{stats}: not VecNormalize statistics ({type(e).__name__}: {e})") from None
+        norm.training, norm.norm_reward = False, False  # frozen for evaluation, raw rewards
     elif normalizes_obs(cfg):
         raise ValueError(f"{model_path}: the run trained on normalised observations (config.yml: normalize = "
                          f"{cfg['normalize']}) but its statistics {stats.name} are missing; refusing to run the "

@@ -172,12 +172,9 @@ class RLlibTrainer:
         self.steps = 0
 
     def learn(self, steps: int) -> dict[str, Any]:
-        target = self.steps + steps
-        last: dict[str, Any] = {}
-        while self.steps < target:
-            last = rl.iteration_summary(self.algo.train())
-            self.steps = last["env_steps"]
-        return {"timesteps": self.steps, "episode_return_mean": last.get("episode_return_mean")}
+        last = rl.train(self.algo, timesteps=self.steps + steps, log=None)[-1]  # steps >= 1: one iteration at least
+        self.steps = last["env_steps"]
+        return {"timesteps": self.steps, "episode_return_mean": last["episode_return_mean"]}
 
     def save(self, d: Path) -> None:
         self.algo.save_to_path(str((d / "algo").resolve()))
