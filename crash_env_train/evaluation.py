@@ -89,7 +89,7 @@ def best_global(table: np.ndarray, c_grid: np.ndarray) -> tuple[int, float]:
 # --------------------------------------------------------------------------------------------
 # The report
 # --------------------------------------------------------------------------------------------
-def evaluation_sets(layout: Layout, episodes: int, seed: int, grid: np.ndarray) -> dict[str, dict[str, Any]]:
+def evaluation_sets(episodes: int, seed: int, grid: np.ndarray) -> dict[str, dict[str, Any]]:
     """The two evaluation sets of a report: ``random`` (env seeds ``seed .. seed+N-1``, drawn
     speeds) and ``grid`` (fixed speeds, env ``i`` seeded ``EVAL_SEED + i`` so whatever else is
     drawn, the gap in braking modes, repeats)."""
@@ -184,7 +184,7 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
     layout = Layout(env_kwargs)
     lo, hi = layout.core.speed_range_kmh
     grid = np.asarray(grid if grid is not None else np.arange(lo, hi + 1e-9, 2.5), dtype=float)
-    sets = evaluation_sets(layout, episodes, seed, grid)
+    sets = evaluation_sets(episodes, seed, grid)
     braking = cfg["action_mode"] in ("braking", "both")
 
     infos: dict[str, dict[str, list[dict]]] = {name: {} for name in sets}

@@ -19,9 +19,8 @@ from crash_env.tasks import Task, task
 from . import reference
 from .baselines import Layout
 from .config import env_kwargs_of, task_of
+from .evaluation import POLICY, peak_plot
 from .runs import model_path_of, run_policy, write_report
-
-POLICY = "policy"
 
 
 def check_spaces(trained: dict[str, Any], t: Task) -> None:
@@ -110,8 +109,6 @@ def markdown(rep: dict[str, Any], title: str) -> str:
 def plot(t: Task, rep: dict[str, Any], ref: dict[str, Any] | None, path: Path, title: str) -> None:
     """Peak against speed on the task's grid: the reference controllers, the oracle (bold) and
     the policy."""
-    from .evaluation import peak_plot
-
     n = len(t.eval_speeds_kmh)
     v = np.asarray(t.eval_speeds_kmh)
     styles = ["-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1))]
