@@ -29,9 +29,10 @@ RUN_KEYS = (
 )
 
 
-def hyperparams_file(algo: str) -> Any:
-    """The packaged ``hyperparams/<algo>.yml`` (a path-like ``importlib.resources`` traversable)."""
-    return resources.files("crash_env_train") / "hyperparams" / f"{algo}.yml"
+def hyperparams_file(name: str) -> Any:
+    """The packaged ``hyperparams/<name>.yml`` (an algorithm's, ``search`` or ``suite``; a path-like
+    ``importlib.resources`` traversable)."""
+    return resources.files("crash_env_train") / "hyperparams" / f"{name}.yml"
 
 
 def load_hyperparams(algo: str, env_id: str, action_mode: str, scenario: str,
@@ -130,16 +131,11 @@ def apply_overrides(hp: dict, items: list[str] | None) -> dict:
     return hp
 
 
-def env_defaults(action_mode: str) -> dict[str, Any]:
-    """The env's own defaults for ``action_mode`` (speed and gap ranges, control step, ...)."""
-    return dict(crash_env.env_defaults(action_mode))
-
-
 def resolve_config(args: Any) -> dict[str, Any]:
     """The run config from parsed ``train`` arguments: the hyperparameter entry, its overrides,
     the run keys split off. ``env_kwargs`` holds only the env arguments this run sets; the env's
     resolved configuration (defaults included, as the core reports it) is ``env_config``."""
-    t = task_of(args)
+    t = task_of(args.task)
     if t is not None:
         # A task fixes the env; its hyperparameters are under its id (the configurable env's
         # entry for its action mode where the file has none).
@@ -159,7 +155,7 @@ def resolve_config(args: Any) -> dict[str, Any]:
         hp.pop("eval_speeds_kmh", None)
     apply_overrides(hp, args.hp)
     run = {k: hp.pop(k) for k in list(hp) if k in RUN_KEYS}
-    for key in ("n_envs", "n_timesteps", "eval_freq"):
+    for key in ("n_envs", "n_timesteps", "eval_freq", "torch_threads"):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)
     env_kwargs: dict[str, Any] = {}
@@ -181,8 +177,6 @@ def resolve_config(args: Any) -> dict[str, Any]:
     }
     env_config = resolved_env_config(cfg)
     speed_lo, speed_hi = env_config["speed_range_kmh"]
-    if args.torch_threads is not None:
-        run["torch_threads"] = args.torch_threads
     cfg |= {
         "env_config": env_config,
         "seed": args.seed,
@@ -201,14 +195,12 @@ def resolve_config(args: Any) -> dict[str, Any]:
         "noise_std": run.get("noise_std", 0.1),
         "hyperparams": hp,
     }
-    # At least one evaluation, so that the run has a best model: an evaluation interval beyond
-    # the whole run is cut to the run's length (evaluated once, at its end).
-    cfg["eval_freq"] = min(cfg["eval_freq"], cfg["n_timesteps"])
     if isinstance(cfg["normalize"], bool):
         cfg["normalize"] = {"norm_obs": cfg["normalize"], "norm_reward": False}
     if not isinstance(cfg["normalize"], dict):
         raise ValueError(f"normalize = {cfg['normalize']!r}: must be a boolean or a mapping (norm_obs, norm_reward, ...)")
-    # At least one evaluation, at the end, so that every run selects a best model.
+    # At least one evaluation, so that every run selects a best model: an evaluation interval
+    # beyond the whole run is cut to the run's length (evaluated once, at its end).
     cfg["eval_freq"] = min(cfg["eval_freq"], cfg["n_timesteps"])
     return cfg
 
@@ -239,9 +231,8 @@ def plain(kwargs: dict[str, Any]) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in kwargs.items()}
 
 
-def task_of(args: Any):
-    """The task a run's arguments name (``--task``), or ``None``."""
-    name = getattr(args, "task", None)
+def task_of(name: str | None):
+    """The task ``--task`` names, or ``None``."""
     if name is None:
         return None
     from crash_env.tasks import task

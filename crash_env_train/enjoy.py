@@ -12,7 +12,7 @@ import numpy as np
 
 import crash_env
 
-from .cli import command, prog
+from .cli import command, parser
 from .config import env_kwargs_of, env_label
 from .runs import load_run, policy_fn
 
@@ -26,10 +26,9 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
     info of each. With ``gif``, one frame every ``round(1 / (fps·control_dt))`` control steps,
     each shown for that much simulated time (rounded to the GIF's 10 ms), the last one of every
     episode held ``HOLD_MS`` longer."""
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes = {episodes!r}: must be a whole number >= 1")
-    if isinstance(fps, bool) or not isinstance(fps, int) or fps < 1:
-        raise ValueError(f"fps = {fps!r}: must be a whole number >= 1")
+    for name, v in (("episodes", episodes), ("fps", fps)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} = {v!r}: must be a whole number >= 1")
     if gif:
         from .animation import check_gif_path
 
@@ -95,7 +94,7 @@ def enjoy(run: str, episodes: int = 3, seed: int = 0, speed_kmh: float | None = 
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("crash_env_train.enjoy"), description=__doc__.split("\n\n")[0])
+    p = parser("crash_env_train.enjoy", __doc__)
     p.add_argument("--run", required=True, help="run folder (runs/<algo>/latest works) or a model file in one")
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (then +1 per episode)")

@@ -4,8 +4,9 @@ the policy beside the baselines (:mod:`crash_env_train.baselines`) and the lower
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -88,7 +89,7 @@ def best_global(table: np.ndarray, c_grid: np.ndarray) -> tuple[int, float]:
 # --------------------------------------------------------------------------------------------
 # The report
 # --------------------------------------------------------------------------------------------
-def evaluation_sets(layout: Layout, episodes: int, seed: int, grid: np.ndarray) -> dict[str, dict[str, Any]]:
+def evaluation_sets(episodes: int, seed: int, grid: np.ndarray) -> dict[str, dict[str, Any]]:
     """The two evaluation sets of a report: ``random`` (env seeds ``seed .. seed+N-1``, drawn
     speeds) and ``grid`` (fixed speeds, env ``i`` seeded ``EVAL_SEED + i`` so whatever else is
     drawn, the gap in braking modes, repeats)."""
@@ -102,9 +103,7 @@ def damping_baselines(env_kwargs: dict[str, Any], layout: Layout, sets: dict[str
     global value (a log grid of ``c_grid_size`` values), and the feedback law (its stroke margin
     tuned on the random set). Returns their infos per set and label, and what was chosen."""
     infos: dict[str, dict[str, list[dict]]] = {name: {} for name in sets}
-    lo_c = min(r[0] for r in layout.c_range)
-    hi_c = max(r[1] for r in layout.c_range)
-    c_grid = np.geomspace(lo_c, hi_c, c_grid_size)
+    c_grid = layout.c_grid(c_grid_size)
     tables = fixed_damping_search(env_kwargs, layout, c_grid, sets, num_threads)
     _, c_glob = best_global(tables["random"], c_grid)
     chosen: dict[str, Any] = {"fixed_damping_grid_N_s_per_m": [float(c) for c in c_grid],
@@ -119,10 +118,8 @@ def damping_baselines(env_kwargs: dict[str, Any], layout: Layout, sets: dict[str
         infos[name][FIXED_SPEED] = per
         infos[name][FIXED_GLOBAL] = episode_infos(env_kwargs, baselines.constant_damping(layout, c_glob), spec,
                                                   num_threads)
-    scores = {m: float(np.mean(peaks(episode_infos(env_kwargs, baselines.feedback_law(layout, m), sets["random"],
-                                                   num_threads))))
-              for m in baselines.MARGINS}
-    m_best = min(scores, key=scores.get)
+    m_best, scores = baselines.tune_margin(lambda m: np.mean(peaks(episode_infos(
+        env_kwargs, baselines.feedback_law(layout, m), sets["random"], num_threads))))
     chosen["feedback_margin"] = m_best
     chosen["feedback_margin_scores"] = scores
     for name, spec in sets.items():
@@ -167,7 +164,7 @@ def goals_of(results: dict[str, Any], scenario: Any) -> dict[str, Any]:
     if BOUND in r:
         goals["policy_mean_over_bound_mean"] = r[POLICY]["mean_g"] / r[BOUND]["mean_g"]
         goals["policy_ratio_to_bound_mean"] = r[POLICY]["ratio_to_bound_mean"]
-        goals["bound_kind"] = "exact (single interface)" if bounds.is_exact(scenario) else "loose (centre of mass)"
+        goals["bound_kind"] = bounds.bound_kind(scenario)
     return goals
 
 
@@ -187,7 +184,7 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
     layout = Layout(env_kwargs)
     lo, hi = layout.core.speed_range_kmh
     grid = np.asarray(grid if grid is not None else np.arange(lo, hi + 1e-9, 2.5), dtype=float)
-    sets = evaluation_sets(layout, episodes, seed, grid)
+    sets = evaluation_sets(episodes, seed, grid)
     braking = cfg["action_mode"] in ("braking", "both")
 
     infos: dict[str, dict[str, list[dict]]] = {name: {} for name in sets}
@@ -270,27 +267,34 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_peaks(results: dict, path: Path, title: str, bound_kind: str | None = None) -> None:
+@contextlib.contextmanager
+def peak_plot(path: Path, xlabel: str, title: str) -> Iterator[Any]:
+    """The axes of a peak-deceleration plot against ``xlabel``, saved to ``path`` after the block."""
     from crash_env.plotting import pyplot
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    for k, (label, s) in enumerate(results["grid"].items()):
-        colour = "k" if label == BOUND else f"C{k}"
-        style = "--" if label == BOUND else "-"
-        name = f"{label}, {bound_kind}" if label == BOUND and bound_kind else label
-        ax.plot(s["impact_speed_kmh"], s["peaks_g"], style, color=colour, lw=1.6, label=name)
-        rs = results["random"].get(label)
-        if rs is not None and label != BOUND:
-            ax.plot(rs["impact_speed_kmh"], rs["peaks_g"], ".", color=colour, ms=3, alpha=0.5)
-    ax.set_xlabel("impact speed (km/h)")
+    yield ax
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("peak deceleration (g)")
-    ax.set_title(title + ": lines = speed grid, dots = random speeds", fontsize=9)
+    ax.set_title(title, fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def plot_peaks(results: dict, path: Path, title: str, bound_kind: str | None = None) -> None:
+    with peak_plot(path, "impact speed (km/h)", title + ": lines = speed grid, dots = random speeds") as ax:
+        for k, (label, s) in enumerate(results["grid"].items()):
+            colour = "k" if label == BOUND else f"C{k}"
+            style = "--" if label == BOUND else "-"
+            name = f"{label}, {bound_kind}" if label == BOUND and bound_kind else label
+            ax.plot(s["impact_speed_kmh"], s["peaks_g"], style, color=colour, lw=1.6, label=name)
+            rs = results["random"].get(label)
+            if rs is not None and label != BOUND:
+                ax.plot(rs["impact_speed_kmh"], rs["peaks_g"], ".", color=colour, ms=3, alpha=0.5)
 
 
 def plot_crash(env_kwargs: dict, model, norm, path: Path, seed: int = 1) -> None:

@@ -15,7 +15,6 @@ run folder (or ``--out``).
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -27,8 +26,8 @@ import crash_env
 from crash_env.tasks import Task, task
 
 from . import oracle, reference
-from .cli import command, prog
-from .runs import load_run, model_path_of, policy_fn, write_report
+from .cli import command, parser
+from .runs import model_path_of, run_policy, write_report
 from .scores import check_spaces, compare
 
 
@@ -45,9 +44,8 @@ def mass_variant(t: Task, factor: float, n_grid: int = 9, n_random: int = 8) -> 
         for c in tr["carriages"]:
             c["mass"] *= factor
     sc["name"] = f"{sc['name']}-mass-x{factor:g}"
-    lo, hi = t.kwargs["speed_range_kmh"]
-    return replace(t, id=f"{t.id} @ masses x{factor:g}", kwargs=t.kwargs | {"scenario": sc},
-                   eval_speeds_kmh=tuple(float(v) for v in np.linspace(lo, hi, n_grid)), eval_random_episodes=n_random)
+    v = speed_variant(t, *t.kwargs["speed_range_kmh"], n_grid, n_random)  # the task's speeds, on a smaller set
+    return replace(v, id=f"{t.id} @ masses x{factor:g}", kwargs=v.kwargs | {"scenario": sc})
 
 
 def default_variants(t: Task) -> list[Task]:
@@ -59,11 +57,10 @@ def default_variants(t: Task) -> list[Task]:
 
 def generalise(run: str | Path, budget_factor: float = 0.25, which: str = "best", out: Path | None = None,
                variants: list[Task] | None = None, quiet: bool = False) -> dict[str, Any]:
-    model, cfg, norm, _ = load_run(run, which)
+    policy, cfg = run_policy(run, which)
     if not cfg.get("task"):
         raise ValueError(f"{run}: not trained on a task (train --task)")
     t = task(cfg["task"])
-    policy = policy_fn(model, norm)
     settings = oracle.settings_for(t.id).scaled(budget_factor)
     rows = []
     for v in variants or default_variants(t):
@@ -105,7 +102,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 @command("crash_env_train.generalise")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.generalise"), description=__doc__.split("\n\n")[0])
+    ap = parser("crash_env_train.generalise", __doc__)
     ap.add_argument("--run", required=True, help="a run trained on a task (train --task)")
     ap.add_argument("--budget-factor", type=float, default=0.25, help="the oracle's budget on the variants")
     ap.add_argument("--which", choices=("best", "final"), default="best")

@@ -26,7 +26,6 @@ checks it at twice the budget.
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import hashlib
 import json
@@ -46,12 +45,13 @@ from crash_env.tasks import TASKS, Task, task
 
 from . import baselines, bounds, oracle
 from .baselines import Layout
-from .cli import command, prog
+from .cli import command, parser
 from .config import plain
-from .evaluation import C_GRID_SIZE
+from .evaluation import C_GRID_SIZE, best_global
 
-#: The shipped data file.
+#: The shipped data file, and its path in the repository (as reports and recorded commands name it).
 REFERENCE_FILE = Path(__file__).resolve().parent / "data" / "reference_scores.json"
+REFERENCE_PATH = "crash_env_train/data/reference_scores.json"
 #: The data file's ``version`` numbers its reference peaks: every write that changes any of them
 #: (an oracle pass above all) adds one (:func:`_write`), and ``peaks_sha256`` records the peaks it
 #: numbers, so a peak edited by hand without a new version is caught. Every report scored against
@@ -78,11 +78,16 @@ def normalised_score(passive: Any, policy: Any, oracle_: Any) -> Any:
     return float(out) if out.ndim == 0 else out
 
 
-def eval_peaks(t: Task, controller: baselines.Controller | np.ndarray) -> tuple[np.ndarray, list[dict]]:
-    """Peaks (g) and final infos of ``controller`` on the task's evaluation set, in its order
-    (the speed grid, then the seeded random episodes), one native batch."""
+def eval_episodes(t: Task, controller: baselines.Controller | np.ndarray, **kw: Any) -> crash_env.Episodes:
+    """``controller`` on the task's evaluation set, in its order (the speed grid, then the seeded
+    random episodes), one native batch (:func:`crash_env.run_episodes`, given ``kw``)."""
     es = t.eval_set()
-    ep = crash_env.run_episodes(t.kwargs, controller, seeds=[s for s, _ in es], speeds_kmh=[v for _, v in es])
+    return crash_env.run_episodes(t.kwargs, controller, seeds=[s for s, _ in es], speeds_kmh=[v for _, v in es], **kw)
+
+
+def eval_peaks(t: Task, controller: baselines.Controller | np.ndarray) -> tuple[np.ndarray, list[dict]]:
+    """Peaks (g) and final infos of ``controller`` on the task's evaluation set (:func:`eval_episodes`)."""
+    ep = eval_episodes(t, controller)
     return ep.peaks, ep.infos
 
 
@@ -92,12 +97,10 @@ def _entry(p: np.ndarray, **extra: Any) -> dict[str, Any]:
 
 
 def _best_fixed(t: Task, layout: Layout, brake: float) -> tuple[float, np.ndarray]:
-    lo = min(r[0] for r in layout.c_range)
-    hi = max(r[1] for r in layout.c_range)
-    grid = np.geomspace(lo, hi, C_GRID_SIZE)
+    grid = layout.c_grid(C_GRID_SIZE)
     table = np.stack([eval_peaks(t, baselines.constant_damping(layout, c, brake=brake))[0] for c in grid])
-    k = int(np.argmin(table.mean(axis=1)))
-    return float(grid[k]), table[k]
+    k, c = best_global(table, grid)
+    return c, table[k]
 
 
 def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = True,
@@ -114,8 +117,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     if mode in ("damping", "both"):
         c, p = _best_fixed(t, layout, -1.0)
         ctrl[FIXED] = _entry(p, damping_N_s_per_m=c)
-        scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m))[0])) for m in baselines.MARGINS}
-        m_best = min(scores, key=scores.get)
+        m_best, _ = baselines.tune_margin(lambda m: np.mean(eval_peaks(t, baselines.feedback_law(layout, m))[0]))
         ctrl[FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, m_best))[0], margin=m_best)
     if mode in ("braking", "both"):
         p_brake, inf_brake = eval_peaks(t, baselines.emergency_braking(layout))
@@ -139,8 +141,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     if mode == "damping":
         b = bounds.lower_bounds_g(t.kwargs["scenario"], [i["impact_speed_kmh"] for i in inf_passive])
         if b is not None:
-            kind = "exact (single interface)" if bounds.is_exact(t.kwargs["scenario"]) else "loose (centre of mass)"
-            ctrl[BOUND] = _entry(b, kind=kind)
+            ctrl[BOUND] = _entry(b, kind=bounds.bound_kind(t.kwargs["scenario"]))
     else:
         bound_note = "not derived: braking acts on the trains during the impact, outside the bound's assumptions"
     for e in ctrl.values():
@@ -171,8 +172,7 @@ def braking_references(t: Task, layout: Layout | None = None) -> dict[str, dict[
         return out
     margin = None
     if mode == "both":
-        scores = {m: float(np.mean(eval_peaks(t, baselines.feedback_law(layout, m, brake=1.0))[0])) for m in baselines.MARGINS}
-        margin = min(scores, key=scores.get)
+        margin, _ = baselines.tune_margin(lambda m: np.mean(eval_peaks(t, baselines.feedback_law(layout, m, brake=1.0))[0]))
         out[BRAKING_FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, margin, brake=1.0))[0],
                                        margin=margin)
     best: tuple[float, dict[str, Any], np.ndarray] | None = None
@@ -210,8 +210,7 @@ def add_braking_references(t: Task, entry: dict[str, Any]) -> dict[str, Any]:
     settings = oracle.OracleSettings(**entry["oracle_settings"])
     laws = {}
     if BRAKING_LAW in new:
-        par = {k: new[BRAKING_LAW][k] for k in ("release_ttc", "safety", "struck_brake", "margin")}
-        laws[BRAKING_LAW] = baselines.braking_law(layout, **par)
+        laws[BRAKING_LAW] = baselines.tuned_braking_law(layout, new[BRAKING_LAW])
     if BRAKING_FEEDBACK in new:
         laws[BRAKING_FEEDBACK] = baselines.feedback_law(layout, new[BRAKING_FEEDBACK]["margin"], brake=1.0)
     changed = improve_entry(t, entry, laws, settings)
@@ -256,21 +255,31 @@ def improve_entry(t: Task, entry: dict[str, Any], policies: dict[str, Any],
     recomputed. Returns the episodes changed."""
     layout = Layout(t.kwargs)
     peaks = {name: eval_peaks(t, pol)[0] for name, pol in policies.items()}
+    p_oracle = np.asarray(entry["controllers"][ORACLE]["peaks_g"], dtype=float)
+    results, best = {}, {}
+    for i, (seed, speed) in enumerate(t.eval_set()):
+        below = [n for n, p in peaks.items() if p[i] < p_oracle[i] - 1e-9]
+        if below:
+            ep = oracle.Episode(t, seed, speed, layout)
+            results[i] = oracle.improve(ep, {n: ep.rollout(policies[n])["actions"] for n in below}, settings)
+            best[i] = {"best_policy_g": float(min(peaks[n][i] for n in below))}
+    return _lower_oracle(entry, results, "around a policy's actions", best)
+
+
+def _lower_oracle(entry: dict[str, Any], results: dict[int, dict[str, Any]], how: str,
+                  extra: dict[int, dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """The oracle searches' ``results`` (by episode) into the entry's oracle: the evaluations added,
+    a lower peak in place of its own (source ``how``); returns the episodes changed (+ ``extra``)."""
     o = entry["controllers"][ORACLE]
     p_oracle = np.asarray(o["peaks_g"], dtype=float)
     changed = []
-    for i, (seed, speed) in enumerate(t.eval_set()):
-        below = [n for n, p in peaks.items() if p[i] < p_oracle[i] - 1e-9]
-        if not below:
-            continue
-        ep = oracle.Episode(t, seed, speed, layout)
-        res = oracle.improve(ep, {n: ep.rollout(policies[n])["actions"] for n in below}, settings)
-        if res["peak_g"] < p_oracle[i]:
-            changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": res["peak_g"],
-                            "best_policy_g": float(min(peaks[n][i] for n in below))})
-            p_oracle[i] = res["peak_g"]
-            o["source"][i] = f"around a policy's actions ({res['source']})"
-        o["evaluations"][i] += res["evaluations"]
+    for i, r in results.items():
+        if r["peak_g"] < p_oracle[i]:
+            changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": r["peak_g"],
+                            **(extra or {}).get(i, {})})
+            p_oracle[i] = r["peak_g"]
+            o["source"][i] = f"{how} ({r['source']})"
+        o["evaluations"][i] += r["evaluations"]
     _set_oracle(entry, p_oracle)
     return changed
 
@@ -303,16 +312,7 @@ def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSetting
     t0 = time.perf_counter()
     run = settings if seed is None else replace(settings, seed=int(seed))
     res = oracle.oracle_peaks(t, run, progress=progress, address=address)
-    o = entry["controllers"][ORACLE]
-    p_oracle = np.asarray(o["peaks_g"], dtype=float)
-    changed = []
-    for i, r in enumerate(res):
-        if r["peak_g"] < p_oracle[i]:
-            changed.append({"episode": i, "before_g": float(p_oracle[i]), "after_g": r["peak_g"]})
-            p_oracle[i] = r["peak_g"]
-            o["source"][i] = f"solved again ({r['source']})"
-        o["evaluations"][i] += r["evaluations"]
-    _set_oracle(entry, p_oracle)
+    changed = _lower_oracle(entry, dict(enumerate(res)), "solved again")
     entry["oracle_settings"] = oracle.settings_dict(settings)
     wall = _add_wall_time(entry, "oracle_resolve", t0)
     return {"settings": oracle.settings_dict(run), "episodes": changed, "wall_time_s": wall,
@@ -322,16 +322,11 @@ def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSetting
 def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: float = 1.0) -> dict[str, Any]:
     """:func:`improve_entry` with the policies of trained runs of the entry's task; records the
     wall time in the entry and returns what changed."""
-    from .runs import load_run, policy_fn
+    from .runs import run_policy
 
     t = task(entry["task"])
     settings = oracle.OracleSettings(**entry["oracle_settings"]).scaled(budget_factor)
-    pols = {}
-    for r in runs:
-        model, cfg, norm, _ = load_run(r)
-        if cfg.get("task") != t.id:
-            raise ValueError(f"{r}: trained on {cfg.get('task')}, not {t.id}")
-        pols[str(r)] = policy_fn(model, norm)
+    pols = {str(r): run_policy(r, task_id=t.id)[0] for r in runs}
     t0 = time.perf_counter()
     changed = improve_entry(t, entry, pols, settings)
     wall = _add_wall_time(entry, "oracle_improvement", t0)
@@ -498,12 +493,12 @@ def peaks_digest(data: dict[str, Any]) -> str:
 
 def version_line(data: dict[str, Any]) -> str:
     """The sentence every report scored against ``data`` carries."""
-    return f"Reference data version {data.get('version', 'unrecorded')} (crash_env_train/data/reference_scores.json)."
+    return f"Reference data version {data.get('version', 'unrecorded')} ({REFERENCE_PATH})."
 
 
 @command("crash_env_train.reference")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.reference"), description=__doc__.split("\n\n")[0])
+    ap = parser("crash_env_train.reference", __doc__)
     ap.add_argument("--tasks", nargs="+", default=[t.split("/", 1)[1] for t in TASKS])
     ap.add_argument("--out", default=str(REFERENCE_FILE))
     ap.add_argument("--budget-factor", type=float, default=1.0, help="scale the oracle's search budgets")
@@ -543,16 +538,14 @@ def main(argv: list[str] | None = None) -> int:
         for t, entry in _each_entry(Path(args.out), list(by_task), "improve"):
             rs = by_task[t.id]
             imp = improve_from(entry, rs, args.budget_factor)
-            imp["command"] = ("python -m crash_env_train.reference --improve-from " + " ".join(rs)
-                              + " --out crash_env_train/data/reference_scores.json")
+            imp["command"] = _command("--improve-from", *rs)
             _add_pass(t, entry, imp)
         return 0
     if args.controllers:
         for t, entry in _each_entry(Path(args.out), args.tasks, "add controllers to"):
             rec = add_braking_references(t, entry)
             if rec:
-                rec["command"] = (f"python -m crash_env_train.reference --controllers --tasks {t.name}"
-                                  " --out crash_env_train/data/reference_scores.json")
+                rec["command"] = _command("--controllers --tasks", t.name)
                 _add_pass(t, entry, rec)
             print(f"  {t.id}: " + ", ".join(f"{k} {entry['controllers'][k]['mean_g']:.3f}"
                                             for k in (BRAKING_FEEDBACK, BRAKING_LAW) if k in entry["controllers"]),
@@ -562,17 +555,15 @@ def main(argv: list[str] | None = None) -> int:
         for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
             res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet,
                                 args.seed, args.address)
-            res["command"] = (f"python -m crash_env_train.reference --resolve --tasks {t.name}"
-                              + ("" if args.seed is None else f" --seed {args.seed}")
-                              + _factor_flag(args.budget_factor) + " --out crash_env_train/data/reference_scores.json")
+            res["command"] = _command("--resolve --tasks", t.name, "" if args.seed is None else f"--seed {args.seed}",
+                                      _factor_flag(args.budget_factor))
             _add_pass(t, entry, res)
         return 0
     if args.convergence is not None:
         for t, entry in _each_entry(Path(args.out), args.tasks, "compare with"):
             conv = convergence(t, entry, args.convergence, args.episodes, args.address)
-            conv["command"] = (f"python -m crash_env_train.reference --convergence {args.convergence:g} --tasks {t.name}"
-                               + ("" if args.episodes is None else " --episodes " + " ".join(map(str, args.episodes)))
-                               + " --out crash_env_train/data/reference_scores.json")
+            conv["command"] = _command(f"--convergence {args.convergence:g} --tasks", t.name,
+                                       "" if args.episodes is None else "--episodes " + " ".join(map(str, args.episodes)))
             entry["convergence"] = conv
             print(f"  {t.id}: mean {conv['mean_at_budget_g']:.4f} -> {conv['mean_at_factor_g']:.4f} g "
                   f"({100 * conv['relative_change']:+.2f} %), {conv['wall_time_s']:.0f} s", flush=True)
@@ -589,8 +580,7 @@ def main(argv: list[str] | None = None) -> int:
                                 address=args.address)
         entry["date"] = datetime.date.today().isoformat()
         entry["machine"] = machine()
-        entry["command"] = ("python -m crash_env_train.reference --tasks " + t.name
-                            + _factor_flag(args.budget_factor) + " --out crash_env_train/data/reference_scores.json")
+        entry["command"] = _command("--tasks", t.name, _factor_flag(args.budget_factor))
         data["tasks"][t.id] = entry
         print(f"  {t.id}: " + ", ".join(f"{k} {v['mean_g']:.3f}" for k, v in entry["controllers"].items())
               + f"  ({entry['wall_time_s']['total']:.0f} s)", flush=True)
@@ -606,7 +596,12 @@ def _add_pass(t: Task, entry: dict[str, Any], record: dict[str, Any]) -> None:
 
 
 def _factor_flag(factor: float) -> str:
-    return f" --budget-factor {factor:g}" if factor != 1 else ""
+    return f"--budget-factor {factor:g}" if factor != 1 else ""
+
+
+def _command(*args: str) -> str:
+    """The command line that wrote (a pass of) the shipped data file: ``args`` (empty ones left out)."""
+    return " ".join(["python -m crash_env_train.reference", *(a for a in args if a), "--out", REFERENCE_PATH])
 
 
 def _each_entry(out: Path, names: list[str], what: str) -> Iterator[tuple[Task, dict[str, Any]]]:
@@ -633,8 +628,7 @@ def _write(out: Path, data: dict[str, Any]) -> None:
                            "(passive - oracle). Tasks with status 'missing' have not been generated. 'version' "
                            "goes up by one with every change of any peak (the oracle's above all); "
                            f"'{DIGEST_KEY}' is the digest of the peaks it numbers.")
-    data["command"] = "python -m crash_env_train.reference --tasks " + " ".join(t.split("/", 1)[1] for t in TASKS) \
-        + " --out crash_env_train/data/reference_scores.json"
+    data["command"] = _command("--tasks", *(t.split("/", 1)[1] for t in TASKS))
     data["total_wall_time_s"] = round(sum(data["tasks"][t]["wall_time_s"]["total"] for t in done), 1)
     data = {k: data[k] for k in ("version", DIGEST_KEY, "description", "command", "total_wall_time_s", "tasks")}
     out.parent.mkdir(parents=True, exist_ok=True)

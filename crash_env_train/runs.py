@@ -79,16 +79,6 @@ def resolve_run(path: str | os.PathLike) -> Path:
     return p
 
 
-def is_run_or_model(path: Any) -> bool:
-    """Whether ``path`` names a run folder (or ``latest``) or a model file inside one."""
-    if not isinstance(path, (str, os.PathLike)):
-        return False
-    p = Path(path)
-    if p.suffix in (".zip", ".npz"):
-        return p.is_file()
-    return (p / "config.yml").exists() or (p.name == "latest" and (p.parent / "latest.txt").exists())
-
-
 #: What a run's ``config.yml`` must hold, and the type of each.
 CONFIG_KEYS = {"algo": str, "scenario": (str, dict), "action_mode": str}
 
@@ -142,17 +132,6 @@ def model_path_of(run: str | os.PathLike, which: str = "best") -> tuple[Path, Pa
     return run_dir, best if which == "best" and best.exists() else run_dir / f"model{suffix}"
 
 
-def load_vecnormalize(path: str | os.PathLike, venv) -> Any:
-    """Saved ``VecNormalize`` statistics over ``venv``, frozen for evaluation (no updates, raw
-    rewards)."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    norm = VecNormalize.load(str(path), venv)
-    norm.training = False
-    norm.norm_reward = False
-    return norm
-
-
 def load_run(run: str | os.PathLike, which: str = "best"):
     """``(model, config, VecNormalize or None, model path)`` of a run folder (``runs/ppo/latest``
     works) or of a model file inside one. ``which``: ``best`` (the model that scored best on the
@@ -172,13 +151,16 @@ def load_run(run: str | os.PathLike, which: str = "best"):
     stats = stats_path_for(model_path)
     norm = None
     if stats.exists():
+        from stable_baselines3.common.vec_env import VecNormalize
+
         from crash_env.sb3 import TrainCollisionVecEnv
 
         venv = TrainCollisionVecEnv(1, 1, **env_kwargs_of(cfg))
         try:
-            norm = load_vecnormalize(stats, venv)
+            norm = VecNormalize.load(str(stats), venv)
         except Exception as e:  # not a pickle of VecNormalize statistics
             raise ValueError(f"{stats}: not VecNormalize statistics ({type(e).__name__}: {e})") from None
+        norm.training, norm.norm_reward = False, False  # frozen for evaluation, raw rewards
     elif normalizes_obs(cfg):
         raise ValueError(f"{model_path}: the run trained on normalised observations (config.yml: normalize = "
                          f"{cfg['normalize']}) but its statistics {stats.name} are missing; refusing to run the "
@@ -192,8 +174,16 @@ def load_policy(run: str | os.PathLike, which: str = "best"):
     its model (see :func:`load_run`): what :func:`crash_env.rollout`, :func:`crash_env.run_episodes`
     and :func:`crash_env.plot_episode` take as a policy. ``run``: a run folder (``runs/ppo/latest``)
     or a model file inside one."""
-    model, _, norm, _ = load_run(run, which)
-    return policy_fn(model, norm)
+    return run_policy(run, which)[0]
+
+
+def run_policy(run: str | os.PathLike, which: str = "best", task_id: str | None = None):
+    """``(policy, run config)``: :func:`load_policy` and the config beside it; with ``task_id``, a
+    ``ValueError`` unless the run was trained on that task."""
+    model, cfg, norm, _ = load_run(run, which)
+    if task_id is not None and cfg.get("task") != task_id:
+        raise ValueError(f"{run}: trained on {cfg.get('task')}, not {task_id}")
+    return policy_fn(model, norm), cfg
 
 
 def policy_fn(model, norm):

@@ -32,7 +32,6 @@ import json
 import math
 import time
 from dataclasses import asdict, dataclass, fields, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -41,8 +40,8 @@ import numpy as np
 import crash_env
 from crash_env.tasks import EVAL_SEED, Task, task
 
-from .cli import command, prog
-from .config import load_yaml, plain
+from .cli import command, parser
+from .config import hyperparams_file, load_yaml, plain
 
 #: Training episodes are reset with seeds below this (the evaluation sets start at ``EVAL_SEED``).
 TRAIN_SEED_LIMIT = EVAL_SEED
@@ -102,14 +101,10 @@ class SearchSettings:
         return cls(**d)
 
 
-def hyperparams_file() -> Any:
-    return resources.files("crash_env_train") / "hyperparams" / "search.yml"
-
-
 def settings_for(t: Task, path: str | Path | None = None) -> SearchSettings:
     """The settings of task ``t`` in the search hyperparameter file: ``default`` updated by the
     task's own entry."""
-    src = Path(path) if path else hyperparams_file()
+    src = Path(path) if path else hyperparams_file("search")
     data = load_yaml(src.read_text(), str(src)) or {}
     d = dict(data.get("default") or {})
     d.update(data.get(t.id) or data.get(t.name) or {})
@@ -126,14 +121,9 @@ def approach_spec(t: Task) -> np.ndarray:
     from .baselines import Layout
 
     L = Layout(t.kwargs)
-    kinds = list(L.model["kind"])
-    if L.action_mode == "damping" or "contact" not in kinds:
+    if L.action_mode == "damping" or L.contact is None:
         raise ValueError(f"{t.id}: approach features need a braking action mode and a contact")
-    j = kinds.index("contact")
-    train_of = np.asarray(L.model["train_of"])
-    striking = train_of == train_of[j]
-    a_max = float(np.sum(np.asarray(L.model["brake_max"], dtype=float)[striking]) / L.masses[striking].sum())
-    iv0, iv1, ig = L.names.index(f"v[{j}]"), L.names.index(f"v[{j + 1}]"), L.names.index(f"gap[{j}]")
+    iv0, iv1, ig, a_max, _ = L.approach()
     return np.array([iv0, iv1, ig, L.obs_scales[iv0], L.obs_scales[ig], a_max], dtype=np.float64)
 
 
@@ -141,6 +131,7 @@ def base_spec(t: Task, name: str) -> dict[str, Any]:
     """The reference controller ``name`` of task ``t`` as the shipped reference data tuned it: what
     :func:`base_controller` rebuilds it from."""
     from . import reference
+    from .baselines import BRAKING_LAW_PARAMS
 
     if name != reference.BRAKING_LAW:
         raise ValueError(f"base = {name!r}: must be '' or {reference.BRAKING_LAW!r}")
@@ -148,7 +139,7 @@ def base_spec(t: Task, name: str) -> dict[str, Any]:
     if entry is None:
         raise ValueError(f"{t.id}: no {name!r} in the reference data (python -m crash_env_train.reference --controllers)")
     return {"task": t.id, "controller": name,
-            "params": {k: entry[k] for k in ("release_ttc", "safety", "struck_brake", "margin")}}
+            "params": {k: entry[k] for k in BRAKING_LAW_PARAMS}}
 
 
 def base_controller(spec: dict[str, Any]):
@@ -481,6 +472,8 @@ def train(t: Task, s: SearchSettings, runs_root: str | Path = "runs", progress: 
 
 def summary(rep: dict[str, Any], cost: dict[str, Any]) -> str:
     """The policy against the oracle, ratio first, then the normalised score and the cost."""
+    from .scores import ORACLE_TABLE, oracle_table
+
     p = rep["policy"]
     if rep.get("reference") is None:
         return f"policy: {p['mean_g']:.3f} g (no reference data for {rep['task']})\n"
@@ -492,11 +485,7 @@ def summary(rep: dict[str, Any], cost: dict[str, Any]) -> str:
              f"{rep['episodes']} episodes",
              f"cost: {cost['env_steps']:,} env steps, {cost['wall_time_s']:.0f} s, {cost['n_params']} parameters "
              f"(best on validation at generation {cost['best_generation']})", "",
-             "| controller | mean / oracle's mean | mean ratio to oracle | worst grid ratio | mean peak (g) | "
-             "normalised score |", "|---|---:|---:|---:|---:|---:|"]
-    for label, r in list(rep["reference"].items()) + [("**policy search**", p)]:
-        lines.append(f"| {label} | {r['over_oracle']:.3f} | {r['ratio_to_oracle_mean']:.3f} | "
-                     f"{r['ratio_to_oracle_grid_worst']:.3f} | {r['mean_g']:.3f} | {r['normalised_score']:.3f} |")
+             *ORACLE_TABLE, *oracle_table(rep, "**policy search**")]
     return "\n".join(lines) + "\n"
 
 
@@ -510,8 +499,7 @@ def _yes_no(text: str) -> bool:
 
 @command("crash_env_train.search")
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("crash_env_train.search"), description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = parser("crash_env_train.search", __doc__, raw=True)
     ap.add_argument("--task", required=True, help="a task of the suite, e.g. Both2v2-v0")
     ap.add_argument("--hyperparams", default=None, help="settings file (default: the packaged hyperparams/search.yml)")
     ap.add_argument("--runs", default="runs", help="root of the run folders (default ./runs)")

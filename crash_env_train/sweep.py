@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from . import rllib as rl
-from .cli import command, prog
+from .cli import command, parser
 from .config import parse_value, plain
 
 METRIC = "mean_peak_g"
@@ -172,12 +172,9 @@ class RLlibTrainer:
         self.steps = 0
 
     def learn(self, steps: int) -> dict[str, Any]:
-        target = self.steps + steps
-        last: dict[str, Any] = {}
-        while self.steps < target:
-            last = rl.iteration_summary(self.algo.train())
-            self.steps = last["env_steps"]
-        return {"timesteps": self.steps, "episode_return_mean": last.get("episode_return_mean")}
+        last = rl.train(self.algo, timesteps=self.steps + steps, log=None)[-1]  # steps >= 1: one iteration at least
+        self.steps = last["env_steps"]
+        return {"timesteps": self.steps, "episode_return_mean": last["episode_return_mean"]}
 
     def save(self, d: Path) -> None:
         self.algo.save_to_path(str((d / "algo").resolve()))
@@ -267,15 +264,12 @@ def param_space(args: argparse.Namespace) -> dict[str, Any]:
     from ray import tune
 
     env_config = rl.parse_env_config(args.env_config)
-    ids = []
-    for t in args.tasks:
-        env_id, cfg = rl.resolve_env(t, env_config)
-        ids.append(env_id)
+    ids = [rl.resolve_env(t, env_config)[0] for t in args.tasks]  # a named task takes env_config as it is
     grid = parse_grid(args.grid)
     hp = {k: tune.grid_search(v) for k, v in grid.items()}
     return {
         "env_id": tune.grid_search(ids) if len(ids) > 1 else ids[0],
-        "env_config": plain(cfg),
+        "env_config": plain(env_config),
         "seed": tune.grid_search(list(args.seeds)) if len(args.seeds) > 1 else args.seeds[0],
         "hp": hp,
         "trainer": args.trainer,
@@ -350,13 +344,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     passive: dict[tuple[str, str], float] = {}
     for res in grid:
         c, m = res.config, res.metrics or {}
-        key = (c["env_id"], json.dumps(c.get("env_config") or {}, sort_keys=True))
+        env_config = c.get("env_config") or {}
+        key = (c["env_id"], json.dumps(env_config, sort_keys=True))
         if key not in passive:
-            pa = rl.passive_action(c["env_id"], c.get("env_config") or {})
-            sp, se = rl.eval_grid(c["env_id"])
-            passive[key] = float(rl.grid_peaks(pa, c["env_id"], c.get("env_config") or {}, sp, se).mean())
+            passive[key] = evaluate_policy(rl.passive_action(c["env_id"], env_config), c["env_id"], env_config)[METRIC]
         rows.append({
-            "env_id": c["env_id"], "seed": c["seed"], "hp": _flat_hp(c.get("hp")),
+            "env_id": c["env_id"], "seed": c["seed"], "hp": dict(c.get("hp") or {}),
             METRIC: m.get(METRIC) if m.get("done") else None,
             "timesteps": m.get("timesteps"), "restored_from_chunk": m.get("restored_from_chunk"),
             "error": None if res.error is None else repr(res.error)[:300], "path": res.path,
@@ -377,10 +370,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def _flat_hp(hp: Any) -> dict[str, Any]:
-    return dict(hp or {})
-
-
 def _json_default(o: Any) -> Any:
     if isinstance(o, (np.floating, np.integer)):
         return o.item()
@@ -390,9 +379,7 @@ def _json_default(o: Any) -> Any:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog("crash_env_train.sweep"), description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog=__doc__.split("\n\n", 1)[1])
+    p = parser("crash_env_train.sweep", __doc__, epilog=True)
     p.add_argument("--tasks", nargs="+", default=[rl.DEFAULT_TASK], help="crash_env ids (or task names)")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--grid", action="append", metavar="KEY=V1,V2",
