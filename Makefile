@@ -48,7 +48,7 @@ install: $(BUILT)
 build: $(BUILT)
 
 test-rust:
-	cargo test --profile ci
+	cargo test --profile ci --features python
 	cargo clippy --all-targets --features python,bench -- -D warnings
 	cargo fmt --check
 
