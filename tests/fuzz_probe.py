@@ -375,6 +375,9 @@ def main() -> int:
 
     crash_env.set_memory_limit(MEMORY_LIMIT)
     cases = pickle.load(sys.stdin.buffer)
+    if "'sb3'" in repr(cases):
+        # Imported before the first case's watchdog starts: importing SB3 (torch) is not the case.
+        import crash_env.sb3  # noqa: F401
     out = sys.stdout
     for i, (op, payload, *_) in enumerate(cases):
         out.write(f"> {i} {op} {short_repr(payload)}\n")
