@@ -23,7 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{Crush, Elastic, Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH, MIN_ONSET_RATE};
+use crate::scenario::{Absorber, Crush, Elastic, Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH, MIN_ONSET_RATE};
 
 /// Carriage-to-carriage index of "no right neighbour" (the fixed barrier).
 pub const BARRIER: usize = usize::MAX;
@@ -96,6 +96,9 @@ pub struct Model {
     /// Nonlinear elastic contact laws: the interface each sits at and its law. Empty for
     /// scenarios without them, which then step exactly as if the feature did not exist.
     pub elastic: Vec<ElasticModel>,
+    /// Absorber paths: the interface each sits at and its stages. Empty for scenarios without
+    /// them, which then step exactly as if the feature did not exist.
+    pub absorbers: Vec<AbsorberModel>,
 }
 
 fn lag_factor(h: f64, tau: f64) -> f64 {
@@ -145,6 +148,7 @@ impl Model {
             x0: vec![],
             crush: vec![],
             elastic: vec![],
+            absorbers: vec![],
         };
         for (ti, c) in sc.carriages() {
             let tonnes = c.mass / 1000.0;
@@ -197,6 +201,9 @@ impl Model {
                     law: el.clone(),
                 });
             }
+            for ab in &s.absorbers {
+                m.absorbers.push(AbsorberModel::new(j, ab));
+            }
             if slot.kind == Kind::Contact {
                 m.contacts.push(j);
             }
@@ -244,6 +251,110 @@ impl CrushModel {
         // Never more than the curve lets it hold at this crush.
         let f = (self.k_u * e).min(Crush::force_at(&self.curve, d));
         0.5 * f * f / self.k_u
+    }
+}
+
+/// One absorber path as the physics uses it (see [`crate::scenario::Absorber`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AbsorberModel {
+    /// Its interface.
+    pub j: usize,
+    /// Engagement gap, m.
+    pub gap: f64,
+    /// Draft gear `(k N/m, μ, k_t N/m, stroke m)`; stroke 0 and k 0 without one.
+    pub dg: (f64, f64, f64, f64),
+    /// Tube curve (empty without a tube) and its elastic slope, N/m (0 without a tube).
+    pub tube: (Vec<[f64; 2]>, f64),
+    /// Shear-off force, N (`inf` if it never breaks).
+    pub shear: f64,
+}
+
+/// The state of one absorber path in one lane.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct AbsorberState {
+    /// Draft-gear deflection at the last force evaluation, m (in `[0, stroke]`).
+    pub u_dg: f64,
+    /// Draft-gear friction force, N (within `±μ·k·u_dg`).
+    pub z: f64,
+    /// The tube's permanent crush, m (≥ 0).
+    pub p: f64,
+    /// The tube's elastic deflection beyond the closed draft gear at the last evaluation, m.
+    pub e: f64,
+    /// The path has sheared off.
+    pub broken: bool,
+    /// Its force at the last substep, N.
+    pub f: f64,
+    /// Work done on it so far, J.
+    pub work: f64,
+}
+
+impl AbsorberModel {
+    /// The path `ab` at interface `j`.
+    pub fn new(j: usize, ab: &Absorber) -> Self {
+        AbsorberModel {
+            j,
+            gap: ab.gap,
+            dg: ab
+                .draft_gear
+                .as_ref()
+                .map_or((0.0, 0.0, 0.0, 0.0), |d| (d.stiffness, d.friction, d.k_t(), d.stroke)),
+            tube: ab
+                .tube
+                .as_ref()
+                .map_or((vec![], 0.0), |t| (t.curve.clone(), t.unloading_stiffness)),
+            shear: ab.shear_off.unwrap_or(f64::INFINITY),
+        }
+    }
+
+    /// Force (N) at interface deflection `d`, updating `st` (see [`crate::scenario::Absorber`]):
+    /// the draft gear takes `u = d − gap − p` up to its stroke; beyond it the tube's elastic
+    /// slope, capped by the larger of the tube's curve (at its total crush) and the draft gear's
+    /// force, above which the tube flows; at the shear-off force the path breaks for good.
+    #[inline]
+    pub fn force(&self, d: f64, st: &mut AbsorberState) -> f64 {
+        if st.broken {
+            return 0.0;
+        }
+        let (k, mu, kt, s) = self.dg;
+        let (curve, k_u) = (&self.tube.0, self.tube.1);
+        let u = d - self.gap - st.p;
+        let udg = u.clamp(0.0, s);
+        let cap = mu * k * udg;
+        st.z = (st.z + kt * (udg - st.u_dg)).clamp(-cap, cap);
+        st.u_dg = udg;
+        let f_dg = k * udg + st.z;
+        let e = (u - s).max(0.0);
+        let mut f = f_dg + k_u * e;
+        st.e = e;
+        if !curve.is_empty() && e > 0.0 {
+            let fc = Crush::force_at(curve, st.p + e).max(f_dg);
+            if f > fc {
+                f = fc;
+                st.e = (fc - f_dg) / k_u;
+                st.p = d - self.gap - s - st.e;
+            }
+        }
+        if f >= self.shear {
+            st.broken = true;
+            st.e = 0.0;
+            return 0.0;
+        }
+        f
+    }
+
+    /// Elastic energy the path holds at deflection `d` in state `st`, J (0 once broken): the
+    /// draft gear's `k·u²/2 + z²/(2k_t)` and, beyond its stroke, the tube's elastic part
+    /// `F_dg·e + k_u·e²/2`, the state advanced to `d` as a trial.
+    pub fn stored(&self, d: f64, st: &AbsorberState) -> f64 {
+        let mut t = *st;
+        self.force(d, &mut t);
+        if t.broken {
+            return 0.0;
+        }
+        let (k, _, kt, _) = self.dg;
+        let dg = 0.5 * k * t.u_dg * t.u_dg + if kt > 0.0 { 0.5 * t.z * t.z / kt } else { 0.0 };
+        let f_dg = k * t.u_dg + t.z;
+        dg + f_dg * t.e + 0.5 * self.tube.1 * t.e * t.e
     }
 }
 
@@ -342,6 +453,9 @@ pub struct Chunk {
     /// `[n_elastic × lanes]`.
     #[serde(default)]
     pub elastic_onset: Vec<f64>,
+    /// State of each absorber path, `[n_absorbers × lanes]`.
+    #[serde(default)]
+    pub absorber: Vec<AbsorberState>,
 }
 
 /// `rows × lanes` values, each finite and within `[lo, hi]`; else why not.
@@ -429,7 +543,37 @@ impl Chunk {
             0.0,
             MAX_STATE_SPEED,
         )?;
-        check_rows("phys.e_crush", &self.e_crush, usize::from(nq > 0), n, -big, big)?;
+        check_rows(
+            "phys.e_crush",
+            &self.e_crush,
+            usize::from(nq > 0 || !model.absorbers.is_empty()),
+            n,
+            -big,
+            big,
+        )?;
+        if self.absorber.len() != model.absorbers.len() * n {
+            return Err(format!(
+                "phys.absorber holds {} states, expected {}",
+                self.absorber.len(),
+                model.absorbers.len() * n
+            ));
+        }
+        for (i, st) in self.absorber.iter().enumerate() {
+            let s = model.absorbers[i / n.max(1)].dg.3;
+            let ok = [st.u_dg, st.z, st.p, st.e, st.f, st.work]
+                .iter()
+                .all(|x| x.is_finite() && x.abs() <= big)
+                && (0.0..=s).contains(&st.u_dg)
+                && st.p >= 0.0
+                && st.e >= 0.0
+                && st.f >= 0.0;
+            if !ok {
+                return Err(format!(
+                    "phys.absorber holds an impossible state at absorber {}: {st:?}",
+                    i / n.max(1)
+                ));
+            }
+        }
         if self.end_stop_now.len() != n {
             return Err(format!(
                 "phys.end_stop_now holds {} values, expected {n}",
@@ -462,12 +606,13 @@ impl Chunk {
             end_stop_now: vec![false; lanes],
             crush_p: vec![0.0; model.crush.len() * lanes],
             crush_f: vec![0.0; model.crush.len() * lanes],
-            e_crush: if model.crush.is_empty() {
+            e_crush: if model.crush.is_empty() && model.absorbers.is_empty() {
                 vec![]
             } else {
                 vec![0.0; lanes]
             },
             elastic_onset: vec![0.0; model.elastic.len() * lanes],
+            absorber: vec![AbsorberState::default(); model.absorbers.len() * lanes],
         };
         let speeds: Vec<f64> = model.scenario.trains.iter().map(|t| t.speed_kmh).collect();
         for l in 0..lanes {
@@ -509,8 +654,11 @@ impl Chunk {
             self.crush_p[q * nl + l] = 0.0;
             self.crush_f[q * nl + l] = 0.0;
         }
-        if !model.crush.is_empty() {
+        if !self.e_crush.is_empty() {
             self.e_crush[l] = 0.0;
+        }
+        for q in 0..model.absorbers.len() {
+            self.absorber[q * nl + l] = AbsorberState::default();
         }
         for q in 0..model.elastic.len() {
             self.elastic_onset[q * nl + l] = 0.0;
@@ -548,7 +696,7 @@ impl Chunk {
                 .iter()
                 .map(|el| el.law.energy(self.delta[el.j * self.lanes + l]))
                 .sum::<f64>();
-        if model.crush.is_empty() {
+        if model.crush.is_empty() && model.absorbers.is_empty() {
             return springs;
         }
         springs + self.crush_stored(model, l)
@@ -562,7 +710,13 @@ impl Chunk {
             .iter()
             .enumerate()
             .map(|(q, cr)| cr.stored(self.delta[cr.j * nl + l], self.crush_p[q * nl + l]))
-            .sum()
+            .sum::<f64>()
+            + model
+                .absorbers
+                .iter()
+                .enumerate()
+                .map(|(q, ab)| ab.stored(self.delta[ab.j * nl + l], &self.absorber[q * nl + l]))
+                .sum::<f64>()
     }
 
     /// The energy ledger of lane `l`.
@@ -574,7 +728,7 @@ impl Chunk {
             friction: self.e_friction[l],
             brake: self.e_brake[l],
             // What the crush elements absorbed and do not hold is dissipated for good.
-            plastic: if model.crush.is_empty() {
+            plastic: if self.e_crush.is_empty() {
                 0.0
             } else {
                 self.e_crush[l] - self.crush_stored(model, l)
@@ -664,6 +818,7 @@ impl Chunk {
             crush_f,
             e_crush,
             elastic_onset,
+            absorber,
             ..
         } = self;
         let (n_car, n_if) = (model.n_car, model.n_if);
@@ -740,6 +895,21 @@ impl Chunk {
                 *f += fq;
                 // Counted as the element's own work below, not as damper work.
                 *fel += fq;
+            }
+        }
+
+        // Absorber paths, in parallel: their work is counted as the crush elements' below.
+        for (q, ab) in model.absorbers.iter().enumerate() {
+            let row = ab.j * nl..(ab.j + 1) * nl;
+            for ((&d, (f, fel)), st) in delta[row.clone()]
+                .iter()
+                .zip(force[row.clone()].iter_mut().zip(&mut force_el[row]))
+                .zip(&mut absorber[q * nl..(q + 1) * nl])
+            {
+                let fa = ab.force(d, st);
+                st.f = fa;
+                *f += fa;
+                *fel += fa;
             }
         }
 
@@ -829,6 +999,20 @@ impl Chunk {
                     v_mid[(j + 1) * nl + l]
                 };
                 e_crush[l] += f * (h * (ml - mr));
+            }
+        }
+        for (q, ab) in model.absorbers.iter().enumerate() {
+            let j = ab.j;
+            for l in 0..nl {
+                let mr = if model.is_barrier[j] {
+                    0.0
+                } else {
+                    v_mid[(j + 1) * nl + l]
+                };
+                let st = &mut absorber[q * nl + l];
+                let w = st.f * (h * (v_mid[j * nl + l] - mr));
+                st.work += w;
+                e_crush[l] += w;
             }
         }
     }

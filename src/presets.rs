@@ -102,6 +102,7 @@ pub fn default_2v2() -> Scenario {
         semi_active: semi(2e4, 3e6),
         crush: None,
         elastic: None,
+        absorbers: vec![],
     };
     let contact = Interface {
         stiffness: 0.0,
@@ -112,6 +113,7 @@ pub fn default_2v2() -> Scenario {
         semi_active: semi(2e4, 3e6),
         crush: None,
         elastic: None,
+        absorbers: vec![],
     };
     let train = |v| Train {
         carriages: vec![car.clone(); 2],
@@ -155,6 +157,7 @@ pub fn realistic() -> Scenario {
         semi_active: semi(2e4, 2e6),
         crush: None,
         elastic: None,
+        absorbers: vec![],
     };
     let contact = Interface {
         stiffness: 0.0,
@@ -165,6 +168,7 @@ pub fn realistic() -> Scenario {
         semi_active: semi(2e4, 3e6),
         crush: None,
         elastic: None,
+        absorbers: vec![],
     };
     // Striking train rear to front: coaches then the power car at its front; the struck train
     // has its power car at its rear (facing the impact).

@@ -117,6 +117,10 @@ pub struct Interface {
     /// tabulated elastic curve) in parallel with the rest; omitted: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub elastic: Option<Elastic>,
+    /// An absorber stack: energy-absorbing paths in parallel with the rest, each engaging after
+    /// its own gap (see [`Absorber`]); at most [`MAX_ABSORBERS`]. Default none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub absorbers: Vec<Absorber>,
 }
 
 impl Default for Interface {
@@ -130,7 +134,160 @@ impl Default for Interface {
             semi_active: None,
             crush: None,
             elastic: None,
+            absorbers: vec![],
         }
+    }
+}
+
+/// Most absorber paths at one interface.
+pub const MAX_ABSORBERS: usize = 8;
+
+/// A draft gear (or a side buffer): a hysteretic elastic element, compression only, with a
+/// stroke after which it is solid. Its force at deflection `u` (m, ≥ 0) is `k·u + z`, where the
+/// friction part `z` follows the deflection at `transition_stiffness` `k_t` and is bounded by
+/// `±friction·k·u`: loading runs along `(1 + μ)·k·u`, unloading along `(1 − μ)·k·u`, and a
+/// reversal crosses between them at slope `k + k_t`. A loop `0 → u_m → 0` dissipates
+/// `μ·k·u_m²·(1 − μk/k_t)/(1 + μk/k_t)` (its area; `μ·k·u_m²` as `k_t → ∞`). It stores
+/// `k·u²/2 + z²/(2·k_t)`. Beyond its stroke it is solid: the force then holds its value at the
+/// stroke plus whatever the next stage of its path takes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DraftGear {
+    /// Elastic stiffness `k`, N/m (> 0).
+    pub stiffness: f64,
+    /// Friction ratio `μ` of the hysteresis, in [0, 1). Default 0 (no hysteresis).
+    #[serde(default)]
+    pub friction: f64,
+    /// Stiffness `k_t` of the crossing between the loading and unloading branches, N/m
+    /// (> `friction·stiffness`). Default 100 × `stiffness`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transition_stiffness: Option<f64>,
+    /// Stroke, m (> 0): solid beyond.
+    pub stroke: f64,
+}
+
+impl DraftGear {
+    /// `k_t`, N/m.
+    pub fn k_t(&self) -> f64 {
+        self.transition_stiffness.unwrap_or(100.0 * self.stiffness)
+    }
+    /// Largest force it reaches inside its stroke (loading branch at the stroke), N.
+    pub fn closing_force(&self) -> f64 {
+        (1.0 + self.friction) * self.stiffness * self.stroke
+    }
+    fn validate(&self, field: &str) -> Result<()> {
+        check_pos(&format!("{field}.stiffness"), self.stiffness, MAX_COEFF, "N/m")?;
+        check_between(
+            Domain::Scenario,
+            &format!("{field}.friction"),
+            self.friction,
+            0.0,
+            true,
+            0.999,
+            "dimensionless",
+        )?;
+        check_pos(&format!("{field}.stroke"), self.stroke, MAX_LENGTH, "m")?;
+        if let Some(kt) = self.transition_stiffness {
+            let lo = self.friction * self.stiffness;
+            check_between(
+                Domain::Scenario,
+                &format!("{field}.transition_stiffness"),
+                kt,
+                lo,
+                false,
+                MAX_COEFF,
+                "N/m; above friction * stiffness",
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// One energy-absorbing path of an absorber stack, in parallel with the interface's other
+/// elements and paths: after its engagement `gap` it takes the interface's deflection beyond it,
+/// `u = δ − gap`, through up to three stages in series, in the order a vehicle end uses them:
+/// a `draft_gear` (hysteretic elastic, up to its stroke, then solid), a `tube` (a crush element:
+/// a coupler deformation tube, crash box, anti-climber or crumple zone; it flows only once the
+/// force exceeds both its curve and the draft gear's closing force, so it takes the deflection
+/// after the draft gear has closed; its elastic slope `unloading_stiffness` is the solid draft
+/// gear's), and a `shear_off` force: once the path's force reaches it the path breaks and carries
+/// nothing from then on (a coupler's shear-off bolts). Compression only. Its `stroke` (from
+/// engagement) is what its tube may use; past it the path is marked as used up (the force follows
+/// the tube's curve, its last force held; the interface's own stroke is where the end stop acts).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Absorber {
+    /// Free text naming the stage ("coupler", "crash boxes", ...). Default "".
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub name: String,
+    /// Engagement gap, m (≥ 0): the interface deflection before the path takes load. Default 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub gap: f64,
+    /// Draft gear (first stage); omitted: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub draft_gear: Option<DraftGear>,
+    /// Crush element (after the draft gear); omitted: none. Compression only (no `tension_force`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tube: Option<Crush>,
+    /// Shear-off force, N (> 0); omitted: the path never breaks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shear_off: Option<f64>,
+    /// Usable stroke of the path from engagement, m (> 0; at least the draft gear's); omitted:
+    /// unlimited.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stroke: Option<f64>,
+}
+
+impl Absorber {
+    fn validate(&self, field: &str) -> Result<()> {
+        check_nonneg(&format!("{field}.gap"), self.gap, MAX_LENGTH, "m")?;
+        if self.draft_gear.is_none() && self.tube.is_none() {
+            return Err(Error::scenario(
+                field,
+                "no stage",
+                "an absorber needs a draft_gear, a tube, or both",
+            ));
+        }
+        if let Some(dg) = &self.draft_gear {
+            dg.validate(&format!("{field}.draft_gear"))?;
+        }
+        if let Some(t) = &self.tube {
+            t.validate(&format!("{field}.tube"))?;
+            if t.tension_force.is_some() {
+                return Err(Error::scenario(
+                    format!("{field}.tube.tension_force"),
+                    num(t.tension_force.unwrap_or(0.0)),
+                    "an absorber acts in compression only: omit the tension_force",
+                ));
+            }
+        }
+        if let Some(fs) = self.shear_off {
+            check_pos(
+                &format!("{field}.shear_off"),
+                fs,
+                MAX_COEFF,
+                "N; omit it for a path that never breaks",
+            )?;
+        }
+        if let Some(s) = self.stroke {
+            check_pos(&format!("{field}.stroke"), s, MAX_LENGTH, "m; omit it for unlimited")?;
+            let lo = self.draft_gear.as_ref().map_or(0.0, |d| d.stroke);
+            if s < lo {
+                return Err(Error::scenario(
+                    format!("{field}.stroke"),
+                    num(s),
+                    format!("must be >= the draft gear's stroke {} (m)", num(lo)),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Largest tangent stiffness of the path, N/m (for the stability limit).
+    pub fn stiffness(&self) -> f64 {
+        let dg = self.draft_gear.as_ref().map_or(0.0, |d| d.stiffness + d.k_t());
+        let tube = self.tube.as_ref().map_or(0.0, |t| t.unloading_stiffness);
+        dg.max(tube)
     }
 }
 
@@ -492,6 +649,13 @@ impl Train {
                             "a vehicle's structure must carry tension: a stiffness > 0 (N/m) or a crush element with a tension_force (N)",
                         ));
                     }
+                    if !s.absorbers.is_empty() {
+                        return Err(Error::scenario(
+                            format!("{f}.structure.absorbers"),
+                            format!("{} absorbers", s.absorbers.len()),
+                            "a vehicle's structure is bilateral; absorbers (compression only) belong to a coupler or a contact",
+                        ));
+                    }
                     if s.elastic.is_some() {
                         return Err(Error::scenario(
                             format!("{f}.structure.elastic"),
@@ -732,6 +896,16 @@ impl Interface {
         if let Some(el) = &self.elastic {
             el.validate(&format!("{field}.elastic"))?;
         }
+        if self.absorbers.len() > MAX_ABSORBERS {
+            return Err(Error::scenario(
+                format!("{field}.absorbers"),
+                format!("{} absorbers", self.absorbers.len()),
+                format!("at most {MAX_ABSORBERS} absorber paths at one interface"),
+            ));
+        }
+        for (a, ab) in self.absorbers.iter().enumerate() {
+            ab.validate(&format!("{field}.absorbers[{a}]"))?;
+        }
         if let Some(sa) = &self.semi_active {
             check_pos(&format!("{field}.semi_active.c_min"), sa.c_min, MAX_COEFF, "N*s/m")?;
             check_pos(&format!("{field}.semi_active.c_max"), sa.c_max, MAX_COEFF, "N*s/m")?;
@@ -928,7 +1102,8 @@ impl Scenario {
                 .elastic
                 .as_ref()
                 .map_or(0.0, |el| el.tangent_stiffness(s.stroke.unwrap_or(1.0)));
-            let kk = s.stiffness + crush + elastic + if stop { s.end_stop_stiffness } else { 0.0 };
+            let absorbers: f64 = s.absorbers.iter().map(Absorber::stiffness).sum();
+            let kk = s.stiffness + crush + elastic + absorbers + if stop { s.end_stop_stiffness } else { 0.0 };
             let c_hi = s.semi_active.as_ref().map_or(s.damping, |sa| sa.c_max.max(s.damping));
             let cc = c_hi + if stop { s.end_stop_damping } else { 0.0 };
             let (a, b) = (slot.left, slot.right);

@@ -52,6 +52,18 @@ pub struct Series {
     pub e_plastic: Vec<f64>,
     /// Permanent crush of each interface, m (0 without a crush element).
     pub crush: Vec<f64>,
+    /// Absorber paths.
+    pub n_ab: usize,
+    /// Force of each absorber path, N `[samples × absorbers]`.
+    pub absorber_force: Vec<f64>,
+    /// Draft-gear deflection of each absorber path, m.
+    pub absorber_draft_gear: Vec<f64>,
+    /// Tube deflection (permanent crush plus elastic part) of each absorber path, m.
+    pub absorber_tube: Vec<f64>,
+    /// 1 once the path has sheared off, else 0.
+    pub absorber_broken: Vec<f64>,
+    /// Work done on each absorber path so far (the scheme's own sum), J.
+    pub absorber_work: Vec<f64>,
     /// `kinetic + spring + dissipated − initial`, J.
     pub balance_error: Vec<f64>,
     /// Initial energy, J.
@@ -68,10 +80,11 @@ pub struct Controls {
 }
 
 /// Memory the series of `n` samples of model `m` take, bytes: per sample, time, x, v, a and
-/// brake per carriage; force, deflection, damping and crush per interface; seven ledger terms.
-/// Each is allocated once at its final size, so this is the simulation's peak too.
+/// brake per carriage; force, deflection, damping and crush per interface; five per absorber
+/// path; seven ledger terms. Each is allocated once at its final size, so this is the
+/// simulation's peak too.
 pub fn series_bytes(m: &Model, n: usize) -> u64 {
-    let per_sample = 8 * (1 + 4 * m.n_car + 4 * m.n_if + 7) as u64;
+    let per_sample = 8 * (1 + 4 * m.n_car + 4 * m.n_if + 5 * m.absorbers.len() + 7) as u64;
     per_sample.saturating_mul(n as u64)
 }
 
@@ -149,7 +162,7 @@ pub fn simulate_with(
     let mut ch = Chunk::new(&m, 1);
     // Every series at its final size, allocated once (no growth) and fallibly.
     let what = "the time series";
-    let (nc, ni) = (n * m.n_car, n * m.n_if);
+    let (nc, ni, na) = (n * m.n_car, n * m.n_if, n * m.absorbers.len());
     let mut s = Series {
         n,
         n_car: m.n_car,
@@ -169,6 +182,12 @@ pub fn simulate_with(
         e_brake: limits::try_vec(n, what)?,
         e_plastic: limits::try_vec(n, what)?,
         crush: limits::try_vec(ni, what)?,
+        n_ab: m.absorbers.len(),
+        absorber_force: limits::try_vec(na, what)?,
+        absorber_draft_gear: limits::try_vec(na, what)?,
+        absorber_tube: limits::try_vec(na, what)?,
+        absorber_broken: limits::try_vec(na, what)?,
+        absorber_work: limits::try_vec(na, what)?,
         balance_error: limits::try_vec(n, what)?,
         initial_energy: ch.e_initial[0],
     };
@@ -191,6 +210,13 @@ pub fn simulate_with(
         s.crush.resize(base + m.n_if, 0.0);
         for (q, cr) in m.crush.iter().enumerate() {
             s.crush[base + cr.j] = ch.crush_p[q];
+        }
+        for st in &ch.absorber {
+            s.absorber_force.push(st.f);
+            s.absorber_draft_gear.push(st.u_dg);
+            s.absorber_tube.push(st.p + st.e);
+            s.absorber_broken.push(f64::from(u8::from(st.broken)));
+            s.absorber_work.push(st.work);
         }
         s.balance_error.push(led.balance_error());
     };

@@ -76,6 +76,7 @@ fn interface(d: &mut Draw<'_>) -> Interface {
         semi_active: None,
         crush: None,
         elastic: None,
+        absorbers: vec![],
     };
     if semi {
         let c_min = d.log(1e3, 1e5);

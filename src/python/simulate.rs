@@ -66,6 +66,14 @@ pub(crate) fn simulate<'py>(
     d.set_item("damping", mat(s.damping, n_if)?)?;
     d.set_item("crush", mat(s.crush, n_if)?)?;
     d.set_item("brake", mat(s.brake, n_car)?)?;
+    let n_ab = s.n_ab;
+    let ab = PyDict::new(py);
+    ab.set_item("force", mat(s.absorber_force, n_ab)?)?;
+    ab.set_item("draft_gear", mat(s.absorber_draft_gear, n_ab)?)?;
+    ab.set_item("tube", mat(s.absorber_tube, n_ab)?)?;
+    ab.set_item("broken", mat(s.absorber_broken, n_ab)?)?;
+    ab.set_item("work", mat(s.absorber_work, n_ab)?)?;
+    d.set_item("absorbers", ab)?;
     let e = PyDict::new(py);
     e.set_item("kinetic", vec(s.kinetic))?;
     e.set_item("spring", vec(s.spring))?;
