@@ -122,7 +122,7 @@ TASKS: dict[str, Task] = {
             "crash_env/DampingEN15227-v0",
             "EN 15227-style scenario 1 (7-mass 80 t units, crush absorbers) at 25-45 km/h; command the "
             "semi-active damper in parallel with the front crush absorbers",
-            {"scenario": "en15227-semiactive-36", "action_mode": "damping", "speed_range_kmh": (25.0, 45.0),
+            {"scenario": "lumped-unit-semiactive-36", "action_mode": "damping", "speed_range_kmh": (25.0, 45.0),
              "max_time": 0.8},
             GRID_25_45,
             tags=("damping", "crashworthiness"),

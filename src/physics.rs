@@ -263,6 +263,8 @@ pub struct AbsorberModel {
     pub gap: f64,
     /// Draft gear `(k N/m, μ, k_t N/m, stroke m)`; stroke 0 and k 0 without one.
     pub dg: (f64, f64, f64, f64),
+    /// The draft gear works in tension too.
+    pub bilateral: bool,
     /// Tube curve (empty without a tube) and its elastic slope, N/m (0 without a tube).
     pub tube: (Vec<[f64; 2]>, f64),
     /// Shear-off force, N (`inf` if it never breaks).
@@ -298,6 +300,7 @@ impl AbsorberModel {
                 .draft_gear
                 .as_ref()
                 .map_or((0.0, 0.0, 0.0, 0.0), |d| (d.stiffness, d.friction, d.k_t(), d.stroke)),
+            bilateral: ab.draft_gear.as_ref().is_some_and(|d| d.bilateral),
             tube: ab
                 .tube
                 .as_ref()
@@ -318,13 +321,15 @@ impl AbsorberModel {
         let (k, mu, kt, s) = self.dg;
         let (curve, k_u) = (&self.tube.0, self.tube.1);
         let u = d - self.gap - st.p;
-        let udg = u.clamp(0.0, s);
-        let cap = mu * k * udg;
+        let udg = u.clamp(if self.bilateral { -s } else { 0.0 }, s);
+        let cap = mu * k * udg.abs();
         st.z = (st.z + kt * (udg - st.u_dg)).clamp(-cap, cap);
         st.u_dg = udg;
         let f_dg = k * udg + st.z;
         let e = (u - s).max(0.0);
-        let mut f = f_dg + k_u * e;
+        // In draft beyond its stroke a bilateral draft gear is solid at k_t.
+        let e_t = if self.bilateral { (-s - u).max(0.0) } else { 0.0 };
+        let mut f = f_dg + k_u * e - kt * e_t;
         st.e = e;
         if !curve.is_empty() && e > 0.0 {
             let fc = Crush::force_at(curve, st.p + e).max(f_dg);
@@ -354,7 +359,12 @@ impl AbsorberModel {
         let (k, _, kt, _) = self.dg;
         let dg = 0.5 * k * t.u_dg * t.u_dg + if kt > 0.0 { 0.5 * t.z * t.z / kt } else { 0.0 };
         let f_dg = k * t.u_dg + t.z;
-        dg + f_dg * t.e + 0.5 * self.tube.1 * t.e * t.e
+        let e_t = if self.bilateral {
+            (-self.dg.3 - (d - self.gap - t.p)).max(0.0)
+        } else {
+            0.0
+        };
+        dg + f_dg * t.e + 0.5 * self.tube.1 * t.e * t.e - f_dg * e_t + 0.5 * kt * e_t * e_t
     }
 }
 
@@ -559,14 +569,15 @@ impl Chunk {
             ));
         }
         for (i, st) in self.absorber.iter().enumerate() {
-            let s = model.absorbers[i / n.max(1)].dg.3;
+            let ab = &model.absorbers[i / n.max(1)];
+            let (s, lo) = (ab.dg.3, if ab.bilateral { -ab.dg.3 } else { 0.0 });
             let ok = [st.u_dg, st.z, st.p, st.e, st.f, st.work]
                 .iter()
                 .all(|x| x.is_finite() && x.abs() <= big)
-                && (0.0..=s).contains(&st.u_dg)
+                && (lo..=s).contains(&st.u_dg)
                 && st.p >= 0.0
                 && st.e >= 0.0
-                && st.f >= 0.0;
+                && (ab.bilateral || st.f >= 0.0);
             if !ok {
                 return Err(format!(
                     "phys.absorber holds an impossible state at absorber {}: {st:?}",

@@ -9,7 +9,8 @@
 
 use crate::error::{Domain, Error, Result};
 use crate::scenario::{
-    Carriage, Crush, Elastic, Hysteresis, Interface, Resistance, Scenario, SemiActive, Train, ValidScenario, Vehicle,
+    Absorber, Carriage, Crush, DraftGear, Elastic, Hysteresis, Interface, Resistance, Scenario, SemiActive, Train,
+    ValidScenario, Vehicle,
 };
 
 /// The scenario an env uses when none is given.
@@ -25,10 +26,10 @@ pub const NAMES: [&str; 14] = [
     "default-2v2",
     "single-1v1",
     "realistic",
-    "en15227-identical-36",
-    "en15227-wagon-36",
-    "en15227-obstacle-110",
-    "en15227-semiactive-36",
+    "en15227-s1-units-36",
+    "en15227-s2-wagon-36",
+    "en15227-s3-obstacle-110",
+    "lumped-unit-semiactive-36",
     "peer-c1-wall",
     "peer-ice1-wall",
 ];
@@ -343,11 +344,6 @@ fn crash_scenario(name: &str, description: &str, trains: Vec<Train>, contact: In
     }
 }
 
-/// EN 15227-style scenario 1: the passenger unit at 36 km/h into an identical standing unit.
-fn identical_units(name: &str) -> Scenario {
-    identical_units_of(name, passenger_unit)
-}
-
 fn identical_units_of(name: &str, unit: fn(f64) -> Train) -> Scenario {
     // Two couplers in series: the same force, twice the crush.
     let doubled: Vec<[f64; 2]> = CENTRAL_COUPLER.iter().map(|&[x, f]| [2.0 * x, f]).collect();
@@ -361,32 +357,265 @@ fn identical_units_of(name: &str, unit: fn(f64) -> Train) -> Scenario {
     )
 }
 
+// --- EN 15227 scenarios 1-3 with full formations and absorber stacks ----------------------
+//
+// A generic four-car unit (every figure an assumption, named in docs/crashworthiness.md): two
+// 45 t cab cars (a 3 t front crush-zone mass and a 42 t body joined by a bilateral structure)
+// and two 45 t intermediate cars, 180 t; each cab end carries an automatic coupler (draft gear,
+// deformation tube, shear-off) and behind it crash boxes then the cab's crumple zone; each
+// intermediate end a semi-permanent coupler (draft gear, deformation tube) and anti-climbers.
+
+/// Cab car: front crush-zone mass and body, kg.
+const CAB_MASSES: (f64, f64) = (3_000.0, 42_000.0);
+/// Intermediate car, kg.
+const CAR_MASS: f64 = 45_000.0;
+/// Cab car structure between its crush-zone mass and its body: yield force N at deflection m.
+const CAB_STRUCTURE: (f64, f64) = (20e6, 0.01);
+/// Elastic slope of the tubes' and crash boxes' unloading, N/m.
+const ABSORBER_K_U: f64 = 1e8;
+
+fn dg(k: f64, mu: f64, stroke: f64) -> DraftGear {
+    DraftGear {
+        stiffness: k,
+        friction: mu,
+        transition_stiffness: None,
+        stroke,
+        bilateral: false,
+    }
+}
+
+fn absorber(
+    name: &str,
+    gap: f64,
+    draft_gear: Option<DraftGear>,
+    tube: Option<&[[f64; 2]]>,
+    shear: Option<f64>,
+    stroke: f64,
+) -> Absorber {
+    Absorber {
+        name: name.into(),
+        gap,
+        draft_gear,
+        tube: tube.map(|c| Crush {
+            curve: c.to_vec(),
+            unloading_stiffness: ABSORBER_K_U,
+            tension_force: None,
+        }),
+        shear_off: shear,
+        stroke: Some(stroke),
+    }
+}
+
+/// One cab end: the automatic coupler (draft gear 5 MN/m, μ 0.3, 75 mm: closed at 0.49 MN;
+/// deformation tube 1.0 MN over 0.30 m, its end rising to 1.6 MN; shear-off at 1.4 MN) and,
+/// after a 0.40 m gap, crash boxes (3.0 MN over 0.90 m) then the crumple zone (5.0 MN over
+/// 0.58 m) in series: one tube whose curve runs through both.
+fn cab_end() -> Vec<Absorber> {
+    vec![
+        absorber(
+            "automatic coupler",
+            0.0,
+            Some(dg(5e6, 0.3, 0.075)),
+            Some(&[[0.0, 1.0e6], [0.30, 1.0e6], [0.31, 1.6e6]]),
+            Some(1.4e6),
+            0.40,
+        ),
+        absorber(
+            "crash boxes, then crumple zone",
+            0.40,
+            None,
+            Some(&[[0.0, 0.0], [0.02, 3.0e6], [0.90, 3.0e6], [0.92, 5.0e6]]),
+            None,
+            1.50,
+        ),
+    ]
+}
+
+/// One intermediate end: the semi-permanent coupler (draft gear 10 MN/m, μ 0.3, 50 mm either
+/// way: closed at 0.65 MN; deformation tube 2.8 MN over 0.25 m) and, after a 0.35 m gap,
+/// anti-climbers (4.0 MN over 0.40 m).
+fn intermediate_end() -> Vec<Absorber> {
+    vec![
+        absorber(
+            "semi-permanent coupler",
+            0.0,
+            Some(DraftGear {
+                bilateral: true,
+                ..dg(1e7, 0.3, 0.05)
+            }),
+            Some(&[[0.0, 2.8e6]]),
+            None,
+            0.30,
+        ),
+        absorber(
+            "anti-climbers",
+            0.35,
+            None,
+            Some(&[[0.0, 0.0], [0.02, 4.0e6]]),
+            None,
+            0.40,
+        ),
+    ]
+}
+
+/// Two identical ends meeting, in series: the same forces, every deflection doubled (both ends
+/// crush alike), so the draft gears' stiffness halves.
+fn in_series(end: Vec<Absorber>) -> Vec<Absorber> {
+    end.into_iter()
+        .map(|mut a| {
+            a.gap *= 2.0;
+            a.stroke = a.stroke.map(|s| 2.0 * s);
+            if let Some(d) = &mut a.draft_gear {
+                let kt = d.k_t();
+                d.stiffness *= 0.5;
+                d.transition_stiffness = Some(0.5 * kt);
+                d.stroke *= 2.0;
+            }
+            if let Some(t) = &mut a.tube {
+                t.curve.iter_mut().for_each(|p| p[0] *= 2.0);
+                t.unloading_stiffness *= 0.5;
+            }
+            a
+        })
+        .collect()
+}
+
+/// An interface of absorber paths whose end stop sits where the longest path is used up.
+fn stack(absorbers: Vec<Absorber>) -> Interface {
+    let stroke = absorbers
+        .iter()
+        .map(|a| a.gap + a.stroke.unwrap_or(0.0))
+        .fold(0.0, f64::max);
+    Interface {
+        stroke: Some(stroke),
+        absorbers,
+        ..Interface::default()
+    }
+}
+
+fn cab_structure() -> Interface {
+    structure(CAB_STRUCTURE.0, CAB_STRUCTURE.1)
+}
+
+/// The four-car unit at `speed_kmh`, listed rear to front (its leading cab last).
+fn four_car_unit(speed_kmh: f64) -> Train {
+    let car = |m: f64, length: f64| Carriage {
+        mass: m,
+        length,
+        brake_force: 0.0,
+        brake_lag: 1.0,
+    };
+    let (nose, body) = CAB_MASSES;
+    let cab = |crush_zone: usize| Vehicle {
+        masses: 2,
+        structure: Some(cab_structure()),
+        crush_zone: vec![crush_zone],
+    };
+    let single = || Vehicle {
+        masses: 1,
+        structure: None,
+        crush_zone: vec![],
+    };
+    Train {
+        carriages: vec![
+            car(nose, 2.0),
+            car(body, 24.0),
+            car(CAR_MASS, 26.0),
+            car(CAR_MASS, 26.0),
+            car(body, 24.0),
+            car(nose, 2.0),
+        ],
+        coupler: stack(in_series(intermediate_end())),
+        speed_kmh,
+        vehicles: vec![cab(0), single(), single(), cab(1)],
+    }
+}
+
+/// A train listed the other way round (its vehicles and their crush-zone marks with it).
+fn reversed(mut t: Train) -> Train {
+    t.carriages.reverse();
+    t.vehicles.reverse();
+    for v in &mut t.vehicles {
+        v.crush_zone = v.crush_zone.iter().map(|&c| v.masses - 1 - c).collect();
+    }
+    t
+}
+
+/// An EN 15227 scenario: no friction, no brakes (both trains roll free).
+fn en15227_scenario(name: &str, description: &str, trains: Vec<Train>, contact: Interface) -> Scenario {
+    let mut s = crash_scenario(name, description, trains, contact);
+    s.resistance.mu_s = 0.0;
+    s.resistance.mu_k = 0.0;
+    s
+}
+
+/// The wagon's pair of side buffers, as a draft gear: loading 0 -> 1.18 MN over 105 mm (the
+/// peer's curve), unloading at (1 − μ)/(1 + μ) of it, μ = 0.3.
+fn side_buffers() -> DraftGear {
+    let (f, s, mu) = (1.18e6, 0.105, 0.3);
+    dg(f / ((1.0 + mu) * s), mu, s)
+}
+
+/// The deformable obstacle as a 1 t front plate and a 14 t body joined by its crush curve
+/// (0 -> 4.5 MN at 0.7 m -> 3.0 MN at 1.5 m), listed front plate first (facing the train).
+fn obstacle() -> Train {
+    let car = |m: f64, length: f64| Carriage {
+        mass: m,
+        length,
+        brake_force: 0.0,
+        brake_lag: 1.0,
+    };
+    Train {
+        carriages: vec![car(1_000.0, 0.5), car(14_000.0, 2.5)],
+        coupler: crush_interface(&OBSTACLE, ABSORBER_K_U, Some(2.5)),
+        speed_kmh: 0.0,
+        vehicles: vec![],
+    }
+}
+
 fn en15227(name: &str) -> Option<Scenario> {
     Some(match name {
-        "en15227-identical-36" => identical_units(name),
-        "en15227-semiactive-36" => {
-            // The same collision with a semi-active damper in parallel with the front crush
-            // absorbers, starting (and passive) at its lowest setting.
-            // Its unit is the lumped one (links without tension), as when the task's reference
-            // data were computed; rebuilding the task on held-together vehicles is separate.
+        "en15227-s1-units-36" => en15227_scenario(
+            name,
+            "EN 15227 scenario 1: a 180 t four-car unit at 36 km/h into an identical standing unit, both cab ends' absorber stacks in series",
+            vec![four_car_unit(36.0), reversed(four_car_unit(0.0))],
+            stack(in_series(cab_end())),
+        ),
+        "en15227-s2-wagon-36" => {
+            // The wagon's side buffers meet the unit's crash boxes (its automatic coupler is
+            // assumed to pass the wagon's screw coupling and meet nothing).
+            let boxes = cab_end().into_iter().nth(1).expect("a cab end has crash boxes");
+            let front = Absorber {
+                name: "wagon side buffers, then crash boxes and crumple zone".into(),
+                gap: 0.0,
+                draft_gear: Some(side_buffers()),
+                stroke: boxes.stroke.map(|s| s + side_buffers().stroke),
+                ..boxes
+            };
+            en15227_scenario(
+                name,
+                "EN 15227 scenario 2: the 180 t four-car unit at 36 km/h into a standing 80 t wagon with side buffers",
+                vec![four_car_unit(36.0), partner(80_000.0, 15.0)],
+                stack(vec![front]),
+            )
+        }
+        "en15227-s3-obstacle-110" => en15227_scenario(
+            name,
+            "EN 15227 scenario 3: the 180 t four-car unit at 110 km/h into a free 15 t deformable obstacle",
+            vec![four_car_unit(110.0), obstacle()],
+            stack(cab_end()),
+        ),
+        "lumped-unit-semiactive-36" => {
+            // The 7-mass 80 t unit with compression-only links (no tension, no vehicle) into an
+            // identical one through two central-coupler curves in series, a semi-active damper
+            // in parallel: the scenario of the DampingEN15227-v0 task, kept as its reference
+            // data were computed on it.
             let mut s = identical_units_of(name, passenger_unit_lumped);
-            s.description = "EN 15227-style scenario 1 with a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag) in parallel with the front crush absorbers".into();
+            s.description = "the 7-mass 80 t lumped unit (links without tension) into an identical one at 36 km/h through central-coupler crush curves with a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag) in parallel".into();
             s.contact.damping = 2e4;
             s.contact.semi_active = semi(2e4, 3e6);
             s
         }
-        "en15227-wagon-36" => crash_scenario(
-            name,
-            "EN 15227-style scenario 2: the passenger unit into an 80 t wagon with side buffers at 36 km/h",
-            vec![passenger_unit(36.0), partner(80_000.0, 15.0)],
-            crush_interface(&SIDE_BUFFERS, 1e8, Some(0.105)),
-        ),
-        "en15227-obstacle-110" => crash_scenario(
-            name,
-            "EN 15227-style scenario 3: the passenger unit into a free 15 t deformable obstacle at 110 km/h",
-            vec![passenger_unit(110.0), partner(15_000.0, 3.0)],
-            crush_interface(&OBSTACLE, 1e8, Some(1.5)),
-        ),
         "peer-c1-wall" => {
             // The peer's C1 case (its own label: "EN15227-inspired ... (not compliance)", the wagon
             // replaced by a rigid wall): the vehicle at 36 km/h into the wall through its

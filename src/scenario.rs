@@ -149,7 +149,8 @@ pub const MAX_ABSORBERS: usize = 8;
 /// reversal crosses between them at slope `k + k_t`. A loop `0 → u_m → 0` dissipates
 /// `μ·k·u_m²·(1 − μk/k_t)/(1 + μk/k_t)` (its area; `μ·k·u_m²` as `k_t → ∞`). It stores
 /// `k·u²/2 + z²/(2·k_t)`. Beyond its stroke it is solid: the force then holds its value at the
-/// stroke plus whatever the next stage of its path takes.
+/// stroke plus whatever the next stage of its path takes. A `bilateral` one works the same way
+/// in draft (tension, `u < 0`), solid at `k_t` beyond its stroke.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DraftGear {
@@ -164,6 +165,11 @@ pub struct DraftGear {
     pub transition_stiffness: Option<f64>,
     /// Stroke, m (> 0): solid beyond.
     pub stroke: f64,
+    /// It also works in draft (tension), symmetrically, up to its stroke, then solid at slope
+    /// `k_t`: a coupler's draft gear, which keeps two vehicles together. Only on a path without a
+    /// gap, and not at a contact (which never pulls). Default false (buff only).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub bilateral: bool,
 }
 
 impl DraftGear {
@@ -250,6 +256,13 @@ impl Absorber {
         }
         if let Some(dg) = &self.draft_gear {
             dg.validate(&format!("{field}.draft_gear"))?;
+            if dg.bilateral && self.gap != 0.0 {
+                return Err(Error::scenario(
+                    format!("{field}.gap"),
+                    num(self.gap),
+                    "must be 0 for a bilateral draft gear (it is coupled from the start)",
+                ));
+            }
         }
         if let Some(t) = &self.tube {
             t.validate(&format!("{field}.tube"))?;
@@ -1045,6 +1058,21 @@ impl Scenario {
         self.contact.validate("contact")?;
         if let Some(b) = &self.barrier {
             b.validate("barrier")?;
+        }
+        for (field, spec) in
+            std::iter::once(("contact", &self.contact)).chain(self.barrier.iter().map(|b| ("barrier", b)))
+        {
+            if let Some(a) = spec
+                .absorbers
+                .iter()
+                .position(|a| a.draft_gear.as_ref().is_some_and(|d| d.bilateral))
+            {
+                return Err(Error::scenario(
+                    format!("{field}.absorbers[{a}].draft_gear.bilateral"),
+                    "true",
+                    "a contact never pulls: its draft gears act in buff only (false)",
+                ));
+            }
         }
         let r = &self.resistance;
         check_nonneg("resistance.mu_k", r.mu_k, 10.0, "dimensionless")?;

@@ -24,6 +24,7 @@ fn draft_gear(k: f64, mu: f64, kt: f64, s: f64) -> DraftGear {
         friction: mu,
         transition_stiffness: Some(kt),
         stroke: s,
+        bilateral: false,
     }
 }
 
@@ -273,5 +274,35 @@ fn bad_absorbers_are_refused_naming_the_field_and_range() {
         let msg = e.to_string();
         assert!(msg.contains(field) && msg.contains(range), "{msg}");
         assert!(matches!(e, crash_env::Error::Invalid { .. }), "{e:?}");
+    }
+}
+
+/// The EN 15227 presets are sized so that no absorber is used up: over the impact (1.5 s) no end
+/// stop engages and every absorber path stays within its stroke.
+#[test]
+fn the_en15227_presets_do_not_bottom_out() {
+    for name in ["en15227-s1-units-36", "en15227-s2-wagon-36", "en15227-s3-obstacle-110"] {
+        let sc = preset(name).unwrap();
+        let m = Model::new(&sc);
+        assert!(!m.absorbers.is_empty(), "{name} has absorber stacks");
+        let strokes: Vec<f64> = sc
+            .interfaces()
+            .iter()
+            .flat_map(|s| s.spec.absorbers.iter().map(|a| a.stroke.unwrap()))
+            .collect();
+        let mut ch = Chunk::new(&m, 1);
+        let mut used = vec![0.0f64; strokes.len()];
+        for _ in 0..(1.5 / m.h).round() as usize {
+            ch.advance(&m, 1);
+            assert!(!ch.end_stop_now[0], "{name}: an end stop engaged");
+            for (q, st) in ch.absorber.iter().enumerate() {
+                used[q] = used[q].max(st.u_dg + st.p + st.e);
+            }
+        }
+        for (q, (&u, &s)) in used.iter().zip(&strokes).enumerate() {
+            assert!(u < s, "{name}: absorber {q} used {u} m of its {s} m");
+        }
+        let worst = ch.ledger(&m, 0).relative_error().abs();
+        assert!(worst < 1e-9, "{name}: ledger error {worst}");
     }
 }

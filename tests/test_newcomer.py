@@ -103,5 +103,5 @@ def test_a_scenario_without_dampers_or_brakes_names_no_other_mode(mode):
         crash_env.TrainCollisionEnv(scenario="seed-2v2", action_mode=mode)
     assert "use " not in str(e.value)
     with pytest.raises(crash_env.EnvConfigError, match='no brakes.*use "damping"'):
-        crash_env.TrainCollisionEnv(scenario="en15227-semiactive-36", action_mode="both")
-    crash_env.TrainCollisionEnv(scenario="en15227-semiactive-36", action_mode="damping")
+        crash_env.TrainCollisionEnv(scenario="lumped-unit-semiactive-36", action_mode="both")
+    crash_env.TrainCollisionEnv(scenario="lumped-unit-semiactive-36", action_mode="damping")

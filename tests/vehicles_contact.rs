@@ -256,7 +256,7 @@ fn a_vehicle_that_cannot_carry_tension_is_rejected() {
 
 /// The one preset whose masses are not grouped into vehicles: the `DampingEN15227-v0` task's
 /// scenario, kept as its reference data were computed until that task is rebuilt.
-const LUMPED_PRESETS: [&str; 1] = ["en15227-semiactive-36"];
+const LUMPED_PRESETS: [&str; 1] = ["lumped-unit-semiactive-36"];
 
 #[test]
 fn in_every_preset_the_vehicles_hold_together() {
@@ -291,6 +291,13 @@ fn in_every_preset_the_vehicles_hold_together() {
                     ch.delta[j] >= -range,
                     "{name}: link {j} opens by {} m, beyond its elastic range {range} m",
                     -ch.delta[j]
+                );
+                // The EN 15227 vehicles stay elastic in compression too (the peer's ice1 car is
+                // meant to crush its structure: its wall force passes the yield force).
+                assert!(
+                    !name.starts_with("en15227") || ch.delta[j] <= range,
+                    "{name}: link {j} is compressed by {} m, beyond its elastic range {range} m",
+                    ch.delta[j]
                 );
                 worst = worst.max(-ch.delta[j] / range);
             }
