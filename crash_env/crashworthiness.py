@@ -14,8 +14,9 @@ Markdown. The definitions (also in ``docs/crashworthiness.md``):
 * **Mean deceleration** of carriage ``i``: its speed change over the impact window divided by the
   window, ``(v_i(t0) - v_i(t1)) / (t1 - t0)``, positive when the carriage slows in the direction
   of travel (+x); a struck carriage pushed forward has a negative one. The 5 g criterion (EN 15227
-  judges the mean longitudinal deceleration in the survival spaces against 5 g) compares its
-  magnitude with ``limit_g``: pass iff ``|mean| <= limit_g * g``.
+  judges the mean longitudinal deceleration in the survival spaces against 5 g in its scenarios 1
+  and 2, 7.5 g in scenario 3) compares its magnitude with ``limit_g`` (by default the limit of the
+  scenario, ``SCENARIO_LIMITS_G``): pass iff ``|mean| <= limit_g * g``.
 * **Peak deceleration**: the largest ``|a|`` over the run, where ``a`` is the simulator's mean
   acceleration over each sample interval (``Δv / sample_dt``); it therefore depends on
   ``sample_dt`` (the default is the scenario's substep, the finest there is).
@@ -43,6 +44,11 @@ Markdown. The definitions (also in ``docs/crashworthiness.md``):
   per vehicle of the assessed trains: the scenario passes iff every assessed vehicle does. The
   links inside a vehicle are its structure (kind ``structure``); one whose deflection leaves the
   structure's elastic range (``±`` its range) is flagged.
+* **Absorbers** (the paths of an interface's absorber stack): per path the stroke used (its draft
+  gear's plus its tube's deflection, largest over the run) against its stroke, the margin left,
+  whether it was used up or sheared off, its peak force, and its energy per stage: the work on its
+  draft gear and on its tube (trapezoid rule over the samples) and the path's total work as the
+  core sums it.
 """
 
 from __future__ import annotations
@@ -59,8 +65,16 @@ from . import _core
 from .scenarios import as_scenario
 from .simulate import Simulation, simulate
 
-#: EN 15227's limit on the mean longitudinal deceleration in the survival spaces, g.
+#: EN 15227's limit on the mean longitudinal deceleration in the survival spaces, g, for its
+#: scenarios 1 and 2: the report's limit for a scenario not in ``SCENARIO_LIMITS_G``.
 LIMIT_G = 5.0
+#: The limit that applies to each EN 15227 preset, g: 5 g in scenarios 1 and 2, 7.5 g in
+#: scenario 3 (see docs/crashworthiness.md for the sources and assumptions).
+SCENARIO_LIMITS_G = {
+    "en15227-s1-units-36": 5.0,
+    "en15227-s2-wagon-36": 5.0,
+    "en15227-s3-obstacle-110": 7.5,
+}
 #: Fewest sample intervals an impact window must span when sampled more coarsely than the
 #: substep: coarser sampling cannot resolve the impact (it may even fall between two samples).
 MIN_WINDOW_SAMPLES = 10
@@ -177,6 +191,30 @@ class ElementResult:
 
 
 @dataclass
+class AbsorberResult:
+    """One absorber path of an interface's stack (``Interface.absorbers``)."""
+
+    interface: int
+    #: Its index among the scenario's absorber paths (interface order), and its name.
+    index: int
+    name: str
+    #: Engagement gap and usable stroke from engagement, m (``inf``: unlimited).
+    gap: float
+    stroke: float
+    #: Largest stroke used (draft gear plus tube deflection), m, and whether it passed the stroke.
+    used: float
+    used_up: bool
+    peak_force: float
+    #: Time it sheared off, s (None: it did not).
+    sheared_at: float | None
+    #: Work on its draft gear and on its tube (trapezoid rule over the samples), and the path's
+    #: total work as the core sums it, J.
+    draft_gear: float
+    tube: float
+    work: float
+
+
+@dataclass
 class CrashReport:
     scenario: str
     duration: float
@@ -194,6 +232,12 @@ class CrashReport:
     energy: dict[str, float] = field(default_factory=dict)
     #: The channel frequency class the peaks were filtered with (None: unfiltered).
     cfc: float | None = None
+    absorbers: list[AbsorberResult] = field(default_factory=list)
+
+    @property
+    def absorbers_used_up(self) -> list[int]:
+        """The absorber paths whose stroke was used up (past their ``stroke``)."""
+        return [a.index for a in self.absorbers if a.used_up]
 
     @property
     def passes(self) -> bool:
@@ -221,6 +265,7 @@ class CrashReport:
         d = asdict(self)
         d["passes"] = self.passes
         d["end_stop_contact"] = self.end_stop_contact
+        d["absorbers_used_up"] = self.absorbers_used_up
         return d
 
     def to_markdown(self) -> str:
@@ -276,23 +321,47 @@ class CrashReport:
                 f"| {el.interface} | {el.kind}{' (crush)' if el.crush else ''} | {el.peak_force / 1e6:.3f} "
                 f"| {crush} | {el.max_deflection:.4f}{stop} | {stroke} | {margin} | {mj(el.absorbed)} | {plastic} |"
             )
+        if self.absorbers:
+            lines += [
+                "",
+                "| interface | absorber | engages at (m) | stroke (m) | used (m) | margin (m) | peak force (MN) "
+                "| sheared off at (ms) | draft gear (MJ) | tube (MJ) | total (MJ) |",
+                "|---|---|---|---|---|---|---|---|---|---|---|",
+            ]
+            for a in self.absorbers:
+                stroke = "unlimited" if math.isinf(a.stroke) else f"{a.stroke:.3f}"
+                margin = "—" if math.isinf(a.stroke) else f"{a.stroke - a.used:.3f}"
+                used = f"{a.used:.3f}" + (" (used up)" if a.used_up else "")
+                sheared = "—" if a.sheared_at is None else f"{a.sheared_at * 1e3:.1f}"
+                lines.append(
+                    f"| {a.interface} | {a.index}: {a.name or '(unnamed)'} | {a.gap:.3f} | {stroke} | {used} "
+                    f"| {margin} | {a.peak_force / 1e6:.3f} | {sheared} | {mj(a.draft_gear)} | {mj(a.tube)} "
+                    f"| {mj(a.work)} |"
+                )
         e = self.energy
         absorbed = sum(el.absorbed for el in self.elements)
         lines += [
             "",
             f"Energy at {self.duration:g} s: initial {mj(e['initial'])} MJ = absorbed by the elements "
-            f"{mj(absorbed)} (plastic {mj(sum(el.plastic for el in self.elements))}; ledger "
+            f"{mj(absorbed)} (plastic {mj(sum(el.plastic for el in self.elements))}"
+            + (f", absorber paths' work {mj(sum(a.work for a in self.absorbers))}" if self.absorbers else "")
+            + "; ledger "
             f"plastic {mj(e['plastic'])}, damper {mj(e['damper'])}, spring {mj(e['spring'])}) "
             f"+ friction {mj(e['friction'])} + brakes {mj(e['brake'])} + kinetic "
             f"{mj(e['kinetic'])} MJ (sum off by {self.energy_check():.1e} of initial).",
             "",
-            f"Verdict: worst survival-space deceleration of an assessed vehicle {self.worst_mean_decel_g:.2f} g — "
+            f"Verdict: worst survival-space deceleration of an assessed vehicle {self.worst_mean_decel_g:.2f} g"
+            f" against {self.limit_g:g} g — "
             + (f"**pass** (≤ {self.limit_g:g} g)" if self.passes else f"**FAIL** (> {self.limit_g:g} g)"),
             "",
             ("End-stop contact: none (every stroke has margin left)." if not self.end_stop_contact else
              "End-stop contact: **yes**, at interface " + ", ".join(str(j) for j in self.end_stop_contact)
              + " (a stroke used up; the end stop's stiffness and damper then carry the force)."),
         ]
+        if self.absorbers:
+            lines += ["", "Absorbers used up: none (every absorber has stroke left)." if not self.absorbers_used_up
+                      else "Absorbers used up: **yes**, absorber " + ", ".join(map(str, self.absorbers_used_up))
+                      + " (past its stroke)."]
         return "\n".join(lines)
 
 
@@ -336,6 +405,33 @@ def _interfaces(sc) -> list[tuple[str, dict | None, float]]:
         else:
             out.append(("contact", (d.get("contact") or {}).get("crush"), math.inf))
     return out
+
+
+def _absorber_specs(sc) -> list[tuple[int, dict]]:
+    """(interface, absorber dict) of every absorber path, in the core's order (interface order,
+    then each interface's list)."""
+    d = sc.to_dict()
+    specs = {}
+    for _, idx, _, st in _vehicles(d):
+        for j in idx[:-1]:
+            specs[j] = st or {}
+    train_of = sc.train_of
+    out = []
+    for j in range(sc.n_interfaces):
+        if sc.has_barrier and j == sc.n_interfaces - 1:
+            spec = d.get("barrier") or {}
+        elif j in specs:
+            spec = specs[j]
+        elif train_of[j] == train_of[j + 1]:
+            spec = d["trains"][train_of[j]].get("coupler") or {}
+        else:
+            spec = d.get("contact") or {}
+        out += [(j, a) for a in spec.get("absorbers") or []]
+    return out
+
+
+def _trapezoid(f: np.ndarray, x: np.ndarray) -> float:
+    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(x))) if len(f) > 1 else 0.0
 
 
 def _assessed_trains(sc) -> set[int]:
@@ -427,7 +523,7 @@ def report(
     scenario_or_sim: Any,
     duration: float | None = None,
     sample_dt: float | None = None,
-    limit_g: float = LIMIT_G,
+    limit_g: float | None = None,
     assess_trains: Any = None,
     cfc: float | None = None,
 ) -> CrashReport:
@@ -442,7 +538,9 @@ def report(
             ledger; see the docstring). A coarser one must resolve the impact: its window must
             span at least ``MIN_WINDOW_SAMPLES`` samples, else ``EnvConfigError`` (an impact
             between two samples would otherwise pass with 0 g).
-        limit_g: the mean-deceleration limit, g (EN 15227: 5 g), a finite number > 0.
+        limit_g: the mean-deceleration limit, g, a finite number > 0; ``None``: the limit that
+            applies to the scenario (``SCENARIO_LIMITS_G`` by its name: 5 g in EN 15227's scenarios
+            1 and 2, 7.5 g in scenario 3), else ``LIMIT_G`` (5 g).
         assess_trains: trains whose carriages are judged (at least one; integers in
             ``[0, n_trains)``); ``None``: the striking train and every identical unit (wagons and
             obstacles are listed but not judged).
@@ -454,7 +552,8 @@ def report(
     The run is admitted under the memory limit with room for the report's own arrays
     (``REPORT_COPIES`` simulations' worth), before it starts.
     """
-    limit_g = _positive("limit_g", limit_g, "must be a finite number > 0 (g)")
+    if limit_g is not None:
+        limit_g = _positive("limit_g", limit_g, "must be a finite number > 0 (g)")
     if isinstance(scenario_or_sim, Simulation):
         sim = scenario_or_sim
     else:
@@ -474,6 +573,8 @@ def report(
                 break
             dur *= 2.0
     sc = sim.scenario
+    if limit_g is None:
+        limit_g = SCENARIO_LIMITS_G.get(sc.name, LIMIT_G)
     g = sc.g
     t, v, force, delta = sim.t, sim.v, sim.force, sim.deflection
     dt = float(t[1] - t[0]) if len(t) > 1 else sc.substep
@@ -548,6 +649,21 @@ def report(
             passes=bool(abs(mean) <= limit_g) if judged else None,
         ))
 
+    absorbers = []
+    ab = sim.absorbers
+    for q, (j, a) in enumerate(_absorber_specs(sc)):
+        dg, tube = ab["draft_gear"][:, q], ab["tube"][:, q]
+        f = ab["force"][:, q]
+        broken = np.nonzero(ab["broken"][:, q] > 0.0)[0]
+        used = float(np.max(dg + tube))
+        stroke = float(a.get("stroke", math.inf))
+        absorbers.append(AbsorberResult(
+            interface=j, index=q, name=str(a.get("name", "")), gap=float(a.get("gap", 0.0)), stroke=stroke,
+            used=used, used_up=used > stroke, peak_force=float(np.max(np.abs(f))),
+            sheared_at=float(t[broken[0]]) if len(broken) else None,
+            draft_gear=_trapezoid(f, dg), tube=_trapezoid(f, tube), work=float(ab["work"][-1, q]),
+        ))
+
     e = sim.energy
     energy = {k: float(np.asarray(e[k])[-1]) for k in ("kinetic", "spring", "damper", "friction", "brake")}
     energy["plastic"] = float(np.asarray(e.get("plastic", np.zeros(1)))[-1])
@@ -555,7 +671,7 @@ def report(
     return CrashReport(
         scenario=sc.name or "(unnamed)", duration=float(t[-1]), sample_dt=dt, g=g, limit_g=limit_g,
         t0=t0, t1=t1, impact_ended=bool(ended), carriages=carriages, elements=elements, vehicles=vehicles,
-        energy=energy, cfc=None if cfc is None else float(cfc),
+        energy=energy, cfc=None if cfc is None else float(cfc), absorbers=absorbers,
     )
 
 
@@ -567,7 +683,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenario", help="preset name or scenario file")
     p.add_argument("--duration", type=float, default=None, help="s (default: until the impact has ended)")
     p.add_argument("--sample-dt", type=float, default=None, help="s (default: the scenario's substep)")
-    p.add_argument("--limit-g", type=float, default=LIMIT_G, help="mean-deceleration limit, g (5)")
+    p.add_argument("--limit-g", type=float, default=None,
+                   help="mean-deceleration limit, g (default: the scenario's, else 5)")
     p.add_argument("--cfc", type=float, default=None,
                    help="filter the peaks with this SAE J211 channel frequency class (e.g. 60)")
     args = p.parse_args(argv)

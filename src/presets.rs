@@ -372,7 +372,7 @@ const CAR_MASS: f64 = 45_000.0;
 /// Cab car structure between its crush-zone mass and its body: yield force N at deflection m.
 const CAB_STRUCTURE: (f64, f64) = (20e6, 0.01);
 /// Elastic slope of the tubes' and crash boxes' unloading, N/m.
-const ABSORBER_K_U: f64 = 1e8;
+const ABSORBER_K_U: f64 = 1e9;
 
 fn dg(k: f64, mu: f64, stroke: f64) -> DraftGear {
     DraftGear {

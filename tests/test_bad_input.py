@@ -1009,12 +1009,12 @@ def test_crashworthiness_report_arguments(kwargs, fragments):
     limit that is not a number."""
     from crash_env.crashworthiness import report
 
-    raises_named(lambda: report("en15227-wagon-36", **kwargs), *fragments)
+    raises_named(lambda: report("en15227-s2-wagon-36", **kwargs), *fragments)
 
 
 def test_crashworthiness_cli_refuses_a_nan_limit(capsys):
     from crash_env.crashworthiness import main
 
     with pytest.raises(SystemExit) as ei:
-        main(["en15227-wagon-36", "--limit-g", "nan"])
+        main(["en15227-s2-wagon-36", "--limit-g", "nan"])
     assert ei.value.code == 2 and "limit_g" in capsys.readouterr().err

@@ -1,5 +1,6 @@
 """crash_env.crashworthiness: energies add up on the crush presets, the mean-deceleration
-definition on a hand-made constant-force crush, the 5 g verdict, Markdown and the CLI."""
+definition on a hand-made constant-force crush, the verdict against each scenario's limit, the
+absorber table, Markdown and the CLI."""
 
 from __future__ import annotations
 
@@ -7,10 +8,10 @@ import numpy as np
 import pytest
 
 import crash_env
-from crash_env.crashworthiness import LIMIT_G, main, report
+from crash_env.crashworthiness import LIMIT_G, SCENARIO_LIMITS_G, main, report
 
-PRESETS = ["en15227-identical-36", "en15227-wagon-36", "en15227-obstacle-110", "en15227-semiactive-36",
-           "peer-c1-wall", "peer-ice1-wall"]
+EN15227 = ["en15227-s1-units-36", "en15227-s2-wagon-36", "en15227-s3-obstacle-110"]
+PRESETS = [*EN15227, "lumped-unit-semiactive-36", "peer-c1-wall", "peer-ice1-wall"]
 
 M, H, F = 1e3, 1e-4, 1e4  # kg, s, N: F/m = 10 m/s^2
 
@@ -46,10 +47,19 @@ def test_energies_add_up(preset_report):
     # absorbed per element + friction + brakes + remaining kinetic = initial (the ledger's).
     _, r = preset_report
     assert abs(r.energy_check()) < 1e-4
-    # The per-element plastic parts add up to the ledger's plastic term.
+    # The per-element plastic parts add up to the ledger's plastic term; with absorber paths,
+    # their work is the ledger's plastic part plus what they still hold (within its spring term).
     plastic = sum(el.plastic for el in r.elements)
-    # (abs: the elastic structure links' first-order scheme error, a few J in MJ.)
-    assert plastic == pytest.approx(r.energy["plastic"], rel=1e-4, abs=1e-5 * r.energy["initial"])
+    work = sum(a.work for a in r.absorbers)
+    tol = 1e-5 * r.energy["initial"]
+    if not r.absorbers:
+        # (abs: the elastic structure links' first-order scheme error, a few J in MJ.)
+        assert plastic == pytest.approx(r.energy["plastic"], rel=1e-4, abs=tol)
+    else:
+        assert r.energy["plastic"] - tol <= plastic + work <= r.energy["plastic"] + r.energy["spring"] + tol
+    for a in r.absorbers:
+        # Its stages' work adds up to its total (to what it released on shearing off).
+        assert a.draft_gear + a.tube == pytest.approx(a.work, rel=1e-3, abs=2e-4 * r.energy["initial"])
     for el in r.elements:
         assert el.absorbed >= -1e-6 * r.energy["initial"]
         assert el.plastic <= el.absorbed + 1e-6 * r.energy["initial"]
@@ -58,19 +68,22 @@ def test_energies_add_up(preset_report):
 
 
 def test_coarse_sampling_is_close_to_the_ledger():
-    r = report("en15227-wagon-36", duration=1.0, sample_dt=1e-3)
-    fine = report("en15227-wagon-36", duration=1.0)
-    # The crush work and the absorber's energy are close; the stiff structure links, which
-    # oscillate elastically, are not (a sampled force lags its deflection by a substep, a bias
-    # that a coarser sample does not shrink: 5 % of the initial energy here; see the docs).
+    # The crush work is close; a sampled force lags its deflection by a substep, a bias that a
+    # coarser sample does not shrink on elements that oscillate elastically (see the docs).
+    r = report("lumped-unit-semiactive-36", duration=1.0, sample_dt=1e-3)
     assert sum(el.plastic for el in r.elements) == pytest.approx(r.energy["plastic"], rel=2e-2)
+    assert abs(r.energy_check()) < 0.1
+    # The absorber stack's energy at the contact too.
+    r = report("en15227-s2-wagon-36", duration=1.0, sample_dt=1e-3)
+    fine = report("en15227-s2-wagon-36", duration=1.0)
+    assert r.elements[-1].kind == "contact"
     assert r.elements[-1].absorbed == pytest.approx(fine.elements[-1].absorbed, rel=5e-2)
     assert abs(r.energy_check()) < 0.1
 
 
 def test_report_of_a_simulation_equals_report_of_the_scenario():
-    sim = crash_env.simulate("en15227-wagon-36", duration=1.0, sample_dt=1e-4)
-    a, b = report(sim), report("en15227-wagon-36", duration=1.0)
+    sim = crash_env.simulate("en15227-s2-wagon-36", duration=1.0, sample_dt=1e-4)
+    a, b = report(sim), report("en15227-s2-wagon-36", duration=1.0)
     assert a.to_dict() == b.to_dict()
 
 
@@ -109,21 +122,59 @@ def test_pass_fail_at_the_limit(decel_g, passes):
 
 
 def test_overall_verdict_and_assessed_trains():
-    r = report("en15227-wagon-36")
-    # The verdict is per vehicle: the 7-mass unit is one, the wagon another.
-    assert [v.masses for v in r.vehicles] == [list(range(7)), [7]]
-    # The wagon (train 1) is listed but not judged; the unit fails at 36 km/h into it.
+    r = report("en15227-s2-wagon-36")
+    # The verdict is per vehicle: the unit's four cars (the cabs of two masses each, their
+    # crush-zone masses left out of the survival space), the wagon another.
+    assert [v.masses for v in r.vehicles] == [[0, 1], [2], [3], [4, 5], [6]]
+    assert [v.survival for v in r.vehicles] == [[1], [2], [3], [4], [6]]
+    # The wagon (train 1) is listed but not judged; the unit passes at 36 km/h into it.
     wagon = r.vehicles[-1]
     assert wagon.train == 1 and not wagon.assessed and wagon.passes is None
-    assert not r.passes and r.worst_mean_decel_g > LIMIT_G
+    assert r.passes and r.worst_mean_decel_g < LIMIT_G
     assert r.passes == all(v.passes for v in r.vehicles if v.assessed)
-    # With a generous limit everything passes; judging the wagon too changes the worst vehicle.
-    assert report("en15227-wagon-36", limit_g=20.0).passes
-    both = report("en15227-wagon-36", assess_trains=[0, 1])
+    # Below its worst vehicle's deceleration it fails; judging the wagon too adds it.
+    assert not report("en15227-s2-wagon-36", limit_g=0.5 * r.worst_mean_decel_g).passes
+    both = report("en15227-s2-wagon-36", assess_trains=[0, 1])
     assert both.vehicles[-1].assessed and both.vehicles[-1].passes is not None
     # The identical unit is judged on both sides.
-    ident = report("en15227-identical-36")
-    assert all(v.assessed for v in ident.vehicles) and len(ident.vehicles) == 2
+    ident = report("en15227-s1-units-36")
+    assert all(v.assessed for v in ident.vehicles) and len(ident.vehicles) == 8
+
+
+def test_each_en15227_preset_is_judged_against_its_own_limit():
+    # 5 g in scenarios 1 and 2, 7.5 g in scenario 3; a scenario of another name: 5 g.
+    assert SCENARIO_LIMITS_G == {EN15227[0]: 5.0, EN15227[1]: 5.0, EN15227[2]: 7.5}
+    for name in EN15227:
+        r = report(name)
+        assert r.limit_g == SCENARIO_LIMITS_G[name] and f"≤ {r.limit_g:g} g" in r.to_markdown()
+        assert r.passes and not r.end_stop_contact and not r.absorbers_used_up
+    assert report(constant_force_wall(), duration=1.5).limit_g == LIMIT_G
+    assert report(EN15227[2], limit_g=1.0).limit_g == 1.0
+
+
+def test_the_absorber_table_reports_stroke_shear_off_and_energy_per_stage():
+    r = report("en15227-s1-units-36")
+    coupler, boxes = (a for a in r.absorbers if a.interface == 5)
+    # The automatic couplers shear off at 1.4 MN, then the crash boxes engage after their gap.
+    assert coupler.sheared_at is not None and coupler.peak_force < 1.4e6
+    assert boxes.sheared_at is None and boxes.gap == pytest.approx(0.8) and boxes.used > 0.5
+    assert boxes.peak_force == pytest.approx(3.0e6, rel=1e-3)
+    for a in r.absorbers:
+        assert 0.0 <= a.used < a.stroke and not a.used_up
+    md = r.to_markdown()
+    assert "| interface | absorber |" in md and "automatic coupler" in md
+    assert "Absorbers used up: none" in md and r.to_dict()["absorbers_used_up"] == []
+    # A path shorter than its use is flagged.
+    d = constant_force_wall()
+    d["barrier"] = {"absorbers": [{"name": "box", "tube": {"curve": [[0.0, F]], "unloading_stiffness": 1e9},
+                                   "stroke": 1.0}]}
+    short = report(d, duration=1.5)
+    (box,) = short.absorbers
+    assert box.used_up and short.absorbers_used_up == [0] and "Absorbers used up: **yes**" in short.to_markdown()
+    # Its work: the kinetic energy it took less the elastic part F²/(2 k_u) it gave back, all in
+    # its tube.
+    assert box.work == pytest.approx(0.5 * M * 10.0**2 - F**2 / 2e9, abs=1e-3)
+    assert box.tube == pytest.approx(box.work, rel=1e-6) and box.draft_gear == 0.0
 
 
 def two_mass_vehicle(crush_zone: list[int]) -> dict:
@@ -157,15 +208,15 @@ def test_survival_space_deceleration_is_the_centre_of_mass_one(crush_zone):
 
 
 def test_structure_beyond_its_elastic_range_is_flagged():
-    # The peer's ice1 car crushes its structure (as the peer's does): flagged; the EN 15227-style
-    # unit's structure stays elastic.
+    # The peer's ice1 car crushes its structure (as the peer's does): flagged; the EN 15227
+    # unit's cab structures stay elastic.
     ice1 = report("peer-ice1-wall")
     flagged = [el.interface for el in ice1.elements if el.beyond_elastic]
     assert flagged and all(ice1.elements[j].kind == "structure" for j in flagged)
     assert "beyond elastic range" in ice1.to_markdown()
-    ident = report("en15227-identical-36")
+    ident = report("en15227-s1-units-36")
     assert not any(el.beyond_elastic for el in ident.elements)
-    assert all(el.elastic_range == pytest.approx(0.08) for el in ident.elements if el.kind == "structure")
+    assert all(el.elastic_range == pytest.approx(0.01) for el in ident.elements if el.kind == "structure")
 
 
 def test_markdown_and_main(capsys):
@@ -211,10 +262,11 @@ def test_cfc_filter_gain_and_phase():
 
 
 def test_report_with_cfc_60_lowers_the_peaks_not_the_means():
-    raw, filt = report("en15227-wagon-36"), report("en15227-wagon-36", cfc=60)
+    raw, filt = report("en15227-s2-wagon-36"), report("en15227-s2-wagon-36", cfc=60)
     assert filt.cfc == 60.0 and "CFC 60" in filt.to_markdown()
     for a, b in zip(raw.vehicles + raw.carriages, filt.vehicles + filt.carriages, strict=True):
-        assert b.peak_decel_g <= a.peak_decel_g + 1e-9 and b.mean_decel_g == a.mean_decel_g
+        # (A plateau can come out a little higher: the filter's step response overshoots.)
+        assert b.peak_decel_g <= 1.1 * a.peak_decel_g and b.mean_decel_g == a.mean_decel_g
     # The lumped masses' structure-borne spikes are what the filter takes out.
     assert max(c.peak_decel_g for c in filt.carriages) < 0.85 * max(c.peak_decel_g for c in raw.carriages)
 
@@ -234,7 +286,7 @@ def test_a_vehicle_without_tension_is_a_value_error_naming_the_field():
 
 
 def test_end_stop_contact_and_stroke_margin_are_reported():
-    r = report("en15227-identical-36")
+    r = report("lumped-unit-semiactive-36")
     # Its front absorbers run out of stroke (0.950 m): the end stop engages at the contact.
     assert r.end_stop_contact == [6] and r.to_dict()["end_stop_contact"] == [6]
     md = r.to_markdown()

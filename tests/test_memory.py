@@ -51,7 +51,7 @@ PRELUDE = textwrap.dedent(f"""
         return lo
 """)
 
-SC = "Scenario.preset('en15227-wagon-36')"
+SC = "Scenario.preset('en15227-s2-wagon-36')"
 CALLS = {
     # The time series of a simulation: its estimate is the series, allocated once at final size.
     "simulate": f"""
@@ -150,7 +150,7 @@ ADDRESS_SPACE = """
 
 
 @pytest.mark.parametrize("call", [
-    "crash_env.simulate('en15227-wagon-36', 2000.0, sample_dt=1e-3)",
+    "crash_env.simulate('en15227-s2-wagon-36', 2000.0, sample_dt=1e-3)",
     "crash_env.TrainCollisionVectorEnv(num_envs=2_000_000)",
 ])
 def test_allocation_refused_by_the_system_is_a_memory_error(call):
