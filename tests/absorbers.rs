@@ -306,3 +306,48 @@ fn the_en15227_presets_do_not_bottom_out() {
         assert!(worst < 1e-9, "{name}: ledger error {worst}");
     }
 }
+
+proptest::proptest! {
+    #![proptest_config(common::cfg(48))]
+
+    /// Random stacks (a coupler path of draft gear, tube and maybe a shear-off; crash boxes after
+    /// a gap) stopping a mass: a compression-only path never pulls, a sheared path stays at zero,
+    /// permanent crush never recovers, and the ledger closes.
+    #[test]
+    fn random_stacks_never_pull_and_close_the_ledger(
+        m in 5e3..5e4f64,
+        v in 2.0..20.0f64,
+        k in 1e6..2e7f64,
+        mu in 0.0..0.9f64,
+        s_dg in 0.02..0.2f64,
+        f_tube in 2e5..3e6f64,
+        shear in proptest::option::of(2e5..4e6f64),
+        gap in 0.0..0.5f64,
+        f_box in 5e5..4e6f64,
+    ) {
+        let barrier = Interface {
+            absorbers: vec![
+                path(0.0, Some(draft_gear(k, mu, 100.0 * k, s_dg)), Some(tube(f_tube, 1e9)), shear),
+                path(gap, None, Some(tube(f_box, 1e9)), None),
+            ],
+            ..Interface::default()
+        };
+        let sc = common::mass_into_barrier(m, 20.0, v, barrier, 1e-4);
+        let model = Model::new(&sc);
+        let mut ch = Chunk::new(&model, 1);
+        let (mut worst, mut p_prev, mut was_broken) = (0.0f64, [0.0f64; 2], false);
+        for _ in 0..20_000 {
+            ch.substep(&model);
+            for (q, st) in ch.absorber.iter().enumerate() {
+                proptest::prop_assert!(st.f >= 0.0, "path {q} pulls: {st:?}");
+                proptest::prop_assert!(st.p >= p_prev[q], "path {q}'s crush recovered");
+                p_prev[q] = st.p;
+            }
+            let st = ch.absorber[0];
+            proptest::prop_assert!(!was_broken || (st.broken && st.f == 0.0), "{st:?}");
+            was_broken = st.broken;
+            worst = worst.max(ch.ledger(&model, 0).relative_error().abs());
+        }
+        proptest::prop_assert!(worst < 1e-5, "ledger error {worst}");
+    }
+}
