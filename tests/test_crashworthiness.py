@@ -294,3 +294,21 @@ def test_end_stop_contact_and_stroke_margin_are_reported():
     el = r.elements[6]
     assert f"| {el.stroke - el.max_deflection:.4f} |" in md and el.stroke - el.max_deflection < 0
     assert "End-stop contact: none" in report(constant_force_wall(), duration=1.5).to_markdown()
+
+
+@pytest.mark.parametrize("absorber, field, allowed", [
+    ({"draft_gear": {"stiffness": 1e7, "stroke": 0.1, "friction": 1.2}}, "absorbers[0].draft_gear.friction",
+     "<= 0.999"),
+    ({"tube": {"curve": [[0.0, 1e6]], "unloading_stiffness": 1e9}, "gap": -0.1}, "absorbers[0].gap", ">= 0"),
+    ({"tube": {"curve": [[0.0, 1e6]], "unloading_stiffness": 1e9}, "shear_off": -1.0}, "absorbers[0].shear_off",
+     "> 0"),
+    ({}, "absorbers[0]", "draft_gear, a tube, or both"),
+    ({"draft_gear": {"stiffness": 1e7, "stroke": 0.1, "bilateral": True}}, "barrier.absorbers[0].draft_gear.bilateral",
+     "never pulls"),
+])
+def test_a_bad_absorber_is_a_value_error_naming_the_field_and_range(absorber, field, allowed):
+    d = constant_force_wall()
+    d["barrier"] = {"absorbers": [absorber]}
+    with pytest.raises(ValueError, match=r"barrier\.absorbers") as ei:
+        crash_env.Scenario.from_dict(d)
+    assert field in str(ei.value) and allowed in str(ei.value)
