@@ -137,8 +137,9 @@ def _simulate(args: argparse.Namespace) -> int:
 def _presets() -> int:
     from . import Scenario, presets
 
+    width = max(map(len, presets()))
     for name in presets():
-        print(f"{name:24s} {Scenario.preset(name).description}")
+        print(f"{name:{width}s}  {Scenario.preset(name).description}")
     return 0
 
 
