@@ -312,3 +312,21 @@ def test_a_bad_absorber_is_a_value_error_naming_the_field_and_range(absorber, fi
     with pytest.raises(ValueError, match=r"barrier\.absorbers") as ei:
         crash_env.Scenario.from_dict(d)
     assert field in str(ei.value) and allowed in str(ei.value)
+
+
+def test_the_absorber_example_of_the_scenario_page_runs():
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    (doc,) = [b for b in re.findall(r"```toml\n(.*?)```", page, flags=re.S) if "[[barrier.absorbers]]" in b]
+    r = report(crash_env.Scenario.from_toml(doc))
+    coupler, boxes = r.absorbers
+    # 1.39 MJ: the coupler takes some and shears off, the crash boxes most of the rest, friction
+    # (the default μk) a little, and what is left rebounds.
+    assert coupler.name == "coupler" and coupler.sheared_at is not None
+    assert boxes.used < boxes.stroke and not r.end_stop_contact and not r.absorbers_used_up
+    e = r.energy
+    assert e["initial"] == pytest.approx(0.5 * 40000 * (30 / 3.6) ** 2, rel=1e-12)
+    assert coupler.work + boxes.work + e["friction"] + e["kinetic"] == pytest.approx(e["initial"], rel=1e-6)
+    assert boxes.work > coupler.work > 0.1e6
