@@ -102,7 +102,7 @@ def main(argv=None) -> None:
     a = p.parse_args(argv)
     if a.quick:
         a.envs, a.steps_per_env, a.repeats = [8], 5, 1
-        a.sweep_trials, a.sweep_timesteps, a.sweep_repeats = 2, 512, 1
+        a.sweep_trials, a.sweep_timesteps, a.sweep_repeats = 1, 512, 1
 
     import ray
     import torch

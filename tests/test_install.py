@@ -1,21 +1,22 @@
 """The documented ways in, as a user meets them.
 
-* A fresh install outside the checkout: a wheel built from a copy of the committed tree (``git
-  archive HEAD``, so uncommitted edits are not part of it), installed into a new venv, and every
+* A fresh install outside the checkout: a wheel built from the checkout (as ``pip install .``
+  builds it: maturin packages the files git does not ignore), installed into a new venv, and every
   documented command run from a directory outside the checkout that has a ``training/`` package
   of its own (as many RL projects do), importing crash_env and crash_env_train from the wheel and
   nothing from the checkout. The dependencies (numpy, gymnasium, matplotlib, Stable-Baselines3,
   ...) come from the running interpreter's site-packages, listed after the new venv's own in a
   ``.pth`` file, so nothing is downloaded. The wheel is built in the checkout's own ``target/``
-  with the `ci` profile, so it reuses the dependencies the Rust tests and `make test`'s editable
-  install compiled.
+  with the `ci` profile, so it reuses what `make test`'s editable install compiled.
 * Gymnasium's own vectorisers (``make_vec`` in sync and async mode) with crash_env's vector
   keywords, and SB3's ``SubprocVecEnv`` in fresh worker processes.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import shutil
 import site
 import subprocess
@@ -149,20 +150,15 @@ def _run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     """A venv with crash_env installed from a freshly built wheel: (bin dir, env for commands)."""
-    maturin, git = _tool("maturin"), _tool("git")
+    maturin = _tool("maturin")
     if shutil.which("cargo") is None:
         pytest.skip("cargo not found")
-    if not (ROOT / ".git").exists():
-        pytest.skip("not a git checkout")
     tmp = tmp_path_factory.mktemp("install")
-    src, wheels, venv = tmp / "src", tmp / "wheels", tmp / "venv"
-    src.mkdir()
-    tar = subprocess.run([git, "archive", "--format=tar", "HEAD"], cwd=ROOT, capture_output=True, check=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(src)], input=tar, check=True)
+    wheels, venv = tmp / "wheels", tmp / "venv"
     env = dict(os.environ, CARGO_TARGET_DIR=str(ROOT / "target"))
     env.pop("VIRTUAL_ENV", None)
     _run([maturin, "build", "--profile", "ci", "--interpreter", sys.executable, "-o", str(wheels)],
-         cwd=src, env=env, timeout=1800)
+         cwd=ROOT, env=env, timeout=1800)
     (wheel,) = wheels.glob("crash_env-*.whl")
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
     _run([sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install",
@@ -198,6 +194,8 @@ COMMANDS = [
     ["python", "-m", "crash_env_train.train", "--scenario", "single-1v1", "--n-envs", "4", "--n-timesteps", "256",
      "--no-progress", "--hp", "n_steps=64", "--hp", "batch_size=128", "--hp", "n_epochs=1",
      "--hp", "eval_speeds_kmh=[30, 50]"],
+    ["python", "-m", "crash_env_train.evaluate", "--run", "runs/ppo/latest", "--episodes", "3", "--grid", "30", "50",
+     "--c-grid-size", "3", "--no-plots"],
     ["python", "-c", "import crash_env, crash_env_train, training; assert training.OWNER == 'user'; "
      "e = crash_env.TrainCollisionEnv(scenario='single-1v1'); "
      "print(crash_env.rollout(e, crash_env_train.load_policy('runs/ppo/latest'), seed=0)['info']['peak_decel_g'])"],
@@ -228,3 +226,11 @@ def test_documented_commands_run_from_a_fresh_install(installed, cmd):
         assert r.stdout.startswith("scenario seed-2v2: 100 samples")
     if cmd[-1] == "--help":
         assert r.stdout.startswith("usage: ")
+    if "crash_env_train.train" in cmd and "--help" not in cmd:  # runs land in ./runs of the current directory
+        latest = cwd / "runs" / "ppo" / "latest"
+        assert (latest / "model.zip").exists() and (latest / "vecnormalize.pkl").exists()
+    if "crash_env_train.evaluate" in cmd:
+        assert "| policy |" in r.stdout and re.search(r"\d % (lower|higher)\*\* than", r.stdout)
+        assert "-" not in re.search(r"\*\*(.*?)\*\*", r.stdout).group(1)
+        report = json.loads((cwd / "runs" / "ppo" / "latest" / "report.json").read_text())
+        assert report["results"]["grid"]["policy"]["episodes"] == 2

@@ -1,15 +1,12 @@
-"""The training package: an end-to-end train + evaluate through the entry points from another
-directory (their --help: test_packages.py), rollout / plot_episode with a run's normalisation statistics, and the GIF."""
+"""The training package: rollout / plot_episode with a run's normalisation statistics, and the GIF
+(train + evaluate through the entry points from another directory: test_install.py; their
+--help: test_packages.py)."""
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,27 +19,6 @@ from crash_env_train import enjoy, evaluation, load_policy, runs, train
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEEDS = [20.0, 40.0, 60.0]
-
-
-def _python(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
-    return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120)
-
-
-def test_entry_points_end_to_end(tmp_path: Path):
-    """Train (runs land in ./runs of the current directory) and evaluate through the modules."""
-    r = _python(["-m", "crash_env_train.train", "--scenario", "single-1v1", "--n-envs", "4", "--n-timesteps", "256",
-                 "--eval-freq", "256", "--no-progress", "--hp", "n_steps=64", "--hp", "batch_size=128",
-                 "--hp", "n_epochs=1", "--hp", "eval_speeds_kmh=[30, 50]"], tmp_path)
-    assert r.returncode == 0, r.stderr
-    latest = tmp_path / "runs" / "ppo" / "latest"
-    assert (latest / "model.zip").exists() and (latest / "vecnormalize.pkl").exists()
-    r = _python(["-m", "crash_env_train.evaluate", "--run", "runs/ppo/latest", "--episodes", "3", "--grid", "30", "50",
-                 "--c-grid-size", "3", "--no-plots"], tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert "| policy |" in r.stdout and re.search(r"\d % (lower|higher)\*\* than", r.stdout)
-    assert "-" not in re.search(r"\*\*(.*?)\*\*", r.stdout).group(1)
-    assert json.loads((latest / "report.json").read_text())["results"]["grid"]["policy"]["episodes"] == 2
 
 
 def test_no_path_hacks_in_the_package():
