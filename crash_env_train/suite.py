@@ -42,7 +42,7 @@ from .cli import command, parser
 from .config import hyperparams_file, load_yaml
 from .distributed import run_all
 from .runs import write_report
-from .scores import compare, task_report
+from .scores import BELOW_TOL, compare, task_report
 
 #: Targets (mean ratio to the oracle; worst grid ratio) by task kind.
 DAMPING_TARGET = (1.03, 1.08)
@@ -105,6 +105,11 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
     return run_dir
 
 
+def _policy_peaks(run_dir: Path) -> np.ndarray:
+    """The evaluation-set peaks (g) of a finished run, from its task report."""
+    return np.asarray(json.loads((run_dir / "task_report.json").read_text())["policy"]["peaks_g"], dtype=float)
+
+
 def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, command: str) -> list[str]:
     """Where a finished run of the suite beats its task's oracle on an episode, improve the oracle
     of ``ref_file`` there around the run's policy (``reference --improve-from``), then score that
@@ -118,8 +123,9 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
         if not entry or entry.get("status") != "ok":
             continue
         runs = runs_of[t.id] = [d for a in algos for s in suite["seeds"] if (d := find_run(root, a, t, int(s)))]
-        below = [d for d in runs
-                 if json.loads((d / "task_report.json").read_text())["policy"]["episodes_below_oracle"] > 0]
+        # Judged against the oracle being improved (a reused run's report may predate it).
+        oracle = np.asarray(entry["controllers"][reference.ORACLE]["peaks_g"], dtype=float)
+        below = [d for d in runs if np.any(_policy_peaks(d) < oracle - BELOW_TOL)]
         if not below:
             continue
         imp = reference.improve_from(entry, below)

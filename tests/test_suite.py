@@ -6,6 +6,7 @@ Training runs are tiny (2048 steps); the whole file takes well under a minute.""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -246,7 +247,7 @@ def test_suite_trains_and_scores_the_policy_search(tmp_path: Path):
     assert "| Braking2v2-v0 | **SEARCH** (1 seeds) |" in (out / "leaderboard.md").read_text()
 
 
-def test_suite_improves_the_oracle_where_a_run_beats_it(tmp_path: Path):
+def test_suite_improves_the_oracle_where_a_run_beats_it(tmp_path: Path, two_seed_suite: Path):
     """At the end of the suite the oracle is improved around every run that beats it on an
     episode, the data file's version goes up, and the runs are scored again: none below the oracle."""
     data = json.loads(reference.REFERENCE_FILE.read_text())
@@ -257,6 +258,9 @@ def test_suite_improves_the_oracle_where_a_run_beats_it(tmp_path: Path):
     reference._set_oracle(entry, raised)
     ref = tmp_path / "ref.json"
     ref.write_text(json.dumps(data))
+    # The seed-0 run of the two-seed suite, reused by this suite as its own (nothing is trained).
+    seed0 = "ppo_Damping1v1-v0_seed0"
+    shutil.copytree(two_seed_suite / "runs" / seed0, tmp_path / "suite" / "runs" / seed0)
     _suite(tmp_path / "suite", "--reference", str(ref), seeds=("0",))
     new = reference.load(ref)
     assert new["version"] == data["version"] + 1
@@ -272,10 +276,18 @@ def _run_dirs(out: Path) -> list[Path]:
     return sorted((out / "runs").glob("*/ppo/Damping1v1-v0_*"))
 
 
-def test_suite_end_to_end_reuse_and_missing_reference(tmp_path: Path):
+@pytest.fixture(scope="module")
+def two_seed_suite(tmp_path_factory) -> Path:
+    """The suite's folder after two seeds of PPO were trained in slots on Damping1v1-v0."""
+    out = tmp_path_factory.mktemp("two_seeds") / "suite"
+    _suite(out)
+    return out
+
+
+def test_suite_end_to_end_reuse_and_missing_reference(two_seed_suite: Path, tmp_path: Path):
     """Suite: two seeds trained in slots, the leaderboard, runs reused, a task without reference data marked."""
-    out = tmp_path / "suite"
-    board = _suite(out)
+    out = two_seed_suite
+    board = json.loads((out / "leaderboard.json").read_text())
     dirs = _run_dirs(out)
     assert [d.parent.parent.name for d in dirs] == ["ppo_Damping1v1-v0_seed0", "ppo_Damping1v1-v0_seed1"]
     assert [yaml.safe_load((d / "config.yml").read_text())["seed"] for d in dirs] == [0, 1]
