@@ -34,7 +34,8 @@ SUBSTEP_SECTIONS = (
     ("for (x, &v) in x.iter_mut()", "P positions"),
 )
 ACTIONS = {"apply_actions", "damping", "exponent", "damping_clamped_into"}
-OBSERVATION = {"write_obs_lanes", "put_column", "action", "actions_into", "action_of_ln", "write_obs"}
+OBSERVATION = {"write_obs_lanes", "put_column", "action", "actions_into", "action_of_ln", "write_obs",
+               "write_obs_memo", "actions_into_memo", "any_at_end", "ln_clamped", "fit"}
 RESETS = {"reset_lane", "copy_lane", "info", "kinetic", "spring", "elastic_energy", "ledger", "crush_stored"}
 
 

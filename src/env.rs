@@ -405,15 +405,23 @@ impl LogRange {
         // A saturated command (a = ±1, common with clipped policies) has one of two exponents,
         // whose `exp` is taken once here rather than once per lane: the same value.
         let (y_lo, y_hi) = (self.exponent(-1.0), self.exponent(1.0));
-        let (e_lo, e_hi) = (y_lo.exp(), y_hi.exp());
-        for c in c.iter_mut() {
-            *c = if *c == y_lo {
-                e_lo
-            } else if *c == y_hi {
-                e_hi
-            } else {
-                c.exp()
-            };
+        // Whether any command is saturated, in one pass that vectorises: without one (the usual
+        // case for a continuous policy), the loop around the libm call has no compares.
+        if c.iter().fold(false, |s, &y| s | (y == y_lo) | (y == y_hi)) {
+            let (e_lo, e_hi) = (y_lo.exp(), y_hi.exp());
+            for c in c.iter_mut() {
+                *c = if *c == y_lo {
+                    e_lo
+                } else if *c == y_hi {
+                    e_hi
+                } else {
+                    c.exp()
+                };
+            }
+        } else {
+            for c in c.iter_mut() {
+                *c = c.exp();
+            }
         }
         for c in c.iter_mut() {
             *c = clamp(*c, self.lo, self.hi);
@@ -432,15 +440,58 @@ impl LogRange {
             *o = clamp(c, self.lo, self.hi);
         }
         // A damper at either end of its range (saturated commands) has the logarithm taken in
-        // `new`: the same value without the call.
+        // `new`: the same value without the call (and without the compares when none is).
+        if self.any_at_end(out) {
+            for o in out.iter_mut() {
+                *o = self.ln_clamped(*o);
+            }
+        } else {
+            for o in out.iter_mut() {
+                *o = o.ln();
+            }
+        }
         for o in out.iter_mut() {
-            *o = if *o == self.lo {
-                self.ln_lo
-            } else if *o == self.hi {
-                self.ln_hi
-            } else {
-                o.ln()
-            };
+            *o = self.action_of_ln(*o);
+        }
+    }
+
+    /// Whether any of the clamped dampings `c` is at an end of the range (one pass that
+    /// vectorises).
+    #[inline(always)]
+    fn any_at_end(&self, c: &[f64]) -> bool {
+        c.iter().fold(false, |s, &c| s | (c == self.lo) | (c == self.hi))
+    }
+
+    /// The logarithm of a clamped damping, the ends' taken from `new`: the same values.
+    #[inline(always)]
+    fn ln_clamped(&self, c: f64) -> f64 {
+        if c == self.lo {
+            self.ln_lo
+        } else if c == self.hi {
+            self.ln_hi
+        } else {
+            c.ln()
+        }
+    }
+
+    /// [`Self::actions_into`], taking the logarithm only where the damping's bits differ from
+    /// `memo_c`'s, else reading it from `memo_ln`; both are updated. The same values.
+    #[inline(always)]
+    fn actions_into_memo(&self, c: &[f64], memo_c: &mut [f64], memo_ln: &mut [f64], out: &mut [f64]) {
+        if self.flat() {
+            out.fill(0.0);
+            return;
+        }
+        for (o, &c) in out.iter_mut().zip(c) {
+            *o = clamp(c, self.lo, self.hi);
+        }
+        let at_end = self.any_at_end(out);
+        for (((o, &c), mc), ml) in out.iter_mut().zip(c).zip(memo_c.iter_mut()).zip(memo_ln.iter_mut()) {
+            if c.to_bits() != mc.to_bits() {
+                *ml = if at_end { self.ln_clamped(*o) } else { o.ln() };
+                *mc = c;
+            }
+            *o = *ml;
         }
         for o in out.iter_mut() {
             *o = self.action_of_ln(*o);
@@ -617,6 +668,39 @@ pub struct EnvChunk {
     /// Signed mean acceleration over the last control step, m/s², `[n_car × lanes]`.
     pub accel: Vec<f64>,
     v_start: Vec<f64>,
+    /// The damping observations' logarithms, read rather than taken again where a damper's
+    /// damping has not changed since the last observation. Not state: never saved or compared.
+    #[serde(skip)]
+    ln_memo: LnMemo,
+}
+
+/// Per semi-active interface and lane, `[semi × lanes]`: the damping (its bits) the last
+/// observation was written from and the logarithm of its clamp. Keyed on the damping's bits, so
+/// it is never stale: a damper whose damping has not moved since (passive dampers in braking
+/// mode, a held command once its lag has settled) gets the same logarithm without the libm call.
+/// Empty (unused) until the first step of a chunk built or restored.
+#[derive(Debug, Clone, Default)]
+struct LnMemo {
+    c: Vec<f64>,
+    ln: Vec<f64>,
+}
+
+impl PartialEq for LnMemo {
+    /// A cache, not state: two chunks in the same state are equal whatever their caches hold.
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl LnMemo {
+    /// Sized for `semi × lanes` (every entry a miss), unless it is already.
+    fn fit(&mut self, semi: usize, lanes: usize) {
+        if self.c.len() != semi * lanes {
+            // NaN: no damping has these bits (the state checks refuse a NaN damping).
+            self.c = vec![f64::NAN; semi * lanes];
+            self.ln = vec![f64::NAN; semi * lanes];
+        }
+    }
 }
 
 /// Options for one lane's reset.
@@ -764,6 +848,11 @@ impl EnvChunk {
             started: vec![false; lanes],
             accel: vec![0.0; m.n_car * lanes],
             v_start: vec![0.0; m.n_car * lanes],
+            ln_memo: {
+                let mut memo = LnMemo::default();
+                memo.fit(m.semi.len(), lanes);
+                memo
+            },
         }
     }
 
@@ -865,19 +954,35 @@ impl EnvChunk {
         }
         self.done[l] = false;
         self.started[l] = true;
-        self.write_obs(spec, l, obs);
+        self.write_obs_memo(spec, l..l + 1, obs);
     }
 
     /// Write lane `l`'s observation into `obs` (length `obs_dim`).
     pub fn write_obs(&self, spec: &EnvSpec, l: usize, obs: &mut [f32]) {
-        self.write_obs_lanes(spec, l..l + 1, obs);
+        self.write_obs_lanes(spec, l..l + 1, obs, None);
+    }
+
+    /// [`Self::write_obs_lanes`] reading and updating the chunk's logarithm memo.
+    #[inline(always)]
+    fn write_obs_memo(&mut self, spec: &EnvSpec, lanes: std::ops::Range<usize>, obs: &mut [f32]) {
+        let mut memo = std::mem::take(&mut self.ln_memo);
+        memo.fit(spec.model.semi.len(), self.lanes());
+        self.write_obs_lanes(spec, lanes, obs, Some(&mut memo));
+        self.ln_memo = memo;
     }
 
     /// Write the observations of lanes `lanes` into `obs` (`[lanes.len() × obs_dim]`), entry by
     /// entry across the lanes: each column reads one contiguous state row. The only observation
-    /// writer, so a lane's observation has the same bits whichever path wrote it.
+    /// writer, so a lane's observation has the same bits whichever path wrote it. With `memo`
+    /// (sized for the chunk), damping logarithms are read from it where the damping is unchanged.
     #[inline(always)]
-    fn write_obs_lanes(&self, spec: &EnvSpec, lanes: std::ops::Range<usize>, obs: &mut [f32]) {
+    fn write_obs_lanes(
+        &self,
+        spec: &EnvSpec,
+        lanes: std::ops::Range<usize>,
+        obs: &mut [f32],
+        mut memo: Option<&mut LnMemo>,
+    ) {
         let m = &spec.model;
         let ph = &self.phys;
         let nl = self.lanes();
@@ -907,8 +1012,15 @@ impl EnvChunk {
         }
         let mut scratch = [0.0f64; MAX_LANES];
         let scratch = &mut scratch[..lanes.len()];
-        for &j in &m.semi {
-            LogRange::new(m.c_min[j], m.c_max[j]).actions_into(&ph.c[row(j)], scratch);
+        for (q, &j) in m.semi.iter().enumerate() {
+            let r = LogRange::new(m.c_min[j], m.c_max[j]);
+            match memo.as_deref_mut() {
+                Some(LnMemo { c, ln }) => {
+                    let mr = row(q);
+                    r.actions_into_memo(&ph.c[row(j)], &mut c[mr.clone()], &mut ln[mr], scratch)
+                }
+                None => r.actions_into(&ph.c[row(j)], scratch),
+            }
             put_column(obs, od, k, scratch.iter().copied());
             k += 1;
         }
@@ -1146,7 +1258,7 @@ impl EnvChunk {
             out.terminated[l] = terminated;
             out.truncated[l] = !terminated && st.steps[l] >= spec.max_steps;
         }
-        self.write_obs_lanes(spec, 0..nl, out.obs);
+        self.write_obs_memo(spec, 0..nl, out.obs);
         for l in 0..nl {
             let obs = &mut out.obs[l * od..(l + 1) * od];
             if self.done[l] {
@@ -1273,6 +1385,70 @@ mod tests {
                 }
             }
             assert!(ends > 0, "{name}: episodes should end (and auto-reset) within the run");
+        }
+    }
+
+    /// The step's damping observations, read from the logarithm memo where the damping has not
+    /// moved, have the bits of observations written without it: held, saturated and random
+    /// commands in damping mode, passive dampers in braking mode, a state restored with an empty
+    /// memo, auto-resets in the mix.
+    #[test]
+    fn observations_read_from_the_memo_are_those_written_without_it() {
+        for (name, mode) in [
+            ("default-2v2", ActionMode::Damping),
+            ("realistic", ActionMode::Both),
+            ("default-2v2", ActionMode::Braking),
+        ] {
+            let spec = EnvSpec::new(&preset(name).unwrap(), EnvConfig::defaults(mode)).unwrap();
+            let (lanes, od, ad) = (19, spec.obs_dim, spec.act_dim);
+            let mut ch = EnvChunk::new(&spec, lanes, 0);
+            let mut obs = vec![0.0f32; lanes * od];
+            for l in 0..lanes {
+                let o = ResetOptions {
+                    seed: Some(l as u64),
+                    ..Default::default()
+                };
+                ch.reset_lane(&spec, l, &o, &mut obs[l * od..(l + 1) * od]);
+            }
+            let (mut fin, mut rew) = (vec![0.0f32; lanes * od], vec![0.0f32; lanes]);
+            let (mut te, mut tr) = (vec![false; lanes], vec![false; lanes]);
+            let mut a = vec![0.0f32; lanes * ad];
+            let mut fresh = vec![0.0f32; od];
+            for t in 0..300 {
+                match t % 50 {
+                    // Random commands, then saturated ones, then the same commands held.
+                    0..10 => a
+                        .iter_mut()
+                        .enumerate()
+                        .for_each(|(k, x)| *x = ((k * 7 + t * 13) % 23) as f32 / 11.0 - 1.0),
+                    10..15 => a
+                        .iter_mut()
+                        .enumerate()
+                        .for_each(|(k, x)| *x = if (k + t) % 3 == 0 { -1.0 } else { 1.0 }),
+                    _ => {}
+                }
+                if t == 150 {
+                    // As restored from a snapshot: the memo is not saved.
+                    ch.ln_memo = LnMemo::default();
+                }
+                let out = StepOut {
+                    obs: &mut obs,
+                    reward: &mut rew,
+                    terminated: &mut te,
+                    truncated: &mut tr,
+                    final_obs: &mut fin,
+                };
+                ch.step(&spec, &a, Autoreset::SameStep, out);
+                for l in 0..lanes {
+                    ch.write_obs(&spec, l, &mut fresh);
+                    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(&obs[l * od..(l + 1) * od]),
+                        bits(&fresh),
+                        "{name} {mode:?}: step {t}, lane {l}"
+                    );
+                }
+            }
         }
     }
 }
