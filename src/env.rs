@@ -486,12 +486,34 @@ impl LogRange {
             *o = clamp(c, self.lo, self.hi);
         }
         let at_end = self.any_at_end(out);
-        for (((o, &c), mc), ml) in out.iter_mut().zip(c).zip(memo_c.iter_mut()).zip(memo_ln.iter_mut()) {
-            if c.to_bits() != mc.to_bits() {
-                *ml = if at_end { self.ln_clamped(*o) } else { o.ln() };
-                *mc = c;
+        // How many lanes hit, in a pass that vectorises: with none (commands that change) or all
+        // (dampers at rest), the loop around the libm call has no per-lane test.
+        let hits = c
+            .iter()
+            .zip(memo_c.iter())
+            .fold(0usize, |n, (a, b)| n + usize::from(a.to_bits() == b.to_bits()));
+        if hits == out.len() {
+            out.copy_from_slice(memo_ln);
+        } else if hits == 0 {
+            if at_end {
+                for o in out.iter_mut() {
+                    *o = self.ln_clamped(*o);
+                }
+            } else {
+                for o in out.iter_mut() {
+                    *o = o.ln();
+                }
             }
-            *o = *ml;
+            memo_c.copy_from_slice(c);
+            memo_ln.copy_from_slice(out);
+        } else {
+            for (((o, &c), mc), ml) in out.iter_mut().zip(c).zip(memo_c.iter_mut()).zip(memo_ln.iter_mut()) {
+                if c.to_bits() != mc.to_bits() {
+                    *ml = if at_end { self.ln_clamped(*o) } else { o.ln() };
+                    *mc = c;
+                }
+                *o = *ml;
+            }
         }
         for o in out.iter_mut() {
             *o = self.action_of_ln(*o);
