@@ -474,8 +474,9 @@ impl LogRange {
         }
     }
 
-    /// [`Self::actions_into`], taking the logarithm only where the damping's bits differ from
-    /// `memo_c`'s, else reading it from `memo_ln`; both are updated. The same values.
+    /// [`Self::actions_into`], taking the logarithm only where the clamped damping's bits differ
+    /// from `memo_c`'s, else reading it from `memo_ln`; both are updated. The same values: the
+    /// logarithm depends on the clamped value alone, so the memo holds whatever the range.
     #[inline(always)]
     fn actions_into_memo(&self, c: &[f64], memo_c: &mut [f64], memo_ln: &mut [f64], out: &mut [f64]) {
         if self.flat() {
@@ -488,13 +489,14 @@ impl LogRange {
         let at_end = self.any_at_end(out);
         // How many lanes hit, in a pass that vectorises: with none (commands that change) or all
         // (dampers at rest), the loop around the libm call has no per-lane test.
-        let hits = c
+        let hits = out
             .iter()
             .zip(memo_c.iter())
             .fold(0usize, |n, (a, b)| n + usize::from(a.to_bits() == b.to_bits()));
         if hits == out.len() {
             out.copy_from_slice(memo_ln);
         } else if hits == 0 {
+            memo_c.copy_from_slice(out);
             if at_end {
                 for o in out.iter_mut() {
                     *o = self.ln_clamped(*o);
@@ -504,13 +506,12 @@ impl LogRange {
                     *o = o.ln();
                 }
             }
-            memo_c.copy_from_slice(c);
             memo_ln.copy_from_slice(out);
         } else {
-            for (((o, &c), mc), ml) in out.iter_mut().zip(c).zip(memo_c.iter_mut()).zip(memo_ln.iter_mut()) {
-                if c.to_bits() != mc.to_bits() {
+            for ((o, mc), ml) in out.iter_mut().zip(memo_c.iter_mut()).zip(memo_ln.iter_mut()) {
+                if o.to_bits() != mc.to_bits() {
+                    *mc = *o;
                     *ml = if at_end { self.ln_clamped(*o) } else { o.ln() };
-                    *mc = c;
                 }
                 *o = *ml;
             }
@@ -696,11 +697,11 @@ pub struct EnvChunk {
     ln_memo: LnMemo,
 }
 
-/// Per semi-active interface and lane, `[semi × lanes]`: the damping (its bits) the last
-/// observation was written from and the logarithm of its clamp. Keyed on the damping's bits, so
-/// it is never stale: a damper whose damping has not moved since (passive dampers in braking
-/// mode, a held command once its lag has settled) gets the same logarithm without the libm call.
-/// Empty (unused) until the first step of a chunk built or restored.
+/// Per semi-active interface and lane, `[semi × lanes]`: the clamped damping (its bits) the last
+/// observation was written from and its logarithm. Keyed on those bits, so it is never stale: a
+/// damper whose damping has not moved since (passive dampers in braking mode, a held command once
+/// its lag has settled) gets the same logarithm without the libm call. Sized in `new`; empty
+/// after a restore until the next observation is written.
 #[derive(Debug, Clone, Default)]
 struct LnMemo {
     c: Vec<f64>,
