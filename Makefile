@@ -63,10 +63,7 @@ test-python: $(BUILT_CI)
 test-ray: $(BUILT_CI) $(RAY_STAMP)
 	$(RAY_VENV)/bin/python -m pytest -q -m ray
 
-# The Python and the Ray tests run side by side (each's output printed whole when it ends): the
-# Ray tests spend part of their time waiting on worker processes, which the other run fills.
-test: test-rust lint
-	$(MAKE) --no-print-directory -j2 --output-sync=target test-python test-ray
+test: test-rust lint test-python test-ray
 
 fmt:
 	cargo fmt
