@@ -10,14 +10,15 @@ from typing import Any
 import numpy as np
 
 from .runs import algo_class
-from .wrappers import FixedSpeedVecEnv, make_early_end
+from .wrappers import FixedSpeedVecEnv, ShapingVecEnv, make_early_end
 
 #: Episode-summary entries VecMonitor copies into the episode info.
 MONITOR_KEYS = ("peak_decel_g", "end_stop_hit")
 
 
 def make_train_env(cfg: dict, env_kwargs: dict):
-    """Native VecEnv (seeded), early end (if configured), VecMonitor, VecNormalize (if configured)."""
+    """Native VecEnv (seeded), early end (if configured), VecMonitor, potential-based shaping (if
+    configured; the monitor records the env's own returns), VecNormalize (if configured)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from crash_env.sb3 import TrainCollisionVecEnv
@@ -28,6 +29,8 @@ def make_train_env(cfg: dict, env_kwargs: dict):
     if cfg["early_end"]:
         venv = make_early_end(venv)
     venv = VecMonitor(venv, info_keywords=MONITOR_KEYS)
+    if cfg.get("shaping"):
+        venv = ShapingVecEnv(venv, float(cfg["hyperparams"].get("gamma", 0.99)), **_shaping_args(cfg["shaping"]))
     norm = cfg["normalize"]
     if norm.get("norm_obs") or norm.get("norm_reward"):
         venv = VecNormalize(venv, gamma=float(cfg["hyperparams"].get("gamma", 0.99)),
@@ -44,10 +47,37 @@ def make_eval_env(cfg: dict, env_kwargs: dict, train_env):
     if cfg["early_end"]:
         venv = make_early_end(venv, enabled=False)  # same layers as the training env
     venv = VecMonitor(venv, info_keywords=MONITOR_KEYS)
+    if cfg.get("shaping"):
+        venv = ShapingVecEnv(venv, float(cfg["hyperparams"].get("gamma", 0.99)), enabled=False)
     if isinstance(train_env, VecNormalize):
         venv = VecNormalize(venv, training=False, norm_obs=train_env.norm_obs, norm_reward=False,
                             gamma=train_env.gamma)
     return venv
+
+
+def _shaping_args(spec: dict) -> dict:
+    """``kappa`` and ``weight`` of a run's ``shaping`` entry (nothing else)."""
+    extra = sorted(set(spec) - {"kappa", "weight"})
+    if extra:
+        raise ValueError(f"shaping: unknown keys {extra} (have kappa, weight)")
+    try:
+        return {k: float(v) for k, v in spec.items()}
+    except (TypeError, ValueError):
+        raise ValueError(f"shaping = {spec!r}: kappa and weight are numbers") from None
+
+
+def set_action_mean(model, mean: list[float]) -> None:
+    """Start a PPO (or A2C) actor at the action mean ``mean``: the action layer's bias (SB3 starts
+    its weights at 0.01 × orthogonal, so the mean is about the bias in every state)."""
+    import torch
+
+    net = getattr(model.policy, "action_net", None)
+    if net is None or not hasattr(net, "bias"):
+        raise ValueError("action_mean_init: only for PPO (an actor with an action layer)")
+    if len(mean) != net.bias.shape[0]:
+        raise ValueError(f"action_mean_init: {len(mean)} values for {net.bias.shape[0]} action entries")
+    with torch.no_grad():
+        net.bias.copy_(torch.as_tensor(mean, dtype=net.bias.dtype))
 
 
 def policy_kwargs_of(pk: dict | None) -> dict:
@@ -95,10 +125,13 @@ def make_model(cfg: dict, env):
         n = env.action_space.shape[0]
         hp["action_noise"] = NormalActionNoise(np.zeros(n), float(cfg["noise_std"]) * np.ones(n))
     try:
-        return algo_class(cfg["algo"])(cfg["policy"], env, seed=cfg["seed"], device="cpu", verbose=0, **hp)
+        model = algo_class(cfg["algo"])(cfg["policy"], env, seed=cfg["seed"], device="cpu", verbose=0, **hp)
     except (TypeError, ValueError, AssertionError, KeyError, AttributeError) as e:
         # SB3 checks hyperparameters with asserts and its constructors' signatures.
         raise ValueError(f"{cfg['algo']} hyperparameters {sorted(hp)}: {type(e).__name__}: {e}") from None
+    if cfg.get("action_mean_init") is not None:
+        set_action_mean(model, cfg["action_mean_init"])
+    return model
 
 
 def build_callbacks(cfg: dict, train_env, eval_env, run_dir: Path, progress: bool):

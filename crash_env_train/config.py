@@ -25,7 +25,8 @@ DEFAULT_SCENARIO = "default-2v2"
 #: Keys of a hyperparameter entry that configure the run rather than the SB3 constructor.
 RUN_KEYS = (
     "n_envs", "n_timesteps", "policy", "normalize", "early_end", "eval_speeds_kmh", "eval_freq",
-    "checkpoint_freq", "noise_type", "noise_std", "scenarios", "torch_threads",
+    "checkpoint_freq", "noise_type", "noise_std", "scenarios", "torch_threads", "shaping", "action_mean_init",
+    "init_from",
 )
 
 
@@ -199,6 +200,9 @@ def resolve_config(args: Any) -> dict[str, Any]:
         "checkpoint_freq": _count(run, "checkpoint_freq", 100_000),
         "noise_type": run.get("noise_type"),
         "noise_std": run.get("noise_std", 0.1),
+        "shaping": _mapping(run, "shaping"),
+        "action_mean_init": _means(run),
+        "init_from": _mapping(run, "init_from"),
         "hyperparams": hp,
     }
     # At least one evaluation, so that the run has a best model: an evaluation interval beyond
@@ -221,6 +225,30 @@ def _count(run: dict[str, Any], key: str, default: int, lo: int = 1) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < lo:
         raise ValueError(f"{key} = {v!r}: must be a whole number >= {lo}")
     return v
+
+
+def _mapping(run: dict[str, Any], key: str) -> dict[str, Any] | None:
+    """An optional run key holding a mapping of settings (``None``, ``false`` or absent: off)."""
+    v = run.get(key)
+    if v is None or v is False:
+        return None
+    if not isinstance(v, dict):
+        raise ValueError(f"{key} = {v!r}: must be a mapping of settings (or null)")
+    return dict(v)
+
+
+def _means(run: dict[str, Any]) -> list[float] | None:
+    """``action_mean_init``: one initial action mean per action entry, or ``None``."""
+    v = run.get("action_mean_init")
+    if v is None:
+        return None
+    try:
+        out = [float(x) for x in v]
+    except (TypeError, ValueError):
+        out = []
+    if not out or not all(np.isfinite(out)):
+        raise ValueError(f"action_mean_init = {v!r}: must be a list of finite numbers, one per action entry")
+    return out
 
 
 def _speeds(run: dict[str, Any], default: Any) -> list[float]:

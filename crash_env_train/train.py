@@ -84,6 +84,15 @@ def train(args: argparse.Namespace) -> Path:
     model = agent.make_model(cfg, train_env)
     if cfg["n_timesteps"] < 1:
         raise ValueError(f"n_timesteps = {cfg['n_timesteps']}: must be at least 1")
+    cloned = None
+    if cfg.get("init_from"):
+        from .pretrain import clone_into
+
+        t_bc = time.time()
+        cloned = clone_into(model, train_env, cfg["init_from"], seed=cfg["seed"] or 0)
+        cloned["wall_time_s"] = time.time() - t_bc
+        print(f"cloned {cloned['teacher']} into the actor and critic: {cloned['env_steps']} env steps, action MSE "
+              f"{cloned['action_mse']:.4f}, {cloned['wall_time_s']:.0f} s", flush=True)
     runs_root = Path(args.runs)
     if runs_root.exists() and not runs_root.is_dir():
         raise ValueError(f"--runs {args.runs}: exists and is not a folder")
@@ -120,6 +129,8 @@ def train(args: argparse.Namespace) -> Path:
         "best_eval_mean_peak_g": float(-ev.best_mean_reward) if np.isfinite(ev.best_mean_reward) else None,
         "evaluations": len(ev.evaluations_results),
     }
+    if cloned is not None:
+        summary["init_from"] = cloned
     (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=1))
     runs.point_latest(run_dir)
     best = summary["best_eval_mean_peak_g"]

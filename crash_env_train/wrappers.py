@@ -1,4 +1,5 @@
-"""Vector envs for training: the fixed-speed evaluation set and the training-only early end."""
+"""Vector envs for training: the fixed-speed evaluation set, the training-only early end and the
+training-only potential-based reward shaping."""
 
 from __future__ import annotations
 
@@ -106,3 +107,63 @@ def make_early_end(venv: TrainCollisionVecEnv, open_steps: int = 5, spread: floa
                    enabled: bool = True) -> EarlyEndVecEnv:
     """``venv`` under :class:`EarlyEndVecEnv` (see there)."""
     return EarlyEndVecEnv(venv, open_steps, spread, enabled)
+
+
+class ShapingVecEnv(VecEnvWrapper):
+    """**Training only**: potential-based reward shaping, ``r' = r + γ·Φ(s') − Φ(s)`` (Ng, Harada
+    and Russell, 1999), which keeps every optimal policy of the discounted task, with
+
+        ``Φ(s) = −weight · max(P, κ · v_c)``
+
+    ``P`` the running peak (g), ``v_c`` the contacts' largest closing speed (km/h, ≥ 0) and ``κ``
+    (``kappa``, g per km/h) the peak an impact at that speed is expected to cost. Without shaping,
+    braking is paid for at once (it raises ``P`` by the brake's deceleration) and pays off only at
+    the impact, hundreds of steps later; under ``Φ`` the closing speed a braking step removes is
+    credited in that step, and through the contact ``Φ`` follows the peak as it builds.
+    ``Φ = 0`` at a terminal state (the episode ends; a time limit keeps ``Φ`` of the last
+    observation, which SB3 bootstraps from), so the undiscounted shaped return is
+    ``−peak − Φ(s₀)``: the peak plus a constant of the initial state. ``enabled=False`` passes the
+    rewards through (for the evaluation env's wrapper layers)."""
+
+    def __init__(self, venv, gamma: float, kappa: float = 0.33, weight: float = 1.0, enabled: bool = True):
+        super().__init__(venv)
+        if not (np.isfinite(kappa) and kappa >= 0 and np.isfinite(weight) and weight >= 0):
+            raise ValueError(f"shaping: kappa = {kappa!r}, weight = {weight!r}: must be finite numbers >= 0")
+        if not 0 < gamma <= 1:
+            raise ValueError(f"shaping: gamma = {gamma!r}: must be in (0, 1]")
+        self.gamma, self.kappa, self.weight, self.enabled = float(gamma), float(kappa), float(weight), enabled
+        core, sc = venv.core, venv.scenario  # SB3's wrappers pass attributes through
+        names = list(core.obs_names)
+        scales = np.asarray(core.obs_scales, dtype=float)
+        self.rate_idx = [names.index(f"closing_rate[{j}]") for j in sc.contact_interfaces]
+        self.rate_scale_kmh = scales[self.rate_idx] * 3.6  # km/h per unit of each closing-rate entry
+        self.peak_idx = names.index("peak_decel")
+        self.peak_scale_g = float(scales[self.peak_idx] / sc.g)
+        self.phi: np.ndarray | None = None
+
+    def potential(self, obs: np.ndarray) -> np.ndarray:
+        """``Φ`` of a batch of raw observations."""
+        obs = np.atleast_2d(obs)
+        peak = obs[:, self.peak_idx] * self.peak_scale_g
+        vc = np.clip(obs[:, self.rate_idx] * self.rate_scale_kmh, 0, None).max(axis=1)
+        return -self.weight * np.maximum(peak, self.kappa * vc)
+
+    def reset(self):
+        obs = self.venv.reset()
+        self.phi = self.potential(obs)
+        return obs
+
+    def step_wait(self):
+        obs, rew, dones, infos = self.venv.step_wait()
+        if not self.enabled:
+            return obs, rew, dones, infos
+        phi_next = self.potential(obs)
+        phi_end = phi_next.copy()  # Φ of the state the step reached
+        for i in np.nonzero(dones)[0]:
+            info = infos[i]
+            truncated = info.get("TimeLimit.truncated", False)
+            phi_end[i] = self.potential(info["terminal_observation"])[0] if truncated else 0.0
+        prev = self.phi if self.phi is not None else phi_next
+        rew = (rew + self.gamma * phi_end - prev).astype(np.float32)
+        self.phi = phi_next  # a done lane's obs is its next episode's first
+        return obs, rew, dones, infos

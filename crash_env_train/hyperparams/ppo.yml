@@ -1,7 +1,8 @@
 # PPO hyperparameters, keyed by env id (the configurable env or a task of the suite), then action
 # mode; `scenarios:` holds per-scenario
 # overrides (RL-Zoo style). Keys other than the run keys (n_envs, n_timesteps, policy, normalize,
-# early_end, eval_speeds_kmh, eval_freq, checkpoint_freq, torch_threads) go to the PPO constructor.
+# early_end, eval_speeds_kmh, eval_freq, checkpoint_freq, torch_threads, action_mean_init, shaping,
+# init_from: docs/training.md) go to the PPO constructor.
 crash_env/TrainCollision-v0:
   damping: &damping
     n_envs: 64
