@@ -70,6 +70,15 @@ crash_env/Damping1v1-v0:
 crash_env/Damping2v2-v0: {damping: *long}
 crash_env/DampingRealistic-v0: {damping: *damping}
 crash_env/DampingEN15227-v0: {damping: *damping}
-crash_env/Braking2v2-v0: {braking: *braking}
-crash_env/Both2v2-v0: {both: *braking}
+# The 2v2 braking tasks start the actor at the striking train's full brake with the struck train's
+# brakes released (dampers mid-range): from the default mean (half braking) PPO kept the struck
+# train's brakes on; see docs/tasks.md, "Why PPO does not learn braking".
+crash_env/Braking2v2-v0:
+  braking:
+    <<: *braking
+    action_mean_init: [1, -1]
+crash_env/Both2v2-v0:
+  both:
+    <<: *braking
+    action_mean_init: [0, 0, 0, 1, -1]
 crash_env/BothRealistic-v0: {both: *braking}
