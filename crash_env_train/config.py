@@ -243,7 +243,7 @@ def _means(run: dict[str, Any]) -> list[float] | None:
     if v is None:
         return None
     try:
-        out = [float(x) for x in v]
+        out = [] if isinstance(v, (str, bytes, dict)) else [float(x) for x in v]
     except (TypeError, ValueError):
         out = []
     if not out or not all(np.isfinite(out)):

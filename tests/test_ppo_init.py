@@ -80,7 +80,7 @@ def test_action_mean_init_sets_the_initial_mean():
     obs = env.reset()
     act, _ = model.predict(obs, deterministic=True)
     np.testing.assert_allclose(act, np.tile([1.0, -1.0], (4, 1)), atol=0.05)
-    for bad in ("[1, -1, 0]", "[nan, 0]", "yes"):
+    for bad in ("[1, -1, 0]", "[nan, 0]", "yes", "'12'"):
         with pytest.raises(ValueError, match="action_mean_init"):
             cfg = config.resolve_config(_args(Path("."), "--hp", f"action_mean_init={bad}"))
             agent.make_model(cfg, env)
