@@ -118,6 +118,10 @@ def make_model(cfg: dict, env):
         torch.set_num_threads(int(cfg["torch_threads"]))
     hp = dict(cfg["hyperparams"])
     hp["policy_kwargs"] = policy_kwargs_of(hp.get("policy_kwargs"))
+    if hp["policy_kwargs"].get("features_extractor_class") is not None:
+        from .features import resolve
+
+        hp["policy_kwargs"] = resolve(hp["policy_kwargs"], cfg.get("task"))
     for k in ("learning_rate", "clip_range"):
         if k in hp:
             hp[k] = lr_of(hp[k], k)

@@ -132,3 +132,32 @@ def test_train_with_shaping_and_a_teacher(teacher: Path, tmp_path: Path):
 
     cfg = yaml.safe_load((run / "config.yml").read_text())
     assert cfg["shaping"] == {"kappa": 0.3} and cfg["init_from"]["run"] == str(teacher)
+
+
+def test_approach_features_extractor_matches_the_search_features(tmp_path: Path):
+    import torch
+
+    from crash_env_train import runs
+    from crash_env_train.features import ApproachFeatures
+
+    spec = search.approach_spec(BRAKING)
+    venv = TrainCollisionVecEnv(4, 1, **BRAKING.kwargs)
+    venv.seed(2)
+    obs = [venv.reset()]
+    for _ in range(30):
+        obs.append(venv.step(np.ones((4, 2), dtype=np.float32))[0])
+    obs = np.concatenate(obs)
+    ext = ApproachFeatures(venv.observation_space, list(spec))
+    out = ext(torch.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(out[:, :-2], obs)
+    np.testing.assert_allclose(out[:, -2:], search.approach_features(obs.astype(np.float64), spec), rtol=1e-5, atol=1e-6)
+    assert out[:, -1].max() > 0  # the gap is open and closing: a finite time to contact
+    # A run with it trains, saves and loads (the class by its module path).
+    run = train.train(_args(tmp_path, "--hp", "normalize.norm_obs=false", "--hp",
+                            "policy_kwargs.features_extractor_class=approach"))
+    model, _, _, _ = runs.load_run(run)
+    assert isinstance(model.policy.features_extractor, ApproachFeatures)
+    with pytest.raises(ValueError, match="only for a task"):
+        from crash_env_train.features import resolve
+
+        resolve({"features_extractor_class": "approach"}, None)
