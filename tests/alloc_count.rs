@@ -5,10 +5,13 @@
 //! recycled job-queue block), all freed before the step returns. The test pins the count to that
 //! and the live bytes to no growth at all.
 //!
-//! Everything runs in one `#[test]` so that no other test thread allocates while we count.
+//! Everything runs in one `#[test]` so that no other test thread allocates while we count; a
+//! one-thread window counts only the measuring thread's allocations (the test harness's own
+//! thread may allocate at any time), a pooled one every thread's.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use crash_env::env::MAX_LANES;
 use crash_env::{preset, ActionMode, Batch, Chunk, EnvConfig, EnvSpec, Model, ResetOptions};
@@ -19,25 +22,45 @@ static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 /// Bytes allocated minus bytes freed.
 static LIVE: AtomicUsize = AtomicUsize::new(0);
 
+/// Count every thread's allocations (a pool's workers too), not only the measuring thread's.
+static ALL_THREADS: AtomicBool = AtomicBool::new(true);
+
+thread_local! {
+    /// Whether this thread is the one measuring.
+    static MEASURING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn counted() -> bool {
+    ALL_THREADS.load(Ordering::SeqCst) || MEASURING.try_with(Cell::get).unwrap_or(false)
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        LIVE.fetch_add(layout.size(), Ordering::SeqCst);
+        if counted() {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+            LIVE.fetch_add(layout.size(), Ordering::SeqCst);
+        }
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        LIVE.fetch_add(layout.size(), Ordering::SeqCst);
+        if counted() {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+            LIVE.fetch_add(layout.size(), Ordering::SeqCst);
+        }
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        LIVE.fetch_add(new_size, Ordering::SeqCst);
-        LIVE.fetch_sub(layout.size(), Ordering::SeqCst);
+        if counted() {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+            LIVE.fetch_add(new_size, Ordering::SeqCst);
+            LIVE.fetch_sub(layout.size(), Ordering::SeqCst);
+        }
         unsafe { System.realloc(ptr, layout, new_size) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        LIVE.fetch_sub(layout.size(), Ordering::SeqCst);
+        if counted() {
+            LIVE.fetch_sub(layout.size(), Ordering::SeqCst);
+        }
         unsafe { System.dealloc(ptr, layout) }
     }
 }
@@ -45,21 +68,27 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// Allocations made while `f` runs, and the growth of live bytes (as a signed number).
-fn allocations_during(f: impl FnOnce()) -> (usize, isize) {
+/// Allocations made while `f` runs, and the growth of live bytes (as a signed number): of every
+/// thread, or only of this one.
+fn allocations_during(all_threads: bool, f: impl FnOnce()) -> (usize, isize) {
+    MEASURING.with(|m| m.set(true));
+    ALL_THREADS.store(all_threads, Ordering::SeqCst);
     let (before, live) = (ALLOCS.load(Ordering::SeqCst), LIVE.load(Ordering::SeqCst));
     f();
-    (
+    let counts = (
         ALLOCS.load(Ordering::SeqCst) - before,
         LIVE.load(Ordering::SeqCst) as isize - live as isize,
-    )
+    );
+    ALL_THREADS.store(true, Ordering::SeqCst);
+    MEASURING.with(|m| m.set(false));
+    counts
 }
 
 fn check_chunk(name: &str) {
     let m = Model::new(&preset(name).unwrap());
     let mut ch = Chunk::new(&m, MAX_LANES);
     ch.substep(&m);
-    let (n, _) = allocations_during(|| {
+    let (n, _) = allocations_during(false, || {
         for _ in 0..3000 {
             ch.substep(&m);
         }
@@ -98,7 +127,7 @@ fn check_batch(name: &str, mode: ActionMode, num_envs: usize, threads: usize) {
     }
     let mut ended = 0;
     let steps = max_steps + 10;
-    let (n, growth) = allocations_during(|| {
+    let (n, growth) = allocations_during(threads > 1, || {
         // Longer than an episode can last, so every lane auto-resets inside the window.
         for _ in 0..steps {
             ended += step();
