@@ -287,7 +287,7 @@ fn passenger_unit(speed_kmh: f64) -> Train {
 }
 
 /// The passenger unit as its seven masses with compression-only crush elements between them and
-/// no vehicle: links that carry no tension. Kept for `en15227-semiactive-36`, the scenario of
+/// no vehicle: links that carry no tension. Kept for `lumped-unit-semiactive-36`, the scenario of
 /// the `DampingEN15227-v0` task, whose reference data were computed on it.
 fn passenger_unit_lumped(speed_kmh: f64) -> Train {
     let (fy, uy) = PEER_UNIT_YIELD;
