@@ -68,6 +68,9 @@ RELEASE_TTC = (None, 0.0, 0.1, 0.25, 0.5)
 SAFETY = (0.85, 1.0, 1.2, 1.5, 2.0)
 STRUCK_BRAKE = (-1.0, 1.0)
 
+#: Peaks (g) closer than this count as equal: a policy beats the oracle on an episode only by more.
+PEAK_TOL = 1e-6
+
 
 def normalised_score(passive: Any, policy: Any, oracle_: Any) -> Any:
     """``(passive − policy) / (passive − oracle)``: 0 at the passive dampers, 1 at the oracle
@@ -134,7 +137,7 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     # Safety net: the oracle replays every warm start, so it is never above them per episode.
     for label in (PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, BRAKING_FEEDBACK, BRAKING_LAW):
         if label in ctrl:
-            worse = p_oracle > np.asarray(ctrl[label]["peaks_g"]) + 1e-6
+            worse = p_oracle > np.asarray(ctrl[label]["peaks_g"]) + PEAK_TOL
             if worse.any():
                 print(f"warning: oracle above {label} on episodes {np.flatnonzero(worse).tolist()}", file=sys.stderr)
     bound_note = None
@@ -392,7 +395,7 @@ def convergence_markdown(data: dict[str, Any]) -> str:
         n = len(e.get("episodes", []))
         eps = "all" if len(c["episodes"]) == n else f"{len(c['episodes'])} of {n} ({', '.join(map(str, c['episodes']))})"
         now = float(np.mean(np.asarray(e["controllers"][ORACLE]["peaks_g"])[c["episodes"]]))
-        if abs(now - c["mean_at_budget_g"]) > 1e-6:
+        if abs(now - c["mean_at_budget_g"]) > PEAK_TOL:
             raise ValueError(f"{tid}: the oracle changed after its convergence check; run it again")
         d = oracle_change(c)
         lines.append(f"| {tid.split('/', 1)[1]} | {eps} | {c['factor']:g} | {c['mean_at_budget_g']:.4f} | "
@@ -474,7 +477,7 @@ def validate(data: Any, where: str = "reference data") -> None:
                 raise bad(f"{at}.peaks_g", p[~(np.isfinite(p) & (p > 0))][0], "must be finite numbers > 0 (g)")
         passive = np.asarray(ctrl[PASSIVE]["peaks_g"], dtype=float)
         orc = np.asarray(ctrl[ORACLE]["peaks_g"], dtype=float)
-        if np.any(orc > passive + 1e-6):
+        if np.any(orc > passive + PEAK_TOL):
             k = int(np.argmax(orc - passive))
             raise bad(f"tasks[{tid!r}].controllers[{ORACLE!r}].peaks_g[{k}]", orc[k],
                       f"must be <= the passive peak {passive[k]} (the oracle is never above the passive dampers)")

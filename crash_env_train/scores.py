@@ -22,9 +22,6 @@ from .config import env_kwargs_of, task_of
 from .evaluation import POLICY, peak_plot
 from .runs import model_path_of, run_policy, write_report
 
-#: How far (g) below the oracle's peak a policy's peak must be to count as beating it.
-BELOW_TOL = 1e-6
-
 
 def check_spaces(trained: dict[str, Any], t: Task) -> None:
     """A policy trained with env kwargs ``trained`` runs on task ``t`` only when the observation
@@ -73,7 +70,7 @@ def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[s
         **vs_oracle(p_policy),
         "ratio_to_oracle_grid_worst_kmh": float(t.eval_speeds_kmh[int(np.argmax(ratio[:n_grid]))]),
         # Where the policy is below the oracle, the oracle has not converged on that episode.
-        "episodes_below_oracle": int(np.sum(p_policy < oracle - BELOW_TOL)),
+        "episodes_below_oracle": int(np.sum(p_policy < oracle - reference.PEAK_TOL)),
     }
     out["reference"] = {label: {"mean_g": float(np.mean(e["peaks_g"])), "normalised_score": e["normalised_score"],
                                 **vs_oracle(np.asarray(e["peaks_g"]))} for label, e in ctrl.items()}

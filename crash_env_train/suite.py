@@ -42,7 +42,7 @@ from .cli import command, parser
 from .config import hyperparams_file, load_yaml
 from .distributed import run_all
 from .runs import write_report
-from .scores import BELOW_TOL, compare, task_report
+from .scores import compare, task_report
 
 #: Targets (mean ratio to the oracle; worst grid ratio) by task kind.
 DAMPING_TARGET = (1.03, 1.08)
@@ -125,7 +125,7 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
         runs = runs_of[t.id] = [d for a in algos for s in suite["seeds"] if (d := find_run(root, a, t, int(s)))]
         # Judged against the oracle being improved (a reused run's report may predate it).
         oracle = np.asarray(entry["controllers"][reference.ORACLE]["peaks_g"], dtype=float)
-        below = [d for d in runs if np.any(_policy_peaks(d) < oracle - BELOW_TOL)]
+        below = [d for d in runs if np.any(_policy_peaks(d) < oracle - reference.PEAK_TOL)]
         if not below:
             continue
         imp = reference.improve_from(entry, below)
