@@ -41,7 +41,7 @@ import crash_env
 from crash_env.tasks import EVAL_SEED, Task, task
 
 from .cli import command, parser
-from .config import hyperparams_file, load_yaml, plain
+from .config import hyperparams_file, hyperparams_table, plain
 
 #: Training episodes are reset with seeds below this (the evaluation sets start at ``EVAL_SEED``).
 TRAIN_SEED_LIMIT = EVAL_SEED
@@ -105,9 +105,13 @@ def settings_for(t: Task, path: str | Path | None = None) -> SearchSettings:
     """The settings of task ``t`` in the search hyperparameter file: ``default`` updated by the
     task's own entry."""
     src = Path(path) if path else hyperparams_file("search")
-    data = load_yaml(src.read_text(), str(src)) or {}
-    d = dict(data.get("default") or {})
-    d.update(data.get(t.id) or data.get(t.name) or {})
+    data = hyperparams_table(src)
+    d: dict[str, Any] = {}
+    own = t.id if data.get(t.id) else t.name  # the task's entry, under its id or its name
+    for key, entry in (("default", data.get("default")), (own, data.get(own))):
+        if not isinstance(entry, dict | None):
+            raise ValueError(f"{src}: entry {key!r} must be a mapping of settings, not {type(entry).__name__}")
+        d.update(entry or {})
     return SearchSettings.from_dict(d)
 
 

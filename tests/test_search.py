@@ -4,6 +4,9 @@ against the suite's episode runner."""
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -92,6 +95,19 @@ def test_settings_file_has_every_suite_task_valid():
         assert s.popsize > 1 and s.episodes > 0
     with pytest.raises(ValueError, match="unknown keys"):
         search.SearchSettings.from_dict({"popsiz": 3})
+
+
+@pytest.mark.parametrize("text, message", [
+    ("- 1\n- 2\n", "a hyperparameter file is a mapping of env ids, not list"),
+    ("default: 3\n", "entry 'default' must be a mapping of settings, not int"),
+    ("Braking2v2-v0: [1, 2]\n", "entry 'Braking2v2-v0' must be a mapping of settings, not list"),
+])
+def test_a_malformed_settings_file_is_a_value_error_naming_it(tmp_path: Path, text: str, message: str):
+    f = tmp_path / "search.yml"
+    f.write_text(text)
+    with pytest.raises(ValueError, match=re.escape(message)) as e:
+        search.settings_for(BRAKING, f)
+    assert str(f) in str(e.value)
 
 
 def _episode(env_kwargs, controller, speed_kmh, gap_m):
