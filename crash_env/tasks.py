@@ -25,6 +25,11 @@ CONFIGURABLE_ID = "crash_env/TrainCollision-v0"
 EVAL_SEED = 1_000_000
 
 
+def eval_seeds(n: int, start: int = 0) -> list[int]:
+    """The seeds of evaluation episodes ``start .. start+n-1``: ``EVAL_SEED + k`` for episode ``k``."""
+    return [EVAL_SEED + start + k for k in range(n)]
+
+
 @dataclass(frozen=True)
 class Task:
     """One task: what the env is, and the episodes it is evaluated on."""
@@ -59,8 +64,8 @@ class Task:
     def eval_set(self) -> list[tuple[int, float | None]]:
         """The evaluation episodes as ``(seed, fixed speed or None)`` pairs, grid first."""
         n = len(self.eval_speeds_kmh)
-        grid = [(EVAL_SEED + k, float(v)) for k, v in enumerate(self.eval_speeds_kmh)]
-        rand = [(EVAL_SEED + n + k, None) for k in range(self.eval_random_episodes)]
+        grid = list(zip(eval_seeds(n), map(float, self.eval_speeds_kmh), strict=True))
+        rand = [(s, None) for s in eval_seeds(self.eval_random_episodes, start=n)]
         return grid + rand
 
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 import crash_env
-from crash_env.tasks import EVAL_SEED
+from crash_env.tasks import eval_seeds
 
 from . import baselines, bounds
 from .baselines import Controller, Layout
@@ -94,7 +94,7 @@ def evaluation_sets(episodes: int, seed: int, grid: np.ndarray) -> dict[str, dic
     speeds) and ``grid`` (fixed speeds, env ``i`` seeded ``EVAL_SEED + i`` so whatever else is
     drawn, the gap in braking modes, repeats)."""
     return {"random": {"seeds": list(range(seed, seed + episodes))},
-            "grid": {"seeds": [EVAL_SEED + i for i in range(len(grid))], "speeds_kmh": [float(v) for v in grid]}}
+            "grid": {"seeds": eval_seeds(len(grid)), "speeds_kmh": [float(v) for v in grid]}}
 
 
 def damping_baselines(env_kwargs: dict[str, Any], layout: Layout, sets: dict[str, dict], c_grid_size: int,

@@ -102,7 +102,7 @@ def eval_grid(env_id: str) -> tuple[list[float], list[int]]:
 
     t = tasks.TASKS.get(bare_id(env_id))
     speeds = list(t.eval_speeds_kmh if t is not None else tasks.GRID_20_60)
-    return speeds, [tasks.EVAL_SEED + k for k in range(len(speeds))]
+    return speeds, tasks.eval_seeds(len(speeds))
 
 
 # --------------------------------------------------------------------------------------------
