@@ -439,9 +439,18 @@ impl LogRange {
         for (o, &c) in out.iter_mut().zip(c) {
             *o = clamp(c, self.lo, self.hi);
         }
-        // A damper at either end of its range (saturated commands) has the logarithm taken in
-        // `new`: the same value without the call (and without the compares when none is).
-        if self.any_at_end(out) {
+        self.ln_in_place(out, self.any_at_end(out));
+        for o in out.iter_mut() {
+            *o = self.action_of_ln(*o);
+        }
+    }
+
+    /// The logarithms of the clamped dampings in `out`, in place. A damper at either end of its
+    /// range (saturated commands) has the logarithm taken in `new`: the same value without the
+    /// call, and without the compares when none is (`at_end`: [`Self::any_at_end`] of `out`).
+    #[inline(always)]
+    fn ln_in_place(&self, out: &mut [f64], at_end: bool) {
+        if at_end {
             for o in out.iter_mut() {
                 *o = self.ln_clamped(*o);
             }
@@ -449,9 +458,6 @@ impl LogRange {
             for o in out.iter_mut() {
                 *o = o.ln();
             }
-        }
-        for o in out.iter_mut() {
-            *o = self.action_of_ln(*o);
         }
     }
 
@@ -497,15 +503,7 @@ impl LogRange {
             out.copy_from_slice(memo_ln);
         } else if hits == 0 {
             memo_c.copy_from_slice(out);
-            if at_end {
-                for o in out.iter_mut() {
-                    *o = self.ln_clamped(*o);
-                }
-            } else {
-                for o in out.iter_mut() {
-                    *o = o.ln();
-                }
-            }
+            self.ln_in_place(out, at_end);
             memo_ln.copy_from_slice(out);
         } else {
             for ((o, mc), ml) in out.iter_mut().zip(memo_c.iter_mut()).zip(memo_ln.iter_mut()) {
