@@ -55,6 +55,7 @@ from crash_env.tasks import Task
 
 from . import baselines
 from .baselines import Layout
+from .distributed import run_all
 
 
 @dataclass(frozen=True)
@@ -268,6 +269,13 @@ class _Best:
         if peaks[k] < self.peak:
             self.peak, self.source, self.actions = float(peaks[k]), source, np.asarray(actions[k]).copy()
 
+    def evaluate(self, ep: Episode, sched: Schedule, X: np.ndarray, source: str) -> np.ndarray:
+        """The peaks of the knot values ``X [P, dim]`` on the episode (one batch), offered."""
+        acts = sched.actions(X)
+        f = ep.peaks(acts)
+        self.offer(f, acts, source)
+        return f
+
 
 def _warm_sequences(ep: Episode, settings: OracleSettings) -> dict[str, np.ndarray]:
     """Open-loop warm-start sequences ``name -> [T', A]``: passive, constants, feedback law."""
@@ -310,10 +318,8 @@ def _cma(ep: Episode, sched: Schedule, x0: np.ndarray, sigma: float, popsize: in
     xbest, fbest = x0, math.inf
     while not es.stop():
         X = np.asarray(es.ask())
-        acts = sched.actions(X)
-        f = ep.peaks(acts)
+        f = best.evaluate(ep, sched, X, source)
         es.tell(list(X), list(f))
-        best.offer(f, acts, source)
         k = int(np.argmin(f))
         if f[k] < fbest:
             xbest, fbest = X[k].copy(), float(f[k])
@@ -334,19 +340,15 @@ def _pattern(ep: Episode, sched: Schedule, x: np.ndarray, fx: float, budget: int
         X[np.arange(d), np.arange(d)] += h
         X[d + np.arange(d), np.arange(d)] -= h
         X = np.clip(X, -1.0, 1.0)
-        acts = sched.actions(X)
-        f = ep.peaks(acts)
+        f = best.evaluate(ep, sched, X, "pattern search")
         used += 2 * d
-        best.offer(f, acts, "pattern search")
         if combine:
             up, down = fx - f[:d], fx - f[d:]
             step = np.where((up >= down) & (up > 0), h, np.where(down > 0, -h, 0.0))
             if np.count_nonzero(step) > 1:
                 C = np.clip(x[None] + np.outer([1.0, 0.5, 0.25], step), -1.0, 1.0)
-                acts = sched.actions(C)
-                fc = ep.peaks(acts)
+                fc = best.evaluate(ep, sched, C, "pattern search")
                 used += len(C)
-                best.offer(fc, acts, "pattern search")
                 X, f = np.concatenate([X, C]), np.concatenate([f, fc])
         k = int(np.argmin(f))
         if f[k] < fx:
@@ -364,15 +366,13 @@ def _refine(ep: Episode, sched: Any, x: np.ndarray, fx: float | None, budget: in
     the peak at ``x``, evaluated here if ``None``)."""
     half = budget // 2
     lam = 4 + int(3 * math.log(sched.dim))
+    if fx is None:
+        fx = float(ep.peaks(sched.actions(x))[0])
     if half >= 3 * lam:
         xc = _cma(ep, sched, x, 0.05, lam, half, seed, best, source, history)
         fc = float(ep.peaks(sched.actions(xc))[0])
-        if fx is None:
-            fx = float(ep.peaks(sched.actions(x))[0])
         if fc < fx:
             x, fx = xc, fc
-    elif fx is None:
-        fx = float(ep.peaks(sched.actions(x))[0])
     _pattern(ep, sched, x, fx, budget - half, best, history, combine=combine)
 
 
@@ -391,8 +391,7 @@ def solve(ep: Episode, settings: OracleSettings = OracleSettings()) -> dict[str,
     best.offer(f_raw, raw, "warm start (full resolution)")
     warm_peaks = {k: float(v) for k, v in zip(names, f_raw, strict=True)}
     Xp = np.stack([sched.project(warm[k]) for k in names])
-    f_proj = ep.peaks(sched.actions(Xp))
-    best.offer(f_proj, sched.actions(Xp), "warm start (projected)")
+    f_proj = best.evaluate(ep, sched, Xp, "warm start (projected)")
     history.append((ep.evaluations, best.peak))
     order = np.argsort(f_proj)
     x = Xp[order[0]]
@@ -471,37 +470,23 @@ def oracle_peaks(task: Task, settings: OracleSettings = OracleSettings(), episod
     results, bit for bit."""
     es = task.eval_set()
     idx = list(range(len(es)) if episodes is None else episodes)
-    if address is None:
-        layout = layout or Layout(task.kwargs)
-        out = []
-        for i in idx:
-            out.append(_solve_one(task, settings, es[i], layout))
-            if progress:
-                _report(task, i, out[-1])
-        return out
-    from .distributed import run_all
-
-    out = run_all(partial(_solve_one, task, settings), [es[i] for i in idx], address)
-    if progress:
-        for i, res in zip(idx, out, strict=True):
-            _report(task, i, res)
-    return out
+    # Locally every episode shares one layout; a Ray task builds its own.
+    shared = (layout or Layout(task.kwargs)) if address is None else None
+    return run_all(partial(_solve_one, task, settings, layout=shared, progress=progress), [(i, *es[i]) for i in idx],
+                   address)
 
 
-def _solve_one(task: Task, settings: OracleSettings, episode: tuple[int, float | None],
-               layout: Layout | None = None) -> dict[str, Any]:
-    """The oracle of one evaluation episode ``(seed, speed)``, without its action sequences."""
-    seed, speed = episode
+def _solve_one(task: Task, settings: OracleSettings, episode: tuple[int, int, float | None],
+               layout: Layout | None = None, progress: bool = False) -> dict[str, Any]:
+    """The oracle of evaluation episode ``(index, seed, speed)``, without its action sequences."""
+    i, seed, speed = episode
     res = solve(Episode(task, seed, speed, layout), settings)
-    res.pop("actions")
-    res.pop("history")
+    del res["actions"], res["history"]
     res["seed"], res["speed_kmh"] = seed, speed
+    if progress:
+        print(f"  {task.name} episode {i} (seed {seed}, speed {speed}): {res['peak_g']:.4f} g "
+              f"[{res['source']}, {res['evaluations']} evals, {res['wall_time_s']:.1f} s]", flush=True)
     return res
-
-
-def _report(task: Task, i: int, res: dict[str, Any]) -> None:
-    print(f"  {task.name} episode {i} (seed {res['seed']}, speed {res['speed_kmh']}): {res['peak_g']:.4f} g "
-          f"[{res['source']}, {res['evaluations']} evals, {res['wall_time_s']:.1f} s]", flush=True)
 
 
 def settings_dict(settings: OracleSettings) -> dict[str, Any]:
