@@ -1,7 +1,7 @@
 """A PPO features extractor that appends what a braking controller needs to the observation: the
 deceleration that stops the striking train within the open gap over its brake capacity, and the
 inverse time to contact (:func:`crash_env_train.search.approach_features`, the same quantities
-the policy search can append). For raw observations: train with ``normalize.norm_obs: false``
+the policy search can append, from the same code). For raw observations: train with ``normalize.norm_obs: false``
 (the env scales every entry to order one).
 
     python -m crash_env_train.train --task Braking2v2-v0 --hp normalize.norm_obs=false \\
@@ -15,6 +15,8 @@ from typing import Any
 import gymnasium as gym
 import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+from .search import approach_spec, approach_terms
 
 #: ``policy_kwargs.features_extractor_class`` naming :class:`ApproachFeatures`.
 NAME = "approach"
@@ -31,14 +33,7 @@ class ApproachFeatures(BaseFeaturesExtractor):
         self.spec = [float(x) for x in spec]
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        iv0, iv1, ig = (int(k) for k in self.spec[:3])
-        v = torch.clamp(obs[:, iv0] - obs[:, iv1], min=0.0) * self.spec[3]
-        g = torch.clamp(obs[:, ig], min=0.0) * self.spec[4]
-        open_ = g > 1e-3
-        gs = torch.clamp(g, min=1e-3)
-        zero = torch.zeros_like(v)
-        need = torch.where(open_, torch.clamp(v**2 / (2 * gs) / self.spec[5], max=4.0), zero)
-        inv_ttc = torch.where(open_, torch.clamp(v / gs, max=10.0), zero)
+        need, inv_ttc = approach_terms(obs, self.spec)
         return torch.cat([obs, need[:, None], inv_ttc[:, None]], dim=1)
 
 
@@ -50,8 +45,6 @@ def resolve(pk: dict[str, Any], task_id: str | None) -> dict[str, Any]:
     if task_id is None:
         raise ValueError("policy_kwargs.features_extractor_class = approach: only for a task (--task)")
     from crash_env.tasks import task
-
-    from .search import approach_spec
 
     out = dict(pk)
     out["features_extractor_class"] = ApproachFeatures

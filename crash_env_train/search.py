@@ -45,7 +45,8 @@ from .config import hyperparams_file, hyperparams_table, plain
 
 #: Training episodes are reset with seeds below this (the evaluation sets start at ``EVAL_SEED``).
 TRAIN_SEED_LIMIT = EVAL_SEED
-#: Seeds of the validation episodes (model selection): well away from both.
+#: Seeds of the validation episodes (model selection; speeds and gaps drawn from the task's ranges):
+#: well away from both.
 VALIDATION_SEED = 3_000_000
 #: Standard deviations of the observation statistics are floored at this (entries constant over the
 #: probe, e.g. a deflection before any contact).
@@ -157,14 +158,18 @@ def approach_features(obs: np.ndarray, spec: np.ndarray) -> np.ndarray:
     """``[..., 2]``: the deceleration ``v²/(2g)`` that stops the striking train within the open gap
     ``g`` at its closing speed ``v``, over its brake capacity (clipped to [0, 4]), and the inverse
     time to contact ``v/g`` (1/s, clipped to [0, 10]); both 0 once the gap has closed."""
+    return np.stack(approach_terms(obs, spec), axis=-1)
+
+
+def approach_terms(obs: Any, spec: Any) -> tuple[Any, Any]:
+    """The two :func:`approach_features` of ``obs``, a NumPy array or a torch tensor alike."""
     iv0, iv1, ig = (int(k) for k in spec[:3])
-    v = np.maximum(obs[..., iv0] - obs[..., iv1], 0.0) * spec[3]
-    g = np.maximum(obs[..., ig], 0.0) * spec[4]
+    v = (obs[..., iv0] - obs[..., iv1]).clip(min=0.0) * spec[3]
+    g = obs[..., ig].clip(min=0.0) * spec[4]
     open_ = g > 1e-3
-    gs = np.maximum(g, 1e-3)
-    need = np.where(open_, np.minimum(v**2 / (2 * gs) / spec[5], 4.0), 0.0)
-    inv_ttc = np.where(open_, np.minimum(v / gs, 10.0), 0.0)
-    return np.stack([need, inv_ttc], axis=-1)
+    gs = g.clip(min=1e-3)
+    return open_ * (v**2 / (2 * gs) / spec[5]).clip(max=4.0), open_ * (v / gs).clip(max=10.0)
+
 
 class SearchPolicy:
     """A deterministic ``tanh`` policy on standardised observations: linear or one hidden layer.
@@ -317,11 +322,6 @@ class Batch:
         return ep.peaks, np.concatenate(kept).astype(np.float64)
 
 
-def validation_seeds(n: int) -> np.ndarray:
-    """Seeds of the ``n`` validation episodes (speeds and gaps drawn from the task's ranges)."""
-    return VALIDATION_SEED + np.arange(n)
-
-
 # --------------------------------------------------------------------------------------------
 # The search
 # --------------------------------------------------------------------------------------------
@@ -332,12 +332,13 @@ def search(t: Task, s: SearchSettings, run_dir: Path | None = None, progress: bo
     history and the cost; with ``run_dir``, writes ``model.npz``, ``best_model.npz`` and
     ``progress.csv`` there (the models after every validation)."""
     import cma
+    from tqdm.auto import tqdm
 
     t0 = time.perf_counter()
     rng = np.random.default_rng(s.seed)
     batch = Batch(t, s.popsize, s.episodes, s.threads)
     val_batch = Batch(t, 1, s.validation_episodes, s.threads)
-    val_seeds = validation_seeds(s.validation_episodes)
+    val_seeds = VALIDATION_SEED + np.arange(s.validation_episodes)
 
     fixed = rng.integers(0, TRAIN_SEED_LIMIT, size=s.episodes)
 
@@ -363,8 +364,7 @@ def search(t: Task, s: SearchSettings, run_dir: Path | None = None, progress: bo
     history: list[dict[str, float]] = []
     # Generation 0: the initial policy on the validation set, so the best is never worse than it.
     best = {"validation_g": float(val_batch.peaks(policy, x0[None], val_seeds).mean()), "generation": 0, "params": x0}
-    writer = _Progress(run_dir)
-    bar = _bar(s.generations, progress)
+    bar = tqdm(total=s.generations, desc="generations", unit="gen", disable=not progress, dynamic_ncols=True)
     gen, fbest = 0, math.inf
     runs = s.restarts + 1
     share = [s.generations // runs + (1 if r < s.generations % runs else 0) for r in range(runs)]
@@ -392,50 +392,35 @@ def search(t: Task, s: SearchSettings, run_dir: Path | None = None, progress: bo
                 row["validation_g"] = v
                 if v < best["validation_g"]:
                     best = {"validation_g": v, "generation": gen, "params": cand.params.copy()}
-                writer.models(cand, policy.with_params(best["params"]))
+                _save(run_dir, cand, policy.with_params(best["params"]))
             history.append(row)
-            writer.row(row)
+            _log(run_dir, history)
             bar.update(1)
             bar.set_postfix_str(f"train {row['train_mean_g']:.3f} g, best {best['validation_g']:.3f} g (val)")
         x_start = best["params"]
     bar.close()
     final = policy.with_params(np.asarray(es.mean))
-    writer.models(final, policy.with_params(best["params"]))
+    _save(run_dir, final, policy.with_params(best["params"]))
     return {"policy": final, "best": policy.with_params(best["params"]), "best_generation": best["generation"],
             "best_validation_g": best["validation_g"], "history": history,
             "env_steps": batch.env_steps + val_batch.env_steps, "validation_env_steps": val_batch.env_steps,
             "wall_time_s": time.perf_counter() - t0, "n_params": policy.n_params}
 
 
-class _Progress:
-    """``progress.csv`` and the models of a run folder (nothing without one)."""
-
-    def __init__(self, run_dir: Path | None):
-        self.dir = run_dir
-        self.file = None
-        if run_dir is not None:
-            self.file = open(run_dir / "progress.csv", "w", newline="")  # noqa: SIM115 (closed with the process)
-            self.csv: Any = None
-
-    def row(self, row: dict[str, Any]) -> None:
-        if self.file is None:
-            return
-        if self.csv is None:
-            self.csv = csv.DictWriter(self.file, fieldnames=list(row))
-            self.csv.writeheader()
-        self.csv.writerow(row)
-        self.file.flush()
-
-    def models(self, final: SearchPolicy, best: SearchPolicy) -> None:
-        if self.dir is not None:
-            final.save(self.dir / "model.npz")
-            best.save(self.dir / "best_model.npz")
+def _log(run_dir: Path | None, history: list[dict[str, Any]]) -> None:
+    """``progress.csv`` of a run folder (nothing without one), rewritten after every generation."""
+    if run_dir is not None:
+        with open(run_dir / "progress.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(history[0]))
+            w.writeheader()
+            w.writerows(history)
 
 
-def _bar(total: int, show: bool):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc="generations", unit="gen", disable=not show, dynamic_ncols=True)
+def _save(run_dir: Path | None, final: SearchPolicy, best: SearchPolicy) -> None:
+    """The models of a run folder (nothing without one)."""
+    if run_dir is not None:
+        final.save(run_dir / "model.npz")
+        best.save(run_dir / "best_model.npz")
 
 
 def run_config(t: Task, s: SearchSettings) -> dict[str, Any]:
