@@ -10,45 +10,53 @@ from typing import Any
 import numpy as np
 
 from .runs import algo_class
-from .wrappers import FixedSpeedVecEnv, ShapingVecEnv, make_early_end
+from .wrappers import EarlyEndVecEnv, FixedSpeedVecEnv, ShapingVecEnv
 
 #: Episode-summary entries VecMonitor copies into the episode info.
 MONITOR_KEYS = ("peak_decel_g", "end_stop_hit")
 
 
+def _layers(cfg: dict, venv, training: bool):
+    """The run's wrapper layers over a native VecEnv: the early end (if configured), VecMonitor and
+    potential-based shaping (if configured; the monitor records the env's own returns). The
+    evaluation env (``training=False``) gets the same layers, passing everything through, for SB3
+    to sync the normalisation statistics."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    if cfg["early_end"]:
+        venv = EarlyEndVecEnv(venv, enabled=training)
+    venv = VecMonitor(venv, info_keywords=MONITOR_KEYS)
+    if cfg.get("shaping"):
+        venv = ShapingVecEnv(venv, _gamma(cfg), **_shaping_args(cfg["shaping"]), enabled=training)
+    return venv
+
+
+def _gamma(cfg: dict) -> float:
+    return float(cfg["hyperparams"].get("gamma", 0.99))
+
+
 def make_train_env(cfg: dict, env_kwargs: dict):
-    """Native VecEnv (seeded), early end (if configured), VecMonitor, potential-based shaping (if
-    configured; the monitor records the env's own returns), VecNormalize (if configured)."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+    """Native VecEnv (seeded) under the run's layers (:func:`_layers`), VecNormalize (if configured)."""
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from crash_env.sb3 import TrainCollisionVecEnv
 
     venv = TrainCollisionVecEnv(cfg["n_envs"], cfg["num_threads"], **env_kwargs)
     if cfg["seed"] is not None:
         venv.seed(cfg["seed"])
-    if cfg["early_end"]:
-        venv = make_early_end(venv)
-    venv = VecMonitor(venv, info_keywords=MONITOR_KEYS)
-    if cfg.get("shaping"):
-        venv = ShapingVecEnv(venv, float(cfg["hyperparams"].get("gamma", 0.99)), **_shaping_args(cfg["shaping"]))
+    venv = _layers(cfg, venv, training=True)
     norm = cfg["normalize"]
     if norm.get("norm_obs") or norm.get("norm_reward"):
-        venv = VecNormalize(venv, gamma=float(cfg["hyperparams"].get("gamma", 0.99)),
+        venv = VecNormalize(venv, gamma=_gamma(cfg),
                             **{k: v for k, v in norm.items() if k in ("norm_obs", "norm_reward", "clip_obs", "clip_reward")})
     return venv
 
 
 def make_eval_env(cfg: dict, env_kwargs: dict, train_env):
-    """The fixed-speed evaluation set under the same wrapper layers as ``train_env`` (for SB3 to
-    sync the normalisation statistics), with a frozen VecNormalize."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+    """The fixed-speed evaluation set under the same layers as ``train_env``, with a frozen VecNormalize."""
+    from stable_baselines3.common.vec_env import VecNormalize
 
-    venv = FixedSpeedVecEnv(cfg["eval_speeds_kmh"], cfg["num_threads"], **env_kwargs)
-    if cfg["early_end"]:
-        venv = make_early_end(venv, enabled=False)  # same layers as the training env
-    venv = VecMonitor(venv, info_keywords=MONITOR_KEYS)
-    if cfg.get("shaping"):
-        venv = ShapingVecEnv(venv, float(cfg["hyperparams"].get("gamma", 0.99)), enabled=False)
+    venv = _layers(cfg, FixedSpeedVecEnv(cfg["eval_speeds_kmh"], cfg["num_threads"], **env_kwargs), training=False)
     if isinstance(train_env, VecNormalize):
         venv = VecNormalize(venv, training=False, norm_obs=train_env.norm_obs, norm_reward=False,
                             gamma=train_env.gamma)

@@ -40,7 +40,25 @@ class FixedSpeedVecEnv(TrainCollisionVecEnv):
         self.__init__(state["speeds_kmh"], state["num_threads"], state["gap_m"], **state["kwargs"])
 
 
-class EarlyEndVecEnv(VecEnvWrapper):
+class _ContactReader(VecEnvWrapper):
+    """A training-only wrapper (``enabled=False``: a pass-through, for the evaluation env's wrapper
+    layers) that reads the contacts' closing rates and the running peak from raw observations."""
+
+    def __init__(self, venv, enabled: bool):
+        super().__init__(venv)
+        self.enabled = enabled
+        core, sc = venv.core, venv.scenario  # SB3's wrappers pass attributes through
+        self.names = list(core.obs_names)
+        self.scales = np.asarray(core.obs_scales, dtype=float)
+        self.rate_idx = [self.names.index(f"closing_rate[{j}]") for j in sc.contact_interfaces]
+        self.peak_idx = self.names.index("peak_decel")
+        self.peak_scale_g = float(self.scales[self.peak_idx] / sc.g)  # g per unit of the peak entry
+
+    def peak_g(self, obs: np.ndarray) -> np.ndarray:
+        return obs[:, self.peak_idx] * self.peak_scale_g
+
+
+class EarlyEndVecEnv(_ContactReader):
     """**Training only**: an episode also terminates once every contact has been opening
     (closing rate < 0) for ``open_steps`` control steps after the impact and no carriage
     decelerates at more than ``spread`` × the running peak.
@@ -54,21 +72,15 @@ class EarlyEndVecEnv(VecEnvWrapper):
     as the training env for SB3 to sync the ``VecNormalize`` statistics)."""
 
     def __init__(self, venv: TrainCollisionVecEnv, open_steps: int = 5, spread: float = 0.5, enabled: bool = True):
-        super().__init__(venv)
-        self.open_steps, self.spread, self.enabled = open_steps, spread, enabled
-        core = venv.core
-        names = list(core.obs_names)
+        super().__init__(venv, enabled)
+        self.open_steps, self.spread = open_steps, spread
         sc = venv.scenario
-        scales = np.asarray(core.obs_scales, dtype=float)
-        self.contact_rate = [names.index(f"closing_rate[{j}]") for j in sc.contact_interfaces]
-        self.v_idx = [names.index(f"v[{i}]") for i in range(sc.n_carriages)]
-        self.peak_idx = names.index("peak_decel")
-        v_scales = scales[self.v_idx]  # m/s per unit of the velocity entries (one scale for all)
+        self.v_idx = [self.names.index(f"v[{i}]") for i in range(sc.n_carriages)]
+        v_scales = self.scales[self.v_idx]  # m/s per unit of the velocity entries (one scale for all)
         if not np.all(v_scales == v_scales[0]):
             raise ValueError("velocity observations with different scales")
         self.v_scale = float(v_scales[0])
-        self.peak_scale_g = float(scales[self.peak_idx] / sc.g)  # g per unit of the peak entry
-        self.dt = core.control_dt
+        self.dt = venv.core.control_dt
         self.g = sc.g
         self.open_count = np.zeros(venv.num_envs, dtype=int)
         self.prev_obs: np.ndarray | None = None
@@ -84,9 +96,9 @@ class EarlyEndVecEnv(VecEnvWrapper):
         if not self.enabled:
             return obs, rew, dones, infos
         prev = self.prev_obs if self.prev_obs is not None else obs
-        peak = obs[:, self.peak_idx] * self.peak_scale_g
+        peak = self.peak_g(obs)
         accel = np.abs(obs[:, self.v_idx] - prev[:, self.v_idx]).max(axis=1) * self.v_scale / self.dt / self.g
-        opening = (obs[:, self.contact_rate] < 0).all(axis=1) & (peak > 0)
+        opening = (obs[:, self.rate_idx] < 0).all(axis=1) & (peak > 0)
         self.open_count = np.where(opening & ~dones, self.open_count + 1, 0)
         end = (~dones) & (self.open_count >= self.open_steps) & (accel <= self.spread * peak)
         for i in np.nonzero(end)[0]:
@@ -103,13 +115,7 @@ class EarlyEndVecEnv(VecEnvWrapper):
         return obs, rew, dones, infos
 
 
-def make_early_end(venv: TrainCollisionVecEnv, open_steps: int = 5, spread: float = 0.5,
-                   enabled: bool = True) -> EarlyEndVecEnv:
-    """``venv`` under :class:`EarlyEndVecEnv` (see there)."""
-    return EarlyEndVecEnv(venv, open_steps, spread, enabled)
-
-
-class ShapingVecEnv(VecEnvWrapper):
+class ShapingVecEnv(_ContactReader):
     """**Training only**: potential-based reward shaping, ``r' = r + γ·Φ(s') − Φ(s)`` (Ng, Harada
     and Russell, 1999), which keeps every optimal policy of the discounted task, with
 
@@ -126,25 +132,19 @@ class ShapingVecEnv(VecEnvWrapper):
     rewards through (for the evaluation env's wrapper layers)."""
 
     def __init__(self, venv, gamma: float, kappa: float = 0.33, weight: float = 1.0, enabled: bool = True):
-        super().__init__(venv)
+        super().__init__(venv, enabled)
         if not (np.isfinite(kappa) and kappa >= 0 and np.isfinite(weight) and weight >= 0):
             raise ValueError(f"shaping: kappa = {kappa!r}, weight = {weight!r}: must be finite numbers >= 0")
         if not 0 < gamma <= 1:
             raise ValueError(f"shaping: gamma = {gamma!r}: must be in (0, 1]")
-        self.gamma, self.kappa, self.weight, self.enabled = float(gamma), float(kappa), float(weight), enabled
-        core, sc = venv.core, venv.scenario  # SB3's wrappers pass attributes through
-        names = list(core.obs_names)
-        scales = np.asarray(core.obs_scales, dtype=float)
-        self.rate_idx = [names.index(f"closing_rate[{j}]") for j in sc.contact_interfaces]
-        self.rate_scale_kmh = scales[self.rate_idx] * 3.6  # km/h per unit of each closing-rate entry
-        self.peak_idx = names.index("peak_decel")
-        self.peak_scale_g = float(scales[self.peak_idx] / sc.g)
+        self.gamma, self.kappa, self.weight = float(gamma), float(kappa), float(weight)
+        self.rate_scale_kmh = self.scales[self.rate_idx] * 3.6  # km/h per unit of each closing-rate entry
         self.phi: np.ndarray | None = None
 
     def potential(self, obs: np.ndarray) -> np.ndarray:
         """``Φ`` of a batch of raw observations."""
         obs = np.atleast_2d(obs)
-        peak = obs[:, self.peak_idx] * self.peak_scale_g
+        peak = self.peak_g(obs)
         vc = np.clip(obs[:, self.rate_idx] * self.rate_scale_kmh, 0, None).max(axis=1)
         return -self.weight * np.maximum(peak, self.kappa * vc)
 
