@@ -42,21 +42,18 @@ def peaks(infos: Sequence[dict[str, Any]]) -> np.ndarray:
     return np.array([i["peak_decel_g"] for i in infos])
 
 
-def summarise(infos: Sequence[dict[str, Any]], bound: np.ndarray | None = None) -> dict[str, Any]:
-    p = peaks(infos)
-    out: dict[str, Any] = {
-        "mean_g": float(np.mean(p)),
-        "median_g": float(np.median(p)),
-        "worst_g": float(np.max(p)),
-        "end_stop_hits": int(sum(bool(i["end_stop_hit"]) for i in infos)),
-        "episodes": len(p),
-    }
+def summarise(p: np.ndarray, end_stop_hits: int | None, bound: np.ndarray | None, impact_kmh: list[float],
+              speed_kmh: list[float]) -> dict[str, Any]:
+    """A controller's row of a set: its peaks ``p`` (g) summarised, its end-stop hits, the ratios to
+    the lower bound ``bound`` at its own impact speeds (where one is derived), and the per-episode
+    peaks and speeds."""
+    out: dict[str, Any] = {"mean_g": float(np.mean(p)), "median_g": float(np.median(p)), "worst_g": float(np.max(p)),
+                           "end_stop_hits": end_stop_hits, "episodes": len(p)}
     if bound is not None and np.all(np.isfinite(bound)):
         r = p / bound
-        out["ratio_to_bound_mean"] = float(np.mean(r))
-        out["ratio_to_bound_worst"] = float(np.max(r))
-        out["mean_over_mean_bound"] = float(np.mean(p) / np.mean(bound))
-    return out
+        out |= {"ratio_to_bound_mean": float(np.mean(r)), "ratio_to_bound_worst": float(np.max(r)),
+                "mean_over_mean_bound": float(np.mean(p) / np.mean(bound))}
+    return out | {"peaks_g": [float(x) for x in p], "impact_speed_kmh": impact_kmh, "speed_kmh": speed_kmh}
 
 
 # --------------------------------------------------------------------------------------------
@@ -133,23 +130,15 @@ def results_with_bounds(scenario: Any, infos: dict[str, dict[str, list[dict]]], 
     speeds of ``ref_label`` (the lowest any controller can reach), where one exists."""
     results: dict[str, Any] = {}
     for name, by_label in infos.items():
-        res = {}
+        res = results[name] = {}
         for label, inf in by_label.items():
-            own = bounds.lower_bounds_g(scenario, [i["impact_speed_kmh"] for i in inf])
-            s = summarise(inf, own)
-            s["peaks_g"] = [float(x) for x in peaks(inf)]
-            s["impact_speed_kmh"] = [float(i["impact_speed_kmh"]) for i in inf]
-            s["speed_kmh"] = [float(i["speed_kmh"]) for i in inf]
-            res[label] = s
-        b = bounds.lower_bounds_g(scenario, [i["impact_speed_kmh"] for i in by_label[ref_label]])
+            impact = [float(i["impact_speed_kmh"]) for i in inf]
+            res[label] = summarise(peaks(inf), sum(bool(i["end_stop_hit"]) for i in inf),
+                                   bounds.lower_bounds_g(scenario, impact), impact, [float(i["speed_kmh"]) for i in inf])
+        ref = res[ref_label]
+        b = bounds.lower_bounds_g(scenario, ref["impact_speed_kmh"])
         if b is not None:
-            res[BOUND] = {
-                "mean_g": float(np.mean(b)), "median_g": float(np.median(b)), "worst_g": float(np.max(b)),
-                "end_stop_hits": None, "episodes": len(b), "ratio_to_bound_mean": 1.0, "ratio_to_bound_worst": 1.0,
-                "mean_over_mean_bound": 1.0, "peaks_g": [float(x) for x in b],
-                "impact_speed_kmh": res[ref_label]["impact_speed_kmh"], "speed_kmh": res[ref_label]["speed_kmh"],
-            }
-        results[name] = res
+            res[BOUND] = summarise(b, None, b, ref["impact_speed_kmh"], ref["speed_kmh"])
     return results
 
 
@@ -187,10 +176,9 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
     sets = evaluation_sets(episodes, seed, grid)
     braking = cfg["action_mode"] in ("braking", "both")
 
-    infos: dict[str, dict[str, list[dict]]] = {name: {} for name in sets}
-    for label, controller in ((POLICY, policy_fn(model, norm)), (PASSIVE, layout.passive)):
-        for name, spec in sets.items():
-            infos[name][label] = episode_infos(env_kwargs, controller, spec, num_threads)
+    ctrl = {POLICY: policy_fn(model, norm), PASSIVE: layout.passive}
+    infos = {name: {label: episode_infos(env_kwargs, c, spec, num_threads) for label, c in ctrl.items()}
+             for name, spec in sets.items()}
     extra: dict[str, Any] = {}
     if cfg["action_mode"] in ("damping", "both"):
         more, extra = damping_baselines(env_kwargs, layout, sets, c_grid_size, num_threads)
@@ -222,7 +210,9 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
     if plots:
         plot_peaks(results, out / "peak_vs_speed.png", f"{report['scenario']} ({cfg['algo'].upper()}, {cfg['action_mode']})",
                    goals.get("bound_kind"))
-        plot_crash(env_kwargs, model, norm, out / "episode.png", episode_seed)
+        # One crash with the policy (its normalisation statistics applied) and with passive dampers.
+        crash_env.plot_episode(crash_env.TrainCollisionEnv(**env_kwargs), model, seed=episode_seed, compare="passive",
+                               path=str(out / "episode.png"), vecnormalize=norm)
         report["plots"] = [str(out / "peak_vs_speed.png"), str(out / "episode.png")]
     report["eval_wall_time_s"] = time.time() - t0
     write_report(out, "report", report, markdown(report), quiet)
@@ -295,9 +285,3 @@ def plot_peaks(results: dict, path: Path, title: str, bound_kind: str | None = N
             rs = results["random"].get(label)
             if rs is not None and label != BOUND:
                 ax.plot(rs["impact_speed_kmh"], rs["peaks_g"], ".", color=colour, ms=3, alpha=0.5)
-
-
-def plot_crash(env_kwargs: dict, model, norm, path: Path, seed: int = 1) -> None:
-    """One crash with the policy (its normalisation statistics applied) and with passive dampers."""
-    env = crash_env.TrainCollisionEnv(**env_kwargs)
-    crash_env.plot_episode(env, model, seed=seed, compare="passive", path=str(path), vecnormalize=norm)
