@@ -189,13 +189,14 @@ def resolve_config(args: Any) -> dict[str, Any]:
         "policy": run.get("policy", "MlpPolicy"),
         "normalize": run.get("normalize", {"norm_obs": True, "norm_reward": False}),
         "early_end": bool(run.get("early_end", True)),
-        "eval_speeds_kmh": _speeds(run, np.linspace(speed_lo, speed_hi, 9) if t is None else training_grid(t)),
+        "eval_speeds_kmh": _floats(run, "eval_speeds_kmh", np.linspace(speed_lo, speed_hi, 9) if t is None
+                                   else training_grid(t), "finite speeds >= 0 (km/h)", lo=0.0),
         "eval_freq": _count(run, "eval_freq", 20_000),
         "checkpoint_freq": _count(run, "checkpoint_freq", 100_000),
         "noise_type": run.get("noise_type"),
         "noise_std": run.get("noise_std", 0.1),
         "shaping": _mapping(run, "shaping"),
-        "action_mean_init": _means(run),
+        "action_mean_init": _floats(run, "action_mean_init", None, "finite numbers, one per action entry"),
         "init_from": _mapping(run, "init_from"),
         "hyperparams": hp,
     }
@@ -229,28 +230,18 @@ def _mapping(run: dict[str, Any], key: str) -> dict[str, Any] | None:
     return dict(v)
 
 
-def _means(run: dict[str, Any]) -> list[float] | None:
-    """``action_mean_init``: one initial action mean per action entry, or ``None``."""
-    v = run.get("action_mean_init")
+def _floats(run: dict[str, Any], key: str, default: Any, what: str, lo: float = -np.inf) -> list[float] | None:
+    """A run key holding a non-empty list of finite numbers ``>= lo`` (``what`` they are, for the
+    message), or ``None`` where it and ``default`` are."""
+    v = run.get(key, default)
     if v is None:
         return None
     try:
         out = [] if isinstance(v, (str, bytes, dict)) else [float(x) for x in v]
     except (TypeError, ValueError):
         out = []
-    if not out or not all(np.isfinite(out)):
-        raise ValueError(f"action_mean_init = {v!r}: must be a list of finite numbers, one per action entry")
-    return out
-
-
-def _speeds(run: dict[str, Any], default: Any) -> list[float]:
-    v = run.get("eval_speeds_kmh", default)
-    try:
-        out = [float(x) for x in v]
-    except (TypeError, ValueError):
-        out = []
-    if not out or not all(np.isfinite(out)) or min(out) < 0:
-        raise ValueError(f"eval_speeds_kmh = {v!r}: must be a non-empty list of finite speeds >= 0 (km/h)")
+    if not out or not all(np.isfinite(out)) or min(out) < lo:
+        raise ValueError(f"{key} = {v!r}: must be a non-empty list of {what}")
     return out
 
 

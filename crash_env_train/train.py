@@ -81,8 +81,6 @@ def train(args: argparse.Namespace) -> Path:
     train_env = agent.make_train_env(cfg, env_kwargs)
     eval_env = agent.make_eval_env(cfg, env_kwargs, train_env)
     model = agent.make_model(cfg, train_env)
-    if cfg["n_timesteps"] < 1:
-        raise ValueError(f"n_timesteps = {cfg['n_timesteps']}: must be at least 1")
     cloned = None
     if cfg.get("init_from"):
         from .pretrain import clone_into
