@@ -30,10 +30,10 @@ import numpy as np
 
 from .cli import command, parser
 from .config import parse_pairs, plain
+from .runs import write_report
 
-#: Used until a task is named: the configurable env on the single-interface damping case.
+#: The task trained when none is named: the single-interface damping task.
 DEFAULT_TASK = "crash_env/Damping1v1-v0"
-FALLBACK_ENV_CONFIG = {"scenario": "single-1v1", "action_mode": "damping"}
 
 #: PPO settings that learn the single-interface task in a couple of minutes on 2 CPUs.
 DEFAULT_HP: dict[str, Any] = {
@@ -82,14 +82,9 @@ def registered_ids() -> list[str]:
 
 
 def resolve_env(task: str | None, env_config: dict[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
-    """The bare env id and the env keyword arguments of a run. Without a task, the task suite's
-    single-interface damping task, or ``TrainCollision-v0`` on ``single-1v1`` / damping."""
+    """The bare env id and the env keyword arguments of a run (without a task, :data:`DEFAULT_TASK`)."""
     ids = registered_ids()
-    if task is None:
-        if DEFAULT_TASK in ids:
-            return DEFAULT_TASK, dict(env_config or {})
-        return "crash_env/TrainCollision-v0", {**FALLBACK_ENV_CONFIG, **(env_config or {})}
-    env_id = bare_id(task)
+    env_id = bare_id(task or DEFAULT_TASK)
     if env_id not in ids:
         raise ValueError(f"unknown env id {task!r}: registered crash_env ids are {', '.join(ids)}")
     return env_id, dict(env_config or {})
@@ -326,8 +321,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "seed": args.seed, "hyperparameters": {**DEFAULT_HP, **hp}, "env_runner_envs": envs,
         "train_wall_s": wall, "history": history, "evaluation": ev,
     }
-    (out / "result.json").write_text(json.dumps(result, indent=1))
-    (out / "result.md").write_text(markdown(result))
+    write_report(out, "result", result, markdown(result), quiet=True)
     pct = ev["reduction_vs_passive_pct"]
     print(f"grid mean peak: policy {ev['policy_mean_peak_g']:.2f} g, passive {ev['passive_mean_peak_g']:.2f} g "
           f"({abs(pct):.1f} % {'below' if pct >= 0 else 'above'}); wrote {out / 'result.json'} and result.md", flush=True)
@@ -337,8 +331,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 def parse_args(argv=None) -> argparse.Namespace:
     p = parser("crash_env_train.rllib", __doc__, epilog=True)
     p.add_argument("--task", default=None,
-                   help=f"any registered crash_env id (default {DEFAULT_TASK}, or crash_env/TrainCollision-v0 "
-                        "with scenario=single-1v1, action_mode=damping where the task suite is missing)")
+                   help=f"any registered crash_env id (default {DEFAULT_TASK})")
     p.add_argument("--env-config", action="append", metavar="KEY=VALUE",
                    help="extra env keyword argument (YAML value), repeatable")
     p.add_argument("--num-env-runners", type=int, default=1, help="remote env runners (0: sample in the driver)")

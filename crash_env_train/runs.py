@@ -205,11 +205,16 @@ def policy_fn(model, norm):
 
 def write_report(out: str | os.PathLike | None, stem: str, data: dict[str, Any], md: str, quiet: bool = False) -> None:
     """A report as ``<stem>.json`` and ``<stem>.md`` in ``out`` (created; ``None``: not written),
-    and its Markdown printed unless ``quiet``."""
+    and its Markdown printed unless ``quiet``. NumPy scalars are written as numbers, any other
+    value JSON has no type for as its string."""
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / f"{stem}.json").write_text(json.dumps(data, indent=1) + "\n")
+        (out / f"{stem}.json").write_text(json.dumps(data, indent=1, default=_json_value) + "\n")
         (out / f"{stem}.md").write_text(md)
     if not quiet:
         print(md)
+
+
+def _json_value(o: Any) -> Any:
+    return o.item() if isinstance(o, np.generic) else str(o)

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import shutil
 import tempfile
 import time
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,8 @@ import numpy as np
 from . import rllib as rl
 from .cli import command, parser
 from .config import parse_value, plain
+from .distributed import run_all
+from .runs import write_report
 
 METRIC = "mean_peak_g"
 STATE = "trial_state.json"
@@ -63,29 +65,25 @@ class SB3Policy:
         return np.asarray(a, dtype=np.float32).reshape(o.shape[0], -1)
 
 
-def _eval_slice(policy, env_id, env_config, speeds, seeds):
+def _eval_slice(policy, env_id, env_config, part):
     import torch
 
     torch.set_num_threads(1)
-    return rl.grid_peaks(policy, env_id, env_config, speeds, seeds)
+    return rl.grid_peaks(policy, env_id, env_config, *part)
 
 
 def distributed_grid_peaks(policy, env_id: str, env_config: dict[str, Any], speeds_kmh: Sequence[float],
                            seeds: Sequence[int], workers: int, num_cpus: float = 0) -> np.ndarray:
-    """:func:`crash_env_train.rllib.grid_peaks` spread over ``workers`` Ray tasks, each evaluating a
-    contiguous slice of the grid; the same peaks as one local batch. Ray must be initialised.
+    """:func:`crash_env_train.rllib.grid_peaks` spread over ``workers`` Ray tasks
+    (:func:`crash_env_train.distributed.run_all` on the running Ray instance, else a new local
+    one), each evaluating a contiguous slice of the grid; the same peaks as one local batch.
     ``num_cpus`` per task is 0 by default, so that tasks started from inside a Tune trial never
     wait for CPUs the trials hold (a slice is milliseconds of native stepping)."""
-    import ray
-
     n = len(speeds_kmh)
-    workers = max(1, min(int(workers), n))
-    bounds = np.linspace(0, n, workers + 1).round().astype(int)
-    task = ray.remote(num_cpus=num_cpus)(_eval_slice)
-    ref = ray.put(policy)
-    refs = [task.remote(ref, env_id, dict(env_config), list(speeds_kmh[a:b]), list(seeds[a:b]))
-            for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
-    return np.concatenate(ray.get(refs))
+    cuts = np.linspace(0, n, max(1, min(int(workers), n)) + 1).round().astype(int)
+    parts = [(list(speeds_kmh[a:b]), list(seeds[a:b])) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+    return np.concatenate(run_all(partial(_eval_slice, policy, env_id, dict(env_config)), parts, "local",
+                                  num_cpus=num_cpus))
 
 
 def evaluate_policy(policy, env_id: str, env_config: dict[str, Any], eval_workers: int = 0) -> dict[str, Any]:
@@ -359,23 +357,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     first = grid[0].config if len(grid) else {"trainer": args.trainer, "timesteps": args.timesteps}
     out = {"trainer": first["trainer"], "timesteps": first["timesteps"], "wall_s": wall,
            "experiment": str(exp_dir), "trials": rows, "table": table}
-    (exp_dir / "sweep.json").write_text(json.dumps(out, indent=1, default=_json_default))
-    (exp_dir / "sweep.md").write_text(markdown(table, out["trainer"], out["timesteps"]))
+    write_report(exp_dir, "sweep", out, markdown(table, out["trainer"], out["timesteps"]))
     errors = [r for r in rows if r["error"]]
-    print(markdown(table, out["trainer"], out["timesteps"]))
     print(f"{len(rows)} trials ({len(errors)} errored) in {wall:.0f} s; wrote {exp_dir / 'sweep.md'} and sweep.json",
           flush=True)
     if errors:
         print(f"resume with: python -m crash_env_train.sweep --storage {storage} --name {args.name} --resume", flush=True)
     return out
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, float) and math.isnan(o):
-        return None
-    return str(o)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
