@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---:|---|---|---|---:|")
     for name, c in ctrl.items():
         s = brake_statistics(t, c)
-        pk = reference.eval_peaks(t, c)[0].mean()
+        pk = reference.eval_peaks(t, c).mean()
         f = ", ".join
         print(f"| {name} | {pk:.3f} | {f(f'{x:.2f}' for x in s['brake_approach'])} | "
               f"{f(f'{x:.2f}' for x in s['brake_contact'])} | {f(f'{x:.2f}' for x in s['full_brake_share_approach'])} | "

@@ -70,7 +70,7 @@ def generalise(run: str | Path, budget_factor: float = 0.25, which: str = "best"
         t0 = time.perf_counter()
         improved = reference.improve_entry(v, ref, {"policy": policy}, settings)
         ref["wall_time_s"]["oracle_improvement"] = round(time.perf_counter() - t0, 1)
-        p, _ = reference.eval_peaks(v, policy)
+        p = reference.eval_peaks(v, policy)
         rep = compare(v, p, ref)
         rows.append({"variant": v.id, "kwargs": {k: val for k, val in v.kwargs.items() if k != "scenario"},
                      "episodes": len(p), "policy": rep["policy"], "reference": rep["reference"],

@@ -88,10 +88,9 @@ def eval_episodes(t: Task, controller: baselines.Controller | np.ndarray, **kw: 
     return crash_env.run_episodes(t.kwargs, controller, seeds=[s for s, _ in es], speeds_kmh=[v for _, v in es], **kw)
 
 
-def eval_peaks(t: Task, controller: baselines.Controller | np.ndarray) -> tuple[np.ndarray, list[dict]]:
-    """Peaks (g) and final infos of ``controller`` on the task's evaluation set (:func:`eval_episodes`)."""
-    ep = eval_episodes(t, controller)
-    return ep.peaks, ep.infos
+def eval_peaks(t: Task, controller: baselines.Controller | np.ndarray) -> np.ndarray:
+    """Peaks (g) of ``controller`` on the task's evaluation set (:func:`eval_episodes`)."""
+    return eval_episodes(t, controller, summaries=False).peaks
 
 
 def _entry(p: np.ndarray, **extra: Any) -> dict[str, Any]:
@@ -101,9 +100,15 @@ def _entry(p: np.ndarray, **extra: Any) -> dict[str, Any]:
 
 def _best_fixed(t: Task, layout: Layout, brake: float) -> tuple[float, np.ndarray]:
     grid = layout.c_grid(C_GRID_SIZE)
-    table = np.stack([eval_peaks(t, baselines.constant_damping(layout, c, brake=brake))[0] for c in grid])
+    table = np.stack([eval_peaks(t, baselines.constant_damping(layout, c, brake=brake)) for c in grid])
     k, c = best_global(table, grid)
     return c, table[k]
+
+
+def _tuned_feedback(t: Task, layout: Layout, brake: float) -> dict[str, Any]:
+    """The feedback law's entry at the stroke margin best on the evaluation set, brakes at ``brake``."""
+    m, _ = baselines.tune_margin(lambda m: np.mean(eval_peaks(t, baselines.feedback_law(layout, m, brake=brake))))
+    return _entry(eval_peaks(t, baselines.feedback_law(layout, m, brake=brake)), margin=m)
 
 
 def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = True,
@@ -115,16 +120,14 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     mode = layout.action_mode
     es = t.eval_set()
     ctrl: dict[str, Any] = {}
-    p_passive, inf_passive = eval_peaks(t, layout.passive)
-    ctrl[PASSIVE] = _entry(p_passive)
+    passive = eval_episodes(t, layout.passive)
+    ctrl[PASSIVE] = _entry(passive.peaks)
     if mode in ("damping", "both"):
         c, p = _best_fixed(t, layout, -1.0)
         ctrl[FIXED] = _entry(p, damping_N_s_per_m=c)
-        m_best, _ = baselines.tune_margin(lambda m: np.mean(eval_peaks(t, baselines.feedback_law(layout, m))[0]))
-        ctrl[FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, m_best))[0], margin=m_best)
+        ctrl[FEEDBACK] = _tuned_feedback(t, layout, -1.0)
     if mode in ("braking", "both"):
-        p_brake, inf_brake = eval_peaks(t, baselines.emergency_braking(layout))
-        ctrl[BRAKING] = _entry(p_brake)
+        ctrl[BRAKING] = _entry(eval_peaks(t, baselines.emergency_braking(layout)))
     if mode == "both":
         c, p = _best_fixed(t, layout, 1.0)
         ctrl[BRAKING_FIXED] = _entry(p, damping_N_s_per_m=c)
@@ -135,14 +138,13 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
     ctrl[ORACLE] = _entry(p_oracle, evaluations=[r["evaluations"] for r in res],
                           source=[r["source"] for r in res])
     # Safety net: the oracle replays every warm start, so it is never above them per episode.
-    for label in (PASSIVE, FIXED, FEEDBACK, BRAKING, BRAKING_FIXED, BRAKING_FEEDBACK, BRAKING_LAW):
-        if label in ctrl:
-            worse = p_oracle > np.asarray(ctrl[label]["peaks_g"]) + PEAK_TOL
-            if worse.any():
-                print(f"warning: oracle above {label} on episodes {np.flatnonzero(worse).tolist()}", file=sys.stderr)
+    for label, e in ctrl.items():
+        worse = p_oracle > np.asarray(e["peaks_g"]) + PEAK_TOL
+        if worse.any():
+            print(f"warning: oracle above {label} on episodes {np.flatnonzero(worse).tolist()}", file=sys.stderr)
     bound_note = None
     if mode == "damping":
-        b = bounds.lower_bounds_g(t.kwargs["scenario"], [i["impact_speed_kmh"] for i in inf_passive])
+        b = bounds.lower_bounds_g(t.kwargs["scenario"], [i["impact_speed_kmh"] for i in passive.infos])
         if b is not None:
             ctrl[BOUND] = _entry(b, kind=bounds.bound_kind(t.kwargs["scenario"]))
     else:
@@ -175,14 +177,13 @@ def braking_references(t: Task, layout: Layout | None = None) -> dict[str, dict[
         return out
     margin = None
     if mode == "both":
-        margin, _ = baselines.tune_margin(lambda m: np.mean(eval_peaks(t, baselines.feedback_law(layout, m, brake=1.0))[0]))
-        out[BRAKING_FEEDBACK] = _entry(eval_peaks(t, baselines.feedback_law(layout, margin, brake=1.0))[0],
-                                       margin=margin)
+        out[BRAKING_FEEDBACK] = _tuned_feedback(t, layout, 1.0)
+        margin = out[BRAKING_FEEDBACK]["margin"]
     best: tuple[float, dict[str, Any], np.ndarray] | None = None
 
     def offer(par: dict[str, Any]) -> None:
         nonlocal best
-        p = eval_peaks(t, baselines.braking_law(layout, **par))[0]
+        p = eval_peaks(t, baselines.braking_law(layout, **par))
         if best is None or p.mean() < best[0]:
             best = (float(p.mean()), par, p)
 
@@ -218,11 +219,8 @@ def add_braking_references(t: Task, entry: dict[str, Any]) -> dict[str, Any]:
         laws[BRAKING_FEEDBACK] = baselines.feedback_law(layout, new[BRAKING_FEEDBACK]["margin"], brake=1.0)
     changed = improve_entry(t, entry, laws, settings)
     _set_oracle(entry, np.asarray(entry["controllers"][ORACLE]["peaks_g"], dtype=float))
-    wall = _add_wall_time(entry, "baselines", t0)
-    if not changed:
-        return {}
-    return {"controllers": list(laws), "episodes": changed, "wall_time_s": wall,
-            "date": datetime.date.today().isoformat()}
+    rec = _pass_record(entry, "baselines", t0, controllers=list(laws), episodes=changed)
+    return rec if changed else {}
 
 
 def _ordered(ctrl: dict[str, Any]) -> dict[str, Any]:
@@ -257,7 +255,7 @@ def improve_entry(t: Task, entry: dict[str, Any], policies: dict[str, Any],
     a lower peak replaces the oracle's there, and every controller's normalised score is
     recomputed. Returns the episodes changed."""
     layout = Layout(t.kwargs)
-    peaks = {name: eval_peaks(t, pol)[0] for name, pol in policies.items()}
+    peaks = {name: eval_peaks(t, pol) for name, pol in policies.items()}
     p_oracle = np.asarray(entry["controllers"][ORACLE]["peaks_g"], dtype=float)
     results, best = {}, {}
     for i, (seed, speed) in enumerate(t.eval_set()):
@@ -296,13 +294,14 @@ def _set_oracle(entry: dict[str, Any], p_oracle: np.ndarray) -> None:
         e["normalised_score"] = normalised_score(entry["controllers"][PASSIVE]["mean_g"], e["mean_g"], o["mean_g"])
 
 
-def _add_wall_time(entry: dict[str, Any], key: str, t0: float) -> float:
-    """Add the wall time since ``t0`` (s, rounded) to the entry's ``key`` and total; return it."""
+def _pass_record(entry: dict[str, Any], key: str, t0: float, **fields: Any) -> dict[str, Any]:
+    """The record of a pass over ``entry`` that began at ``t0``: ``fields``, its wall time (s,
+    rounded; added to the entry's ``key`` and total) and today's date."""
     wall = round(time.perf_counter() - t0, 1)
     w = entry["wall_time_s"]
     w[key] = round(w.get(key, 0.0) + wall, 1)
     w["total"] = round(w["total"] + wall, 1)
-    return wall
+    return fields | {"wall_time_s": wall, "date": datetime.date.today().isoformat()}
 
 
 def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSettings,
@@ -317,9 +316,7 @@ def resolve_entry(t: Task, entry: dict[str, Any], settings: oracle.OracleSetting
     res = oracle.oracle_peaks(t, run, progress=progress, address=address)
     changed = _lower_oracle(entry, dict(enumerate(res)), "solved again")
     entry["oracle_settings"] = oracle.settings_dict(settings)
-    wall = _add_wall_time(entry, "oracle_resolve", t0)
-    return {"settings": oracle.settings_dict(run), "episodes": changed, "wall_time_s": wall,
-            "date": datetime.date.today().isoformat()}
+    return _pass_record(entry, "oracle_resolve", t0, settings=oracle.settings_dict(run), episodes=changed)
 
 
 def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: float = 1.0) -> dict[str, Any]:
@@ -332,9 +329,8 @@ def improve_from(entry: dict[str, Any], runs: list[str | Path], budget_factor: f
     pols = {str(r): run_policy(r, task_id=t.id)[0] for r in runs}
     t0 = time.perf_counter()
     changed = improve_entry(t, entry, pols, settings)
-    wall = _add_wall_time(entry, "oracle_improvement", t0)
-    return {"runs": [str(r) for r in runs], "budget_factor": budget_factor, "episodes": changed,
-            "wall_time_s": wall, "date": datetime.date.today().isoformat()}
+    return _pass_record(entry, "oracle_improvement", t0, runs=[str(r) for r in runs], budget_factor=budget_factor,
+                        episodes=changed)
 
 
 def machine() -> str:

@@ -40,8 +40,7 @@ def policy_peaks(run: str | Path, t: Task | None = None, which: str = "best") ->
             raise ValueError(f"{run}: not trained on a task (train --task); give the task to evaluate on")
         t = task(cfg["task"])
     check_spaces(env_kwargs_of(cfg), t)
-    p, _ = reference.eval_peaks(t, policy)
-    return t, p, cfg
+    return t, reference.eval_peaks(t, policy), cfg
 
 
 def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[str, Any]:

@@ -84,7 +84,7 @@ def test_run_folder_loads_like_an_sb3_run(tmp_path):
     model, cfg, norm, path = load_run(out["run"])
     assert cfg["algo"] == "search" and norm is None and path.name == "best_model.npz"
     rep = out["report"]
-    p, _ = reference.eval_peaks(BRAKING, model)
+    p = reference.eval_peaks(BRAKING, model)
     np.testing.assert_allclose(rep["policy"]["peaks_g"], p)
     assert rep["policy"]["over_oracle"] >= 0.99  # a two-generation policy is nowhere near the oracle
 
