@@ -80,9 +80,11 @@ def find_run(root: Path, algo: str, t: Task, seed: int) -> Path | None:
     return None
 
 
-def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
-              ref_file: str | Path = reference.REFERENCE_FILE, search_extra: list[str] | None = None) -> Path:
-    """Train (in a subprocess, so runs are isolated and parallel) and evaluate one run."""
+def train_one(root: Path, extra: list[str], ref_file: str | Path, search_extra: list[str],
+              job: tuple[str, Task, int]) -> Path:
+    """Train (in a subprocess, so runs are isolated and parallel) and evaluate the run of one
+    ``(algo, task, seed)`` (what a local worker or a Ray task runs)."""
+    algo, t, seed = job
     done = find_run(root, algo, t, seed)
     if done is not None:
         return done
@@ -91,7 +93,7 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
     before = set((slot / algo).glob(f"{t.name}_*"))
     if algo == "search":  # the policy search, at the task's settings of hyperparams/search.yml
         cmd = [sys.executable, "-m", "crash_env_train.search", "--task", t.name, "--seed", str(seed),
-               "--runs", str(slot), "--quiet", "--no-evaluate", *(search_extra or [])]
+               "--runs", str(slot), "--quiet", "--no-evaluate", *search_extra]
     else:
         cmd = [sys.executable, "-m", "crash_env_train.train", "--algo", algo, "--task", t.name, "--seed", str(seed),
                "--runs", str(slot), "--no-progress", *extra]
@@ -103,11 +105,6 @@ def train_one(root: Path, algo: str, t: Task, seed: int, extra: list[str],
     (run_dir,) = set((slot / algo).glob(f"{t.name}_*")) - before
     task_report(run_dir, ref_file=ref_file, quiet=True)
     return run_dir
-
-
-def _policy_peaks(run_dir: Path) -> np.ndarray:
-    """The evaluation-set peaks (g) of a finished run, from its task report."""
-    return np.asarray(json.loads((run_dir / "task_report.json").read_text())["policy"]["peaks_g"], dtype=float)
 
 
 def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, command: str) -> list[str]:
@@ -125,7 +122,7 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
         runs = runs_of[t.id] = [d for a in algos for s in suite["seeds"] if (d := find_run(root, a, t, int(s)))]
         # Judged against the oracle being improved (a reused run's report may predate it).
         oracle = np.asarray(entry["controllers"][reference.ORACLE]["peaks_g"], dtype=float)
-        below = [d for d in runs if np.any(_policy_peaks(d) < oracle - reference.PEAK_TOL)]
+        below = [d for d in runs if np.any(np.asarray(_report(d)["policy"]["peaks_g"]) < oracle - reference.PEAK_TOL)]
         if not below:
             continue
         imp = reference.improve_from(entry, below)
@@ -141,11 +138,9 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
     return changed
 
 
-def _train_job(root: Path, extra: list[str], ref_file: str, search_extra: list[str],
-               job: tuple[str, Task, int]) -> Path:
-    """:func:`train_one` of one ``(algo, task, seed)`` (what a local worker or a Ray task runs)."""
-    algo, t, seed = job
-    return train_one(root, algo, t, seed, extra, ref_file, search_extra)
+def _report(run_dir: Path) -> dict[str, Any]:
+    """A finished run's task report."""
+    return json.loads((run_dir / "task_report.json").read_text())
 
 
 def _rel(path: str) -> str:
@@ -183,7 +178,7 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
             for s in seeds:
                 d = find_run(root, algo, t, s)
                 if d is not None:
-                    rep = json.loads((d / "task_report.json").read_text())
+                    rep = _report(d)
                     # Scored against this leaderboard's reference data, whichever the run's report used.
                     rep["policy"] = compare(t, np.asarray(rep["policy"]["peaks_g"], dtype=float), ref)["policy"]
                     rep["train_wall_time_s"] = json.loads((d / "train_summary.json").read_text())["wall_time_s"]
@@ -360,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.time()
         where = f"as Ray tasks on {args.address}" if args.address else f"{args.jobs} at a time"
         print(f"{len(jobs)} runs, {where} -> {root}", flush=True)
-        dirs = run_all(partial(_train_job, root, args.train_arg, str(Path(args.reference).resolve()), args.search_arg), jobs,
+        dirs = run_all(partial(train_one, root, args.train_arg, str(Path(args.reference).resolve()), args.search_arg), jobs,
                        args.address, jobs=max(1, args.jobs))
         for (a, t, s), d in zip(jobs, dirs, strict=True):
             print(f"  {a} {t.name} seed {s}: {d}", flush=True)
