@@ -191,7 +191,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None, **kwargs):
 
 def build_config(env_id: str, env_config: dict[str, Any] | None = None, num_env_runners: int = 1,
                  num_envs_per_runner: int = 16, seed: int = 0, hp: dict[str, Any] | None = None,
-                 vectorize_mode: str = "vector_entry_point", rollout_fragment_length: int | str = "auto"):
+                 vectorize_mode: str = "vector_entry_point"):
     """The PPO config (new API stack, torch) on the native vector env of ``env_id``."""
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
@@ -203,8 +203,7 @@ def build_config(env_id: str, env_config: dict[str, Any] | None = None, num_env_
         .framework("torch")
         .environment(worker_env_id(env_id), env_config=dict(env_config or {}))
         .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=num_envs_per_runner,
-                     gym_env_vectorize_mode=vectorize_mode, num_cpus_per_env_runner=1,
-                     rollout_fragment_length=rollout_fragment_length)
+                     gym_env_vectorize_mode=vectorize_mode, num_cpus_per_env_runner=1)
         .learners(num_learners=0)
         .training(lr=p["lr"], gamma=p["gamma"], lambda_=p["lambda_"],
                   train_batch_size_per_learner=p["train_batch_size_per_learner"],

@@ -211,7 +211,7 @@ def trial(config: dict[str, Any]) -> None:
     total, chunks = int(config["timesteps"]), max(1, int(config.get("chunks", 4)))
     cls = SB3Trainer if config["trainer"] == "sb3" else RLlibTrainer
     trainer = cls(env_id, env_config, int(config["seed"]), total, hp)
-    state = {"chunk": 0, "restored_from_chunk": None, "timesteps": 0}
+    state = {"chunk": 0, "restored_from_chunk": -1, "timesteps": 0}
     ckpt = tune.get_checkpoint()
     if ckpt is not None:
         with ckpt.as_directory() as d:
@@ -227,8 +227,7 @@ def trial(config: dict[str, Any]) -> None:
             info = trainer.learn(max(step_target - trainer.steps, 1))
             state.update(chunk=k + 1, timesteps=info["timesteps"])
             metrics = {"chunk": k + 1, "timesteps": info["timesteps"], "done": False,
-                       "restored_from_chunk": state["restored_from_chunk"] if state["restored_from_chunk"] is not None
-                       else -1}
+                       "restored_from_chunk": state["restored_from_chunk"]}
             if state["chunk"] == chunks:
                 ev = evaluate_policy(trainer.policy(), env_id, env_config, int(config.get("eval_workers", 0)))
                 metrics.update(ev, done=True, wall_s=time.time() - t0)

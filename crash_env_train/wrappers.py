@@ -13,31 +13,29 @@ from crash_env.tasks import EVAL_SEED
 
 
 class FixedSpeedVecEnv(TrainCollisionVecEnv):
-    """A native SB3 VecEnv whose env ``i`` starts every ``reset()`` at ``speeds_kmh[i]`` (and
-    ``gap_m``, if given), seeded ``EVAL_SEED + i``: a deterministic evaluation set for
+    """A native SB3 VecEnv whose env ``i`` starts every ``reset()`` at ``speeds_kmh[i]``, seeded
+    ``EVAL_SEED + i``: a deterministic evaluation set for
     ``EvalCallback``. (The plain ``set_options`` lasts for one ``reset()`` only;
     ``evaluate_policy`` resets at every evaluation.) Episodes that auto-reset inside the batch draw
     random speeds, but ``evaluate_policy`` with ``n_eval_episodes = num_envs`` counts only the
     first of each env."""
 
-    def __init__(self, speeds_kmh: Sequence[float], num_threads: int = 1, gap_m: float | None = None, **env_kwargs):
+    def __init__(self, speeds_kmh: Sequence[float], num_threads: int = 1, **env_kwargs):
         self.speeds_kmh = [float(v) for v in speeds_kmh]
-        self.gap_m = gap_m
         super().__init__(len(self.speeds_kmh), num_threads, **env_kwargs)
 
     def reset(self):
-        opts = [{"speed_kmh": v} | ({} if self.gap_m is None else {"gap_m": self.gap_m}) for v in self.speeds_kmh]
-        self.set_options(opts)
+        self.set_options([{"speed_kmh": v} for v in self.speeds_kmh])
         self.seed(EVAL_SEED)  # env i: EVAL_SEED + i, so the gap (braking modes) repeats too
         return super().reset()
 
     def __getstate__(self):
         st = super().__getstate__()
-        st["speeds_kmh"], st["gap_m"] = self.speeds_kmh, self.gap_m
+        st["speeds_kmh"] = self.speeds_kmh
         return st
 
     def __setstate__(self, state):
-        self.__init__(state["speeds_kmh"], state["num_threads"], state["gap_m"], **state["kwargs"])
+        self.__init__(state["speeds_kmh"], state["num_threads"], **state["kwargs"])
 
 
 class _ContactReader(VecEnvWrapper):
