@@ -66,9 +66,9 @@ def clone_into(model, train_env, spec: dict[str, Any], seed: int = 0) -> dict[st
     norm = train_env if isinstance(train_env, VecNormalize) else None
     n = train_env.num_envs
     obs = train_env.reset()
-    raw = norm.get_original_obs() if norm is not None else obs
     raws, acts, rews, dones = [], [], [], []
     for _ in range(max(s["steps"] // n, 1)):
+        raw = norm.get_original_obs() if norm is not None else obs
         a = np.clip(teacher(np.asarray(raw, dtype=np.float32)), -1, 1)
         if a.shape[1] != train_env.action_space.shape[0]:
             raise ValueError(f"init_from {s['run']}: the teacher has {a.shape[1]} actions, the task "
@@ -78,7 +78,6 @@ def clone_into(model, train_env, spec: dict[str, Any], seed: int = 0) -> dict[st
         obs, rew, done, _ = train_env.step(a)
         rews.append(norm.get_original_reward() if norm is not None else rew)
         dones.append(done)
-        raw = norm.get_original_obs() if norm is not None else obs
     raw_all, act_all = np.stack(raws), np.stack(acts)
     rew_all, done_all = np.stack(rews).astype(np.float64), np.stack(dones).astype(bool)
     if norm is not None and norm.norm_reward:
@@ -102,15 +101,10 @@ def clone_into(model, train_env, spec: dict[str, Any], seed: int = 0) -> dict[st
         tot_a = tot_v = 0.0
         for b in range(0, len(perm), s["batch_size"]):
             i = perm[b:b + s["batch_size"]]
-            feats = policy.extract_features(x_t[i])
-            if isinstance(feats, tuple):  # separate actor and critic feature extractors
-                pi_f, vf_f = feats
-                lat_pi, lat_vf = policy.mlp_extractor.forward_actor(pi_f), policy.mlp_extractor.forward_critic(vf_f)
-            else:
-                lat_pi, lat_vf = policy.mlp_extractor(feats)
-            loss_a = torch.mean((policy.action_net(lat_pi) - a_t[i]) ** 2)
+            # The actor's mean (the action layer's output) and the critic, each through its own features.
+            loss_a = torch.mean((policy.get_distribution(x_t[i]).distribution.mean - a_t[i]) ** 2)
             ki = k_t[i]
-            v = policy.value_net(lat_vf).flatten()
+            v = policy.predict_values(x_t[i]).flatten()
             loss_v = torch.mean((v[ki] - r_t[i][ki]) ** 2) if bool(ki.any()) else torch.zeros(())
             opt.zero_grad()
             (loss_a + 0.5 * loss_v).backward()
