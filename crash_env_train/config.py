@@ -168,20 +168,13 @@ def resolve_config(args: Any) -> dict[str, Any]:
         env_kwargs["speed_range_kmh"] = [float(v) for v in args.speed_range]
     if args.max_time is not None:
         env_kwargs["max_time"] = float(args.max_time)
-    cfg: dict[str, Any] = {
-        "algo": args.algo,
-        "env_id": t.id if t is not None else ENV_ID,
-        "task": t.id if t is not None else None,
-        "scenario": args.scenario,
-        "action_mode": args.action_mode,
-        "env_kwargs": env_kwargs,
-    }
+    cfg: dict[str, Any] = {"algo": args.algo, "env_id": t.id if t is not None else ENV_ID,
+                           "task": t.id if t is not None else None, "scenario": args.scenario,
+                           "action_mode": args.action_mode, "env_kwargs": env_kwargs}
     env_config = resolved_env_config(cfg)
     speed_lo, speed_hi = env_config["speed_range_kmh"]
     cfg |= {
-        "env_config": env_config,
-        "seed": args.seed,
-        "num_threads": args.threads,
+        "env_config": env_config, "seed": args.seed, "num_threads": args.threads,
         # One torch thread unless told: on a small shared machine more threads are much slower.
         "torch_threads": _count(run, "torch_threads", 1, 0),
         "n_envs": _count(run, "n_envs", 16),

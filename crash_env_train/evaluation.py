@@ -28,9 +28,7 @@ POLICY, PASSIVE, FIXED_SPEED, FIXED_GLOBAL, FEEDBACK, BRAKING, BOUND = (
     "lower bound")
 
 
-# --------------------------------------------------------------------------------------------
-# Episodes (all through crash_env.run_episodes)
-# --------------------------------------------------------------------------------------------
+# --- Episodes (all through crash_env.run_episodes) ---
 def episode_infos(env_kwargs: dict[str, Any], controller: Controller | np.ndarray, spec: dict[str, Any],
                   num_threads: int = 1) -> list[dict[str, Any]]:
     """The final infos of ``controller`` on an evaluation set ``spec`` (``{"seeds": [...]}``,
@@ -56,9 +54,7 @@ def summarise(p: np.ndarray, end_stop_hits: int | None, bound: np.ndarray | None
     return out | {"peaks_g": [float(x) for x in p], "impact_speed_kmh": impact_kmh, "speed_kmh": speed_kmh}
 
 
-# --------------------------------------------------------------------------------------------
-# Fixed-damping search
-# --------------------------------------------------------------------------------------------
+# --- Fixed-damping search ---
 def fixed_damping_search(env_kwargs: dict, layout: Layout, c_grid: np.ndarray, sets: dict[str, dict],
                          num_threads: int = 1) -> dict[str, np.ndarray]:
     """Peaks ``[len(c_grid), n]`` of every constant damping on every evaluation set (``sets``:
@@ -83,9 +79,7 @@ def best_global(table: np.ndarray, c_grid: np.ndarray) -> tuple[int, float]:
     return k, float(c_grid[k])
 
 
-# --------------------------------------------------------------------------------------------
-# The report
-# --------------------------------------------------------------------------------------------
+# --- The report ---
 def evaluation_sets(episodes: int, seed: int, grid: np.ndarray) -> dict[str, dict[str, Any]]:
     """The two evaluation sets of a report: ``random`` (env seeds ``seed .. seed+N-1``, drawn
     speeds) and ``grid`` (fixed speeds, env ``i`` seeded ``EVAL_SEED + i`` so whatever else is
@@ -192,21 +186,11 @@ def evaluate(run: str | Path, episodes: int = 100, seed: int = 10_000, grid: np.
     # braking from the start gives the lowest impact speed.
     results = results_with_bounds(env_kwargs["scenario"], infos, BRAKING if braking else PASSIVE)
     goals = goals_of(results, env_kwargs["scenario"])
-    report = {
-        "run": str(run_dir),
-        "model": str(model_path),
-        "algo": cfg["algo"],
-        "scenario": scenario_name(cfg["scenario"]),
-        "action_mode": cfg["action_mode"],
-        "speed_range_kmh": [lo, hi],
-        "random_set": {"episodes": episodes, "seeds": [seed, seed + episodes - 1]},
-        "grid_kmh": [float(v) for v in grid],
-        "controllers": list(results["random"]),
-        "results": results,
-        "goals": goals,
-        "baselines": extra,
-        "eval_wall_time_s": None,
-    }
+    report = {"run": str(run_dir), "model": str(model_path), "algo": cfg["algo"],
+              "scenario": scenario_name(cfg["scenario"]), "action_mode": cfg["action_mode"],
+              "speed_range_kmh": [lo, hi], "random_set": {"episodes": episodes, "seeds": [seed, seed + episodes - 1]},
+              "grid_kmh": [float(v) for v in grid], "controllers": list(results["random"]), "results": results,
+              "goals": goals, "baselines": extra, "eval_wall_time_s": None}
     if plots:
         plot_peaks(results, out / "peak_vs_speed.png", f"{report['scenario']} ({cfg['algo'].upper()}, {cfg['action_mode']})",
                    goals.get("bound_kind"))

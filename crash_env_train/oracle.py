@@ -115,9 +115,7 @@ def settings_for(task_id: str) -> OracleSettings:
     return TASK_SETTINGS.get(task_id, OracleSettings())
 
 
-# --------------------------------------------------------------------------------------------
-# One episode, replayed on a native batch
-# --------------------------------------------------------------------------------------------
+# --- One episode, replayed on a native batch ---
 class Episode:
     """One evaluation episode of a task: ``seed`` and, if not ``None``, a fixed ``speed_kmh``.
 
@@ -175,9 +173,7 @@ class Episode:
                 "peak_step": int(ep.peak_steps[0]), "steps": int(ep.steps[0]), "info": ep.infos[0]}
 
 
-# --------------------------------------------------------------------------------------------
-# Piecewise-linear schedules
-# --------------------------------------------------------------------------------------------
+# --- Piecewise-linear schedules ---
 def _basis(knots: np.ndarray, T: int) -> np.ndarray:
     """``[T, K]``: row ``t`` holds the interpolation weights of the knots at step ``t`` (held outside)."""
     eye = np.eye(len(knots))
@@ -257,9 +253,7 @@ def episode_schedule(ep: Episode, settings: OracleSettings, ref: dict[str, Any] 
     return Schedule(knots, T)
 
 
-# --------------------------------------------------------------------------------------------
-# The search
-# --------------------------------------------------------------------------------------------
+# --- The search ---
 class _Best:
     def __init__(self):
         self.peak, self.source, self.actions = math.inf, None, None
@@ -414,16 +408,9 @@ def solve(ep: Episode, settings: OracleSettings = OracleSettings()) -> dict[str,
         fine = sched.doubled()
         _refine(ep, fine, sched.embed(x, fine), None, settings.refine_budget, settings.seed + 100, best,
                 "refinement CMA-ES", history, settings.combine_moves)
-    return {
-        "peak_g": best.peak,
-        "source": best.source,
-        "evaluations": ep.evaluations,
-        "knots_per_entry": sched.sizes,
-        "warm_start_peaks_g": warm_peaks,
-        "history": history,
-        "actions": best.actions,
-        "wall_time_s": time.perf_counter() - t0,
-    }
+    return {"peak_g": best.peak, "source": best.source, "evaluations": ep.evaluations, "knots_per_entry": sched.sizes,
+            "warm_start_peaks_g": warm_peaks, "history": history, "actions": best.actions,
+            "wall_time_s": time.perf_counter() - t0}
 
 
 class Residual:

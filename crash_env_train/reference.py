@@ -151,17 +151,11 @@ def task_references(t: Task, settings: oracle.OracleSettings, progress: bool = T
         bound_note = "not derived: braking acts on the trains during the impact, outside the bound's assumptions"
     for e in ctrl.values():
         e["normalised_score"] = normalised_score(ctrl[PASSIVE]["mean_g"], e["mean_g"], ctrl[ORACLE]["mean_g"])
-    return {
-        "status": "ok",
-        "task": t.id,
-        "kwargs": plain(t.kwargs),
-        "episodes": [{"seed": s, "speed_kmh": v} for s, v in es],
-        "controllers": ctrl,
-        "bound_note": bound_note,
-        "oracle_settings": oracle.settings_dict(settings),
-        "wall_time_s": {"baselines": round(t_ref, 1), "oracle": round(time.perf_counter() - t0 - t_ref, 1),
-                        "total": round(time.perf_counter() - t0, 1)},
-    }
+    return {"status": "ok", "task": t.id, "kwargs": plain(t.kwargs),
+            "episodes": [{"seed": s, "speed_kmh": v} for s, v in es], "controllers": ctrl, "bound_note": bound_note,
+            "oracle_settings": oracle.settings_dict(settings),
+            "wall_time_s": {"baselines": round(t_ref, 1), "oracle": round(time.perf_counter() - t0 - t_ref, 1),
+                            "total": round(time.perf_counter() - t0, 1)}}
 
 
 def braking_references(t: Task, layout: Layout | None = None) -> dict[str, dict[str, Any]]:

@@ -37,25 +37,15 @@ DEFAULT_TASK = "crash_env/Damping1v1-v0"
 
 #: PPO settings that learn the single-interface task in a couple of minutes on 2 CPUs.
 DEFAULT_HP: dict[str, Any] = {
-    "lr": 3e-4,
-    "gamma": 0.99,
-    "lambda_": 0.95,
-    "train_batch_size_per_learner": 4096,
-    "minibatch_size": 512,
-    "num_epochs": 8,
-    "clip_param": 0.2,
-    "vf_clip_param": 100.0,
-    "entropy_coeff": 0.0,
-    "fcnet_hiddens": [64, 64],
+    "lr": 3e-4, "gamma": 0.99, "lambda_": 0.95, "train_batch_size_per_learner": 4096, "minibatch_size": 512,
+    "num_epochs": 8, "clip_param": 0.2, "vf_clip_param": 100.0, "entropy_coeff": 0.0, "fcnet_hiddens": [64, 64],
     "fcnet_activation": "tanh",
 }
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-# --------------------------------------------------------------------------------------------
-# Env ids and configs
-# --------------------------------------------------------------------------------------------
+# --- Env ids and configs ---
 def parse_env_config(items: Sequence[str] | None) -> dict[str, Any]:
     """``key=value`` pairs (values parsed by :func:`crash_env_train.config.parse_value`)."""
     return {k: tuple(v) if isinstance(v, list) else v for k, v in parse_pairs(items, "--env-config").items()}
@@ -100,9 +90,7 @@ def eval_grid(env_id: str) -> tuple[list[float], list[int]]:
     return speeds, tasks.eval_seeds(len(speeds))
 
 
-# --------------------------------------------------------------------------------------------
-# Evaluation on the native vector env
-# --------------------------------------------------------------------------------------------
+# --- Evaluation on the native vector env ---
 def grid_peaks(policy: Policy | np.ndarray, env_id: str, env_config: dict[str, Any], speeds_kmh: Sequence[float],
                seeds: Sequence[int]) -> np.ndarray:
     """Peak deceleration (g) of one episode per ``(speed, seed)``, all stepped as one native batch
@@ -159,20 +147,12 @@ def evaluate(policy: Policy, env_id: str, env_config: dict[str, Any]) -> dict[st
     speeds, seeds = eval_grid(env_id)
     pol = grid_peaks(policy, env_id, env_config, speeds, seeds)
     pas = grid_peaks(passive_action(env_id, env_config), env_id, env_config, speeds, seeds)
-    return {
-        "speeds_kmh": speeds,
-        "seeds": seeds,
-        "policy_peaks_g": pol.tolist(),
-        "passive_peaks_g": pas.tolist(),
-        "policy_mean_peak_g": float(pol.mean()),
-        "passive_mean_peak_g": float(pas.mean()),
-        "reduction_vs_passive_pct": float(100.0 * (1.0 - pol.mean() / pas.mean())),
-    }
+    return {"speeds_kmh": speeds, "seeds": seeds, "policy_peaks_g": pol.tolist(), "passive_peaks_g": pas.tolist(),
+            "policy_mean_peak_g": float(pol.mean()), "passive_mean_peak_g": float(pas.mean()),
+            "reduction_vs_passive_pct": float(100.0 * (1.0 - pol.mean() / pas.mean()))}
 
 
-# --------------------------------------------------------------------------------------------
-# RLlib
-# --------------------------------------------------------------------------------------------
+# --- RLlib ---
 def init_ray(address: str | None = None, num_cpus: int | None = None, **kwargs):
     """Connect to the cluster at ``address`` (``ray://host:10001`` or ``host:6379``), or start a
     new local Ray instance with ``num_cpus`` (default: every core of the machine): ``address=

@@ -116,9 +116,7 @@ def settings_for(t: Task, path: str | Path | None = None) -> SearchSettings:
     return SearchSettings.from_dict(d)
 
 
-# --------------------------------------------------------------------------------------------
-# The policy
-# --------------------------------------------------------------------------------------------
+# --- The policy ---
 def approach_spec(t: Task) -> np.ndarray:
     """What :func:`approach_features` needs of task ``t``'s layout: the observation indices of the
     velocities either side of the contact and of its gap, their scales, and the striking train's
@@ -274,9 +272,7 @@ class SearchPolicy:
         return None
 
 
-# --------------------------------------------------------------------------------------------
-# One native batch per generation
-# --------------------------------------------------------------------------------------------
+# --- One native batch per generation ---
 class Batch:
     """``popsize × episodes`` lanes of one native vector env: lane ``p·E + e`` runs candidate ``p`` on
     training episode ``e``."""
@@ -322,9 +318,7 @@ class Batch:
         return ep.peaks, np.concatenate(kept).astype(np.float64)
 
 
-# --------------------------------------------------------------------------------------------
-# The search
-# --------------------------------------------------------------------------------------------
+# --- The search ---
 def search(t: Task, s: SearchSettings, run_dir: Path | None = None, progress: bool = True,
            init: SearchPolicy | None = None) -> dict[str, Any]:
     """CMA-ES over the policy's parameters (:mod:`cma`, ask/tell), one native batch per generation.

@@ -41,9 +41,7 @@ METRIC = "mean_peak_g"
 STATE = "trial_state.json"
 
 
-# --------------------------------------------------------------------------------------------
-# Policies that travel (to Ray tasks and back from checkpoints)
-# --------------------------------------------------------------------------------------------
+# --- Policies that travel (to Ray tasks and back from checkpoints) ---
 class SB3Policy:
     """Deterministic SB3 policy on raw observations: the torch policy network and, when the run
     normalised observations, a copy of ``VecNormalize``'s observation statistics. Picklable
@@ -96,9 +94,7 @@ def evaluate_policy(policy, env_id: str, env_config: dict[str, Any], eval_worker
     return {"peaks_g": peaks.tolist(), METRIC: float(peaks.mean()), "worst_peak_g": float(peaks.max())}
 
 
-# --------------------------------------------------------------------------------------------
-# Trainers: chunks of a budget, a checkpoint after each
-# --------------------------------------------------------------------------------------------
+# --- Trainers: chunks of a budget, a checkpoint after each ---
 class SB3Trainer:
     """SB3 through training/'s own pieces: the run config from ``crash_env_train.train``'s arguments
     (``config.resolve_config``), the env stack and model (``agent.make_train_env``,
@@ -194,9 +190,7 @@ def _task_kwargs(env_id: str) -> dict[str, Any]:
     return dict(t.kwargs) if t is not None else {}
 
 
-# --------------------------------------------------------------------------------------------
-# The trial
-# --------------------------------------------------------------------------------------------
+# --- The trial ---
 def trial(config: dict[str, Any]) -> None:
     """One Tune trial: train ``config["timesteps"]`` steps in ``config["chunks"]`` chunks, a
     checkpoint (model + progress) after each, then evaluate and report the grid mean peak.
@@ -243,9 +237,7 @@ def trial(config: dict[str, Any]) -> None:
         trainer.close()
 
 
-# --------------------------------------------------------------------------------------------
-# The sweep
-# --------------------------------------------------------------------------------------------
+# --- The sweep ---
 def parse_grid(items: Sequence[str] | None) -> dict[str, list[Any]]:
     """``key=v1,v2`` -> ``{key: [v1, v2]}`` (values parsed as YAML)."""
     out: dict[str, list[Any]] = {}
@@ -262,19 +254,13 @@ def param_space(args: argparse.Namespace) -> dict[str, Any]:
 
     env_config = rl.parse_env_config(args.env_config)
     ids = [rl.resolve_env(t, env_config)[0] for t in args.tasks]  # a named task takes env_config as it is
-    grid = parse_grid(args.grid)
-    hp = {k: tune.grid_search(v) for k, v in grid.items()}
-    return {
-        "env_id": tune.grid_search(ids) if len(ids) > 1 else ids[0],
-        "env_config": plain(env_config),
-        "seed": tune.grid_search(list(args.seeds)) if len(args.seeds) > 1 else args.seeds[0],
-        "hp": hp,
-        "trainer": args.trainer,
-        "timesteps": args.timesteps,
-        "chunks": args.chunks,
-        "eval_workers": args.eval_workers,
-        "fail_once": os.path.abspath(args.fail_once) if args.fail_once else None,
-    }
+    def grid(values: list[Any]) -> Any:
+        return tune.grid_search(list(values)) if len(values) > 1 else values[0]
+
+    return {"env_id": grid(ids), "env_config": plain(env_config), "seed": grid(args.seeds),
+            "hp": {k: tune.grid_search(v) for k, v in parse_grid(args.grid).items()}, "trainer": args.trainer,
+            "timesteps": args.timesteps, "chunks": args.chunks, "eval_workers": args.eval_workers,
+            "fail_once": os.path.abspath(args.fail_once) if args.fail_once else None}
 
 
 def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -120,12 +120,9 @@ def train(args: argparse.Namespace) -> Path:
     if isinstance(train_env, VecNormalize):
         train_env.save(str(run_dir / "vecnormalize.pkl"))
     ev = callbacks.callbacks[0]
-    summary = {
-        "wall_time_s": wall,
-        "steps_per_s": cfg["n_timesteps"] / wall,
-        "best_eval_mean_peak_g": float(-ev.best_mean_reward) if np.isfinite(ev.best_mean_reward) else None,
-        "evaluations": len(ev.evaluations_results),
-    }
+    summary = {"wall_time_s": wall, "steps_per_s": cfg["n_timesteps"] / wall,
+               "best_eval_mean_peak_g": float(-ev.best_mean_reward) if np.isfinite(ev.best_mean_reward) else None,
+               "evaluations": len(ev.evaluations_results)}
     if cloned is not None:
         summary["init_from"] = cloned
     (run_dir / "train_summary.json").write_text(json.dumps(summary, indent=1))
