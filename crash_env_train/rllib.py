@@ -23,6 +23,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ import numpy as np
 
 from .cli import command, parser
 from .config import parse_pairs, plain
+from .distributed import run_all
 from .runs import write_report
 
 #: The task trained when none is named: the single-interface damping task.
@@ -106,6 +108,27 @@ def grid_peaks(policy: Policy | np.ndarray, env_id: str, env_config: dict[str, A
                                   **env_config).peaks
 
 
+def _eval_slice(policy, env_id, env_config, part):
+    import torch
+
+    torch.set_num_threads(1)
+    return grid_peaks(policy, env_id, env_config, *part)
+
+
+def distributed_grid_peaks(policy, env_id: str, env_config: dict[str, Any], speeds_kmh: Sequence[float],
+                           seeds: Sequence[int], workers: int, num_cpus: float = 0) -> np.ndarray:
+    """:func:`grid_peaks` spread over ``workers`` Ray tasks
+    (:func:`crash_env_train.distributed.run_all` on the running Ray instance, else a new local
+    one), each evaluating a contiguous slice of the grid; the same peaks as one local batch.
+    ``num_cpus`` per task is 0 by default, so that tasks started from inside a Tune trial never
+    wait for CPUs the trials hold (a slice is milliseconds of native stepping)."""
+    n = len(speeds_kmh)
+    cuts = np.linspace(0, n, max(1, min(int(workers), n)) + 1).round().astype(int)
+    parts = [(list(speeds_kmh[a:b]), list(seeds[a:b])) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+    return np.concatenate(run_all(partial(_eval_slice, policy, env_id, dict(env_config)), parts, "local",
+                                  num_cpus=num_cpus))
+
+
 def passive_action(env_id: str, env_config: dict[str, Any]) -> np.ndarray:
     """The passive-dampers action of one env of the task."""
     import gymnasium as gym
@@ -142,10 +165,12 @@ class ModulePolicy:
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
-def evaluate(policy: Policy, env_id: str, env_config: dict[str, Any]) -> dict[str, Any]:
-    """The policy and the passive dampers on the task's fixed speed grid."""
+def evaluate(policy: Policy, env_id: str, env_config: dict[str, Any], workers: int = 0) -> dict[str, Any]:
+    """The policy and the passive dampers on the task's fixed speed grid (the policy's episodes
+    over ``workers`` Ray tasks where more than one, :func:`distributed_grid_peaks`)."""
     speeds, seeds = eval_grid(env_id)
-    pol = grid_peaks(policy, env_id, env_config, speeds, seeds)
+    pol = (distributed_grid_peaks(policy, env_id, env_config, speeds, seeds, workers) if workers > 1
+           else grid_peaks(policy, env_id, env_config, speeds, seeds))
     pas = grid_peaks(passive_action(env_id, env_config), env_id, env_config, speeds, seeds)
     return {"speeds_kmh": speeds, "seeds": seeds, "policy_peaks_g": pol.tolist(), "passive_peaks_g": pas.tolist(),
             "policy_mean_peak_g": float(pol.mean()), "passive_mean_peak_g": float(pas.mean()),

@@ -19,13 +19,13 @@ each evaluating a slice of the grid); the peaks are the same as those of one loc
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import shutil
 import tempfile
 import time
 from collections.abc import Sequence
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,6 @@ import numpy as np
 from . import rllib as rl
 from .cli import command, parser
 from .config import parse_value, plain
-from .distributed import run_all
 from .runs import write_report
 
 METRIC = "mean_peak_g"
@@ -44,54 +43,16 @@ STATE = "trial_state.json"
 # --- Policies that travel (to Ray tasks and back from checkpoints) ---
 class SB3Policy:
     """Deterministic SB3 policy on raw observations: the torch policy network and, when the run
-    normalised observations, a copy of ``VecNormalize``'s observation statistics. Picklable
-    without the model's env, so Ray tasks can take it."""
+    normalised observations, a copy of its ``VecNormalize`` (which pickles without its env).
+    Picklable without the model's env, so Ray tasks can take it."""
 
     def __init__(self, model, norm=None):
-        self.policy = model.policy
-        self.obs_stats = None
-        if norm is not None and getattr(norm, "norm_obs", False):
-            rms = norm.obs_rms
-            self.obs_stats = (np.asarray(rms.mean), np.asarray(rms.var), float(norm.clip_obs), float(norm.epsilon))
+        self.policy, self.norm = model.policy, copy.deepcopy(norm)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float32)
-        if self.obs_stats is not None:
-            mean, var, clip, eps = self.obs_stats
-            o = np.clip((o - mean) / np.sqrt(var + eps), -clip, clip).astype(np.float32)
-        a, _ = self.policy.predict(o, deterministic=True)
+        a, _ = self.policy.predict(o if self.norm is None else self.norm.normalize_obs(o), deterministic=True)
         return np.asarray(a, dtype=np.float32).reshape(o.shape[0], -1)
-
-
-def _eval_slice(policy, env_id, env_config, part):
-    import torch
-
-    torch.set_num_threads(1)
-    return rl.grid_peaks(policy, env_id, env_config, *part)
-
-
-def distributed_grid_peaks(policy, env_id: str, env_config: dict[str, Any], speeds_kmh: Sequence[float],
-                           seeds: Sequence[int], workers: int, num_cpus: float = 0) -> np.ndarray:
-    """:func:`crash_env_train.rllib.grid_peaks` spread over ``workers`` Ray tasks
-    (:func:`crash_env_train.distributed.run_all` on the running Ray instance, else a new local
-    one), each evaluating a contiguous slice of the grid; the same peaks as one local batch.
-    ``num_cpus`` per task is 0 by default, so that tasks started from inside a Tune trial never
-    wait for CPUs the trials hold (a slice is milliseconds of native stepping)."""
-    n = len(speeds_kmh)
-    cuts = np.linspace(0, n, max(1, min(int(workers), n)) + 1).round().astype(int)
-    parts = [(list(speeds_kmh[a:b]), list(seeds[a:b])) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
-    return np.concatenate(run_all(partial(_eval_slice, policy, env_id, dict(env_config)), parts, "local",
-                                  num_cpus=num_cpus))
-
-
-def evaluate_policy(policy, env_id: str, env_config: dict[str, Any], eval_workers: int = 0) -> dict[str, Any]:
-    """The policy on the task's fixed grid, locally or over ``eval_workers`` Ray tasks."""
-    speeds, seeds = rl.eval_grid(env_id)
-    if eval_workers and eval_workers > 1:
-        peaks = distributed_grid_peaks(policy, env_id, env_config, speeds, seeds, eval_workers)
-    else:
-        peaks = rl.grid_peaks(policy, env_id, env_config, speeds, seeds)
-    return {"peaks_g": peaks.tolist(), METRIC: float(peaks.mean()), "worst_peak_g": float(peaks.max())}
 
 
 # --- Trainers: chunks of a budget, a checkpoint after each ---
@@ -223,7 +184,7 @@ def trial(config: dict[str, Any]) -> None:
             metrics = {"chunk": k + 1, "timesteps": info["timesteps"], "done": False,
                        "restored_from_chunk": state["restored_from_chunk"]}
             if state["chunk"] == chunks:
-                ev = evaluate_policy(trainer.policy(), env_id, env_config, int(config.get("eval_workers", 0)))
+                ev = rl.evaluate(trainer.policy(), env_id, env_config, int(config.get("eval_workers", 0)))
                 metrics.update(ev, done=True, wall_s=time.time() - t0)
             with tempfile.TemporaryDirectory() as tmp:
                 trainer.save(Path(tmp))
@@ -278,7 +239,7 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "mean_peak_g_mean": float(v.mean()) if len(v) else None,
             "mean_peak_g_std": float(v.std(ddof=1)) if len(v) > 1 else (0.0 if len(v) else None),
             "per_seed": {str(r["seed"]): r[METRIC] for r in done},
-            "passive_mean_peak_g": rs[0].get("passive_mean_peak_g"),
+            "passive_mean_peak_g": next((r["passive_mean_peak_g"] for r in done), None),
         })
     return out
 
@@ -324,19 +285,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     grid = tuner.fit()
     wall = time.time() - t0
     rows = []
-    passive: dict[tuple[str, str], float] = {}
     for res in grid:
         c, m = res.config, res.metrics or {}
-        env_config = c.get("env_config") or {}
-        key = (c["env_id"], json.dumps(env_config, sort_keys=True))
-        if key not in passive:
-            passive[key] = evaluate_policy(rl.passive_action(c["env_id"], env_config), c["env_id"], env_config)[METRIC]
+        done = bool(m.get("done"))
         rows.append({
             "env_id": c["env_id"], "seed": c["seed"], "hp": dict(c.get("hp") or {}),
-            METRIC: m.get(METRIC) if m.get("done") else None,
+            METRIC: m.get("policy_mean_peak_g") if done else None,
             "timesteps": m.get("timesteps"), "restored_from_chunk": m.get("restored_from_chunk"),
             "error": None if res.error is None else repr(res.error)[:300], "path": res.path,
-            "passive_mean_peak_g": passive[key],
+            "passive_mean_peak_g": m.get("passive_mean_peak_g") if done else None,
         })
     table = aggregate(rows)
     first = grid[0].config if len(grid) else {"trainer": args.trainer, "timesteps": args.timesteps}

@@ -91,7 +91,7 @@ def test_grid_evaluation_is_the_same_spread_over_ray_tasks(trained, env_spec):
     local = rl.grid_peaks(trained["policy"], env_id, env_config, speeds, seeds)
     np.testing.assert_array_equal(local, trained["eval"]["policy_peaks_g"])
     for workers in (2, 5):
-        spread = sweep.distributed_grid_peaks(trained["policy"], env_id, env_config, speeds, seeds, workers)
+        spread = rl.distributed_grid_peaks(trained["policy"], env_id, env_config, speeds, seeds, workers)
         np.testing.assert_array_equal(spread, local)
     # And per episode: one-env batches give the same peaks as the whole grid.
     singles = [rl.grid_peaks(trained["policy"], env_id, env_config, [v], [s])[0] for v, s in zip(speeds, seeds, strict=True)]
