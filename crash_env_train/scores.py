@@ -77,29 +77,20 @@ def compare(t: Task, p_policy: np.ndarray, ref: dict[str, Any] | None) -> dict[s
     return out
 
 
-#: The head of the controller table against the oracle.
-ORACLE_TABLE = ["| controller | mean / oracle's mean | mean ratio to oracle | worst grid ratio | mean peak (g) | "
-                "normalised score |", "|---|---:|---:|---:|---:|---:|"]
-
-
-def oracle_table(rep: dict[str, Any], policy_label: str = f"**{POLICY}**") -> list[str]:
-    """The rows of a report's reference controllers and then its policy (``policy_label``)."""
-    return [f"| {label} | {s['over_oracle']:.3f} | {s['ratio_to_oracle_mean']:.3f} | "
-            f"{s['ratio_to_oracle_grid_worst']:.3f} | {s['mean_g']:.3f} | {s['normalised_score']:.3f} |"
-            for label, s in list(rep["reference"].items()) + [(policy_label, rep["policy"])]]
-
-
 def markdown(rep: dict[str, Any], title: str) -> str:
+    """The report: the reference controllers and the policy against the oracle, and the policy's ratios."""
     lines = [f"### {title}", "", reference.version_line({"version": rep.get("reference_version", "unrecorded")}), "",
-             *ORACLE_TABLE]
+             "| controller | mean / oracle's mean | mean ratio to oracle | worst grid ratio | mean peak (g) | "
+             "normalised score |", "|---|---:|---:|---:|---:|---:|"]
     if rep["reference"] is None:
         lines.append(f"| {POLICY} | – | – | – | {rep['policy']['mean_g']:.3f} | – |")
         return "\n".join(lines) + "\n\n(no reference data for this task)\n"
-    lines += oracle_table(rep)
     p = rep["policy"]
+    lines += [f"| {label} | {s['over_oracle']:.3f} | {s['ratio_to_oracle_mean']:.3f} | "
+              f"{s['ratio_to_oracle_grid_worst']:.3f} | {s['mean_g']:.3f} | {s['normalised_score']:.3f} |"
+              for label, s in [*rep["reference"].items(), (f"**{POLICY}**", p)]]
     lines += ["", f"- policy / oracle: {p['over_oracle']:.3f} (means); {p['ratio_to_oracle_mean']:.3f} on average per "
-              f"episode, worst on the grid "
-              f"{p['ratio_to_oracle_grid_worst']:.3f} at {p['ratio_to_oracle_grid_worst_kmh']:g} km/h",
+              f"episode, worst on the grid {p['ratio_to_oracle_grid_worst']:.3f} at {p['ratio_to_oracle_grid_worst_kmh']:g} km/h",
               f"- episodes where the policy is below the oracle (the oracle not converged there): "
               f"{p['episodes_below_oracle']} of {rep['episodes']}"]
     return "\n".join(lines) + "\n"

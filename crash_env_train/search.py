@@ -454,22 +454,12 @@ def train(t: Task, s: SearchSettings, runs_root: str | Path = "runs", progress: 
 
 
 def summary(rep: dict[str, Any], cost: dict[str, Any]) -> str:
-    """The policy against the oracle, ratio first, then the normalised score and the cost."""
-    from .scores import ORACLE_TABLE, oracle_table
+    """The task report against the oracle (:func:`crash_env_train.scores.markdown`), then the cost."""
+    from .scores import markdown
 
-    p = rep["policy"]
-    if rep.get("reference") is None:
-        return f"policy: {p['mean_g']:.3f} g (no reference data for {rep['task']})\n"
-    o = rep["reference"]["oracle"]["mean_g"]
-    lines = [f"{rep['task']}: policy search {p['mean_g']:.3f} g = **{p['over_oracle']:.3f} x the oracle** "
-             f"({o:.3f} g), normalised score {p['normalised_score']:.3f}; mean per-episode ratio "
-             f"{p['ratio_to_oracle_mean']:.3f}, worst grid ratio {p['ratio_to_oracle_grid_worst']:.3f} at "
-             f"{p['ratio_to_oracle_grid_worst_kmh']:g} km/h; below the oracle on {p['episodes_below_oracle']} of "
-             f"{rep['episodes']} episodes",
-             f"cost: {cost['env_steps']:,} env steps, {cost['wall_time_s']:.0f} s, {cost['n_params']} parameters "
-             f"(best on validation at generation {cost['best_generation']})", "",
-             *ORACLE_TABLE, *oracle_table(rep, "**policy search**")]
-    return "\n".join(lines) + "\n"
+    return markdown(rep, f"policy search on {rep['task'].split('/', 1)[1]}") + (
+        f"- cost: {cost['env_steps']:,} env steps, {cost['wall_time_s']:.0f} s, {cost['n_params']} parameters "
+        f"(best on validation at generation {cost['best_generation']})\n")
 
 
 def _yes_no(text: str) -> bool:
