@@ -80,7 +80,7 @@ def write_gif(path: str | os.PathLike, frames: list[np.ndarray], durations_ms: l
     """Write ``frames`` with per-frame durations (milliseconds; GIF stores hundredths of a
     second), looping, and read the file back: returns ``frames`` (the count in the file),
     ``durations_ms`` and ``total_ms`` as written."""
-    from PIL import Image
+    from PIL import Image, ImageSequence
 
     if len(frames) != len(durations_ms) or not frames:
         raise ValueError("one duration per frame, at least one frame")
@@ -90,8 +90,5 @@ def write_gif(path: str | os.PathLike, frames: list[np.ndarray], durations_ms: l
     images[0].save(path, save_all=True, append_images=images[1:], duration=[int(d) for d in durations_ms],
                    loop=0, optimize=False, disposal=1)
     with Image.open(path) as im:
-        written = []
-        for k in range(im.n_frames):
-            im.seek(k)
-            written.append(int(im.info.get("duration", 0)))
+        written = [int(frame.info.get("duration", 0)) for frame in ImageSequence.Iterator(im)]
     return {"frames": len(written), "durations_ms": written, "total_ms": int(sum(written))}

@@ -59,12 +59,9 @@ def fixed_damping_search(env_kwargs: dict, layout: Layout, c_grid: np.ndarray, s
                          num_threads: int = 1) -> dict[str, np.ndarray]:
     """Peaks ``[len(c_grid), n]`` of every constant damping on every evaluation set (``sets``:
     name -> ``{"speeds_kmh": ...}`` or ``{"seeds": ...}``)."""
-    out = {}
-    for name, spec in sets.items():
-        rows = [peaks(episode_infos(env_kwargs, baselines.constant_damping(layout, c), spec, num_threads))
-                for c in c_grid]
-        out[name] = np.asarray(rows)
-    return out
+    return {name: np.asarray([crash_env.run_episodes(env_kwargs, baselines.constant_damping(layout, c), summaries=False,
+                                                     num_threads=num_threads, **spec).peaks for c in c_grid])
+            for name, spec in sets.items()}
 
 
 def best_per_episode(table: np.ndarray, c_grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -215,11 +215,7 @@ class Schedule:
     def doubled(self) -> Schedule:
         """The same spans with a knot added between every two: every schedule of ``self`` is exactly
         one of the result's (:meth:`embed`)."""
-        new = []
-        for k in self.knots:
-            mids = (k[:-1] + k[1:]) / 2
-            new.append(np.sort(np.concatenate([k, mids])))
-        return Schedule(new, self.T)
+        return Schedule([np.sort(np.concatenate([k, (k[:-1] + k[1:]) / 2])) for k in self.knots], self.T)
 
     def embed(self, x: np.ndarray, finer: Schedule) -> np.ndarray:
         parts = self.split(x)

@@ -530,16 +530,13 @@ def main(argv: list[str] | None = None) -> int:
             by_task.setdefault(read_config(model_path_of(r)[0])["task"], []).append(r)
         for t, entry in _each_entry(Path(args.out), list(by_task), "improve"):
             rs = by_task[t.id]
-            imp = improve_from(entry, rs, args.budget_factor)
-            imp["command"] = _command("--improve-from", *rs)
-            _add_pass(t, entry, imp)
+            _add_pass(t, entry, improve_from(entry, rs, args.budget_factor), _command("--improve-from", *rs))
         return 0
     if args.controllers:
         for t, entry in _each_entry(Path(args.out), args.tasks, "add controllers to"):
             rec = add_braking_references(t, entry)
             if rec:
-                rec["command"] = _command("--controllers --tasks", t.name)
-                _add_pass(t, entry, rec)
+                _add_pass(t, entry, rec, _command("--controllers --tasks", t.name))
             print(f"  {t.id}: " + ", ".join(f"{k} {entry['controllers'][k]['mean_g']:.3f}"
                                             for k in (BRAKING_FEEDBACK, BRAKING_LAW) if k in entry["controllers"]),
                   flush=True)
@@ -548,9 +545,8 @@ def main(argv: list[str] | None = None) -> int:
         for t, entry in _each_entry(Path(args.out), args.tasks, "solve again"):
             res = resolve_entry(t, entry, oracle.settings_for(t.id).scaled(args.budget_factor), not args.quiet,
                                 args.seed, args.address)
-            res["command"] = _command("--resolve --tasks", t.name, "" if args.seed is None else f"--seed {args.seed}",
-                                      _factor_flag(args.budget_factor))
-            _add_pass(t, entry, res)
+            _add_pass(t, entry, res, _command("--resolve --tasks", t.name, "" if args.seed is None else f"--seed {args.seed}",
+                                              _factor_flag(args.budget_factor)))
         return 0
     if args.convergence is not None:
         for t, entry in _each_entry(Path(args.out), args.tasks, "compare with"):
@@ -581,8 +577,9 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _add_pass(t: Task, entry: dict[str, Any], record: dict[str, Any]) -> None:
-    """Append an oracle pass's record to the entry and report it."""
+def _add_pass(t: Task, entry: dict[str, Any], record: dict[str, Any], command: str) -> None:
+    """Append an oracle pass's record, with the ``command`` that ran it, to the entry and report it."""
+    record["command"] = command
     entry.setdefault("oracle_improvements", []).append(record)
     print(f"  {t.id}: {len(record['episodes'])} episodes improved, oracle mean now "
           f"{entry['controllers'][ORACLE]['mean_g']:.4f} g ({record['wall_time_s']:.0f} s)", flush=True)

@@ -127,8 +127,7 @@ def improve_oracle(root: Path, suite: dict[str, Any], ref_file: str | Path, comm
             continue
         imp = reference.improve_from(entry, below)
         imp["runs"] = [_rel(str(d)) for d in below]
-        imp["command"] = command + " (the suite's automatic oracle improvement)"
-        reference._add_pass(t, entry, imp)
+        reference._add_pass(t, entry, imp, command + " (the suite's automatic oracle improvement)")
         if imp["episodes"]:
             changed.append(t.id)
     if changed:
