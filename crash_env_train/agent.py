@@ -182,21 +182,10 @@ def build_callbacks(cfg: dict, train_env, eval_env, run_dir: Path, progress: boo
             return True
 
     n = cfg["n_envs"]
-    eval_cb = EvalCallback(
-        eval_env,
-        callback_on_new_best=SaveVecNormalizeOnBest(),
-        callback_after_eval=EvalLog(),
-        n_eval_episodes=len(cfg["eval_speeds_kmh"]),
-        eval_freq=max(cfg["eval_freq"] // n, 1),
-        log_path=str(run_dir / "eval"),
-        best_model_save_path=str(run_dir),
-        deterministic=True,
-        verbose=0,
-        warn=False,
-    )
+    eval_cb = EvalCallback(eval_env, callback_on_new_best=SaveVecNormalizeOnBest(), callback_after_eval=EvalLog(),
+                           n_eval_episodes=len(cfg["eval_speeds_kmh"]), eval_freq=max(cfg["eval_freq"] // n, 1),
+                           log_path=str(run_dir / "eval"), best_model_save_path=str(run_dir), deterministic=True,
+                           verbose=0, warn=False)
     ckpt = CheckpointCallback(max(cfg["checkpoint_freq"] // n, 1), str(run_dir / "checkpoints"),
                               name_prefix="model", save_vecnormalize=True)
-    cbs = [eval_cb, ckpt]
-    if progress:
-        cbs.append(ProgressBarCallback())
-    return CallbackList(cbs)
+    return CallbackList([eval_cb, ckpt] + ([ProgressBarCallback()] if progress else []))

@@ -204,10 +204,8 @@ def leaderboard(root: Path, suite: dict[str, Any], ref_file: str | Path = refere
                 continue
             m, w = a["over_oracle"]["mean"], a["ratio_to_oracle_grid_worst"]["mean"]
             if t.action_mode == "damping":
-                ok = m <= DAMPING_TARGET[0] and w <= DAMPING_TARGET[1]
                 a["target"] = {"rule": f"mean / oracle's mean <= {DAMPING_TARGET[0]}, worst grid ratio <= "
-                                       f"{DAMPING_TARGET[1]}",
-                               "met": bool(ok)}
+                                       f"{DAMPING_TARGET[1]}", "met": bool(m <= DAMPING_TARGET[0] and w <= DAMPING_TARGET[1])}
             elif t.action_mode == "braking":
                 a["target"] = {"rule": f"mean / oracle's mean <= {BRAKING_TARGET}", "met": bool(m <= BRAKING_TARGET)}
             else:

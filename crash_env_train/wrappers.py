@@ -99,13 +99,9 @@ class EarlyEndVecEnv(_ContactReader):
         opening = (obs[:, self.rate_idx] < 0).all(axis=1) & (peak > 0)
         self.open_count = np.where(opening & ~dones, self.open_count + 1, 0)
         end = (~dones) & (self.open_count >= self.open_steps) & (accel <= self.spread * peak)
-        for i in np.nonzero(end)[0]:
-            i = int(i)
-            info = self.venv.core.info(i)
-            info["terminal_observation"] = obs[i].copy()
-            info["TimeLimit.truncated"] = False
-            info["early_end"] = True
-            infos[i] = info
+        for i in map(int, np.nonzero(end)[0]):
+            infos[i] = self.venv.core.info(i) | {"terminal_observation": obs[i].copy(), "TimeLimit.truncated": False,
+                                                 "early_end": True}
             obs[i] = self.venv.env_method("reset", indices=[i])[0]
             dones[i] = True
             self.open_count[i] = 0
@@ -158,9 +154,8 @@ class ShapingVecEnv(_ContactReader):
         phi_next = self.potential(obs)
         phi_end = phi_next.copy()  # Φ of the state the step reached
         for i in np.nonzero(dones)[0]:
-            info = infos[i]
-            truncated = info.get("TimeLimit.truncated", False)
-            phi_end[i] = self.potential(info["terminal_observation"])[0] if truncated else 0.0
+            truncated = infos[i].get("TimeLimit.truncated", False)
+            phi_end[i] = self.potential(infos[i]["terminal_observation"])[0] if truncated else 0.0
         prev = self.phi if self.phi is not None else phi_next
         rew = (rew + self.gamma * phi_end - prev).astype(np.float32)
         self.phi = phi_next  # a done lane's obs is its next episode's first
