@@ -210,23 +210,16 @@ class SearchPolicy:
     def unpack(self, theta: np.ndarray) -> list[np.ndarray]:
         """Weights of a batch of parameter vectors ``theta [P, n]``: arrays ``[P, *shape]``."""
         theta = np.atleast_2d(theta)
-        out, k = [], 0
-        for s in self.shapes:
-            n = math.prod(s)
-            out.append(theta[:, k:k + n].reshape(theta.shape[0], *s))
-            k += n
-        return out
+        cuts = np.cumsum([math.prod(s) for s in self.shapes])[:-1]
+        return [w.reshape(theta.shape[0], *s) for w, s in zip(np.split(theta, cuts, axis=1), self.shapes, strict=True)]
 
     def batch_actions(self, theta: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Actions ``[P, E, act_dim]`` of ``P`` parameter vectors, each on its ``E`` raw observations
         ``obs [P, E, obs_dim]``: one batched matrix product per layer."""
-        x = (self.inputs(obs) - self.obs_mean) / self.obs_std
+        out = (self.inputs(obs) - self.obs_mean) / self.obs_std
         w = self.unpack(theta)
-        if self.kind == "linear":
-            out = np.tanh(np.matmul(x, w[0]) + w[1][:, None, :])
-        else:
-            h = np.tanh(np.matmul(x, w[0]) + w[1][:, None, :])
-            out = np.tanh(np.matmul(h, w[2]) + w[3][:, None, :])
+        for k in range(0, len(w), 2):  # (weights, bias) per tanh layer
+            out = np.tanh(np.matmul(out, w[k]) + w[k + 1][:, None, :])
         if self._base is None:
             return out
         base = np.asarray(self._base(obs.reshape(-1, obs.shape[-1])), dtype=np.float64).reshape(out.shape)
@@ -234,9 +227,7 @@ class SearchPolicy:
 
     def inputs(self, obs: np.ndarray) -> np.ndarray:
         """The policy's raw inputs: the observation, with the approach features appended if any."""
-        if self.features is None:
-            return obs
-        return np.concatenate([obs, approach_features(obs, self.features)], axis=-1)
+        return obs if self.features is None else np.concatenate([obs, approach_features(obs, self.features)], axis=-1)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Batched controller ``obs [n, obs_dim] -> actions [n, act_dim]`` (float32)."""
