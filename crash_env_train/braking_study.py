@@ -46,7 +46,7 @@ def brake_statistics(t: Task, controller: Any) -> dict[str, Any]:
 
 
 @command("crash_env_train.braking_study")
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = parser("crash_env_train.braking_study", __doc__)
     ap.add_argument("--task", required=True)
     ap.add_argument("--runs", nargs="*", default=[], help="run folders (SB3 or policy search) trained on the task")
@@ -71,7 +71,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {pk:.3f} | {f(f'{x:.2f}' for x in s['brake_approach'])} | "
               f"{f(f'{x:.2f}' for x in s['brake_contact'])} | {f(f'{x:.2f}' for x in s['full_brake_share_approach'])} | "
               f"{s['episodes_with_contact']} of {s['episodes']} |")
-    return 0
 
 
 if __name__ == "__main__":

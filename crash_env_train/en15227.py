@@ -122,7 +122,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 @command("crash_env_train.en15227")
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = parser("crash_env_train.en15227", __doc__)
     ap.add_argument("--run", default=None, help="a run trained on DampingEN15227-v0 (its policy is added)")
     ap.add_argument("--speeds", type=float, nargs="+", default=[36.0])
@@ -130,7 +130,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
     en15227(a.run, a.speeds, a.budget_factor, Path(a.out) if a.out else None)
-    return 0
 
 
 if __name__ == "__main__":

@@ -101,7 +101,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 @command("crash_env_train.generalise")
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = parser("crash_env_train.generalise", __doc__)
     ap.add_argument("--run", required=True, help="a run trained on a task (train --task)")
     ap.add_argument("--budget-factor", type=float, default=0.25, help="the oracle's budget on the variants")
@@ -109,7 +109,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
     generalise(a.run, a.budget_factor, a.which, Path(a.out) if a.out else None)
-    return 0
 
 
 if __name__ == "__main__":

@@ -352,10 +352,8 @@ def markdown(data: dict[str, Any]) -> str:
         if e.get("status") != "ok":
             lines.append(f"| {name} | " + " | ".join(["missing"] * len(COLUMNS)) + " | – |")
             continue
-        cells = []
-        for c in COLUMNS:
-            s = e["controllers"].get(c)
-            cells.append("–" if s is None else f"{s['mean_g']:.3f} ({s['normalised_score']:.2f})")
+        cells = [f"{s['mean_g']:.3f} ({s['normalised_score']:.2f})" if (s := e["controllers"].get(c)) else "–"
+                 for c in COLUMNS]
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {e['wall_time_s']['total']:.0f} s |")
     return "\n".join(lines) + "\n"
 

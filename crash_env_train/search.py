@@ -462,7 +462,7 @@ def _yes_no(text: str) -> bool:
 
 
 @command("crash_env_train.search")
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = parser("crash_env_train.search", __doc__, raw=True)
     ap.add_argument("--task", required=True, help="a task of the suite, e.g. Both2v2-v0")
     ap.add_argument("--hyperparams", default=None, help="settings file (default: the packaged hyperparams/search.yml)")
@@ -482,7 +482,6 @@ def main(argv: list[str] | None = None) -> int:
     s = replace(s, **over)
     out = train(t, s, args.runs, progress=not args.quiet, evaluate=not args.no_evaluate, quiet=args.quiet)
     print(f"run folder: {out['run']}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -306,7 +306,7 @@ def markdown(board: dict[str, Any]) -> str:
 
 
 @command("crash_env_train.suite")
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> None:
     ap = parser("crash_env_train.suite", __doc__)
     ap.add_argument("--suite", default=None, help="suite file (default: the packaged hyperparams/suite.yml)")
     ap.add_argument("--tasks", nargs="+", default=None, help="only these tasks of the suite")
@@ -365,7 +365,6 @@ def main(argv: list[str] | None = None) -> int:
     board = leaderboard(root, suite, args.reference)
     board["command"] = command
     write_report(out, "leaderboard", board, markdown(board))
-    return 0
 
 
 if __name__ == "__main__":
