@@ -19,7 +19,6 @@ each evaluating a slice of the grid); the peaks are the same as those of one loc
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import shutil
@@ -43,15 +42,23 @@ STATE = "trial_state.json"
 # --- Policies that travel (to Ray tasks and back from checkpoints) ---
 class SB3Policy:
     """Deterministic SB3 policy on raw observations: the torch policy network and, when the run
-    normalised observations, a copy of its ``VecNormalize`` (which pickles without its env).
-    Picklable without the model's env, so Ray tasks can take it."""
+    normalised observations, a copy of ``VecNormalize``'s observation statistics. Picklable
+    without the model's env, so Ray tasks can take it (a copy of the ``VecNormalize`` itself is
+    not: SB3's drops attributes when it pickles, so an unpickled one cannot be pickled again)."""
 
     def __init__(self, model, norm=None):
-        self.policy, self.norm = model.policy, copy.deepcopy(norm)
+        self.policy = model.policy
+        self.obs_stats = None
+        if norm is not None and getattr(norm, "norm_obs", False):
+            rms = norm.obs_rms
+            self.obs_stats = (np.asarray(rms.mean), np.asarray(rms.var), float(norm.clip_obs), float(norm.epsilon))
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float32)
-        a, _ = self.policy.predict(o if self.norm is None else self.norm.normalize_obs(o), deterministic=True)
+        if self.obs_stats is not None:
+            mean, var, clip, eps = self.obs_stats
+            o = np.clip((o - mean) / np.sqrt(var + eps), -clip, clip).astype(np.float32)
+        a, _ = self.policy.predict(o, deterministic=True)
         return np.asarray(a, dtype=np.float32).reshape(o.shape[0], -1)
 
 
