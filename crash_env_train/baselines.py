@@ -28,9 +28,7 @@ class Layout:
 
     def __init__(self, env_kwargs: dict[str, Any]):
         probe = crash_env.TrainCollisionEnv(**env_kwargs)
-        core, sc = probe.core, probe.scenario
-        self.core = core
-        self.scenario = sc
+        self.core, self.scenario = core, sc = probe.core, probe.scenario
         self.model = sc.compiled()
         self.names = list(core.obs_names)
         self.obs_scales = np.asarray(core.obs_scales, dtype=float)  # NaN: log-normalised
@@ -48,8 +46,7 @@ class Layout:
         self.c_range = [(self.model["c_min"][j], self.model["c_max"][j]) for j in self.semi]
         self.passive = probe.passive_action()
         self.passive_damping = np.asarray([core.passive_damping[j] for j in self.semi], dtype=float)
-        m = np.asarray(self.model["mass"], dtype=float)
-        self.masses = m
+        self.masses = m = np.asarray(self.model["mass"], dtype=float)
         # Reduced mass across every interface: everything behind it against everything ahead.
         self.mu = np.empty(n_if)
         for j in range(n_if):

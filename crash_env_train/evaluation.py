@@ -96,6 +96,8 @@ def damping_baselines(env_kwargs: dict[str, Any], layout: Layout, sets: dict[str
     _, c_glob = best_global(tables["random"], c_grid)
     chosen: dict[str, Any] = {"fixed_damping_grid_N_s_per_m": [float(c) for c in c_grid],
                               "best_global_damping_N_s_per_m": c_glob}
+    m_best, scores = baselines.tune_margin(lambda m: np.mean(peaks(episode_infos(
+        env_kwargs, baselines.feedback_law(layout, m), sets["random"], num_threads))))
     for name, spec in sets.items():
         best, best_c = best_per_episode(tables[name], c_grid)
         chosen[f"best_per_speed_damping_{name}"] = [float(c) for c in best_c]
@@ -106,13 +108,8 @@ def damping_baselines(env_kwargs: dict[str, Any], layout: Layout, sets: dict[str
         infos[name][FIXED_SPEED] = per
         infos[name][FIXED_GLOBAL] = episode_infos(env_kwargs, baselines.constant_damping(layout, c_glob), spec,
                                                   num_threads)
-    m_best, scores = baselines.tune_margin(lambda m: np.mean(peaks(episode_infos(
-        env_kwargs, baselines.feedback_law(layout, m), sets["random"], num_threads))))
-    chosen["feedback_margin"] = m_best
-    chosen["feedback_margin_scores"] = scores
-    for name, spec in sets.items():
         infos[name][FEEDBACK] = episode_infos(env_kwargs, baselines.feedback_law(layout, m_best), spec, num_threads)
-    return infos, chosen
+    return infos, chosen | {"feedback_margin": m_best, "feedback_margin_scores": scores}
 
 
 def results_with_bounds(scenario: Any, infos: dict[str, dict[str, list[dict]]], ref_label: str) -> dict[str, Any]:
