@@ -50,9 +50,15 @@ BUILT_CI := $(VENV)/.built-ci
 install: $(BUILT)
 build: $(BUILT)
 
+# The Rust tests and example, linted while they build: clippy-driver wraps rustc for this crate's
+# own targets, with the lint levels `cargo clippy -- -D warnings` passes it (in CLIPPY_ARGS), so
+# the dependencies are compiled once, for the tests, not again for a separate check. The
+# criterion benchmark is linted where it is built, by `make bench-rust` (built here, criterion
+# would change the features of dependencies the extension then builds again).
+CLIPPY_DRIVER = $(or $(shell command -v clippy-driver),$(error clippy-driver not found (rustup component add clippy)))
+CLIPPY_ARGS   := -D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__
 test-rust:
-	cargo test --profile ci --features python
-	cargo clippy --all-targets --features python,bench -- -D warnings
+	RUSTC_WORKSPACE_WRAPPER=$(CLIPPY_DRIVER) CLIPPY_ARGS=$(CLIPPY_ARGS) cargo test --profile ci --features python
 	cargo fmt --check
 
 lint: $(STAMP)
@@ -95,6 +101,7 @@ bench-quick: $(BUILT)
 	$(BIN)/python benchmarks/bench_envs.py --quick
 
 bench-rust:
+	cargo clippy --features bench --benches -- -D warnings
 	cargo bench --features bench --bench step
 
 bench-training: $(BUILT)

@@ -15,7 +15,9 @@ pub mod presets;
 pub mod scenario;
 pub mod sim;
 
-#[cfg(feature = "python")]
+// The unit tests leave the binding out (it has none of its own; the Python tests exercise it), so
+// `cargo test --features python` compiles it once, in the library, and not again in the test build.
+#[cfg(all(feature = "python", not(test)))]
 mod python;
 
 pub use batch::Batch;
