@@ -10,11 +10,11 @@ UV       := $(BIN)/uv
 STAMP    := $(VENV)/.installed
 RAY_STAMP := $(RAY_VENV)/.installed
 NATIVE   := $(wildcard src/*.rs src/python/*.rs) Cargo.toml pyproject.toml
-# uv trusts the system's certificates, as pip does here, and compiles the installed modules'
-# bytecode (as pip does): without it every process importing torch compiles it again (where
-# PYTHONDONTWRITEBYTECODE is set, nothing is ever cached), a few seconds per test subprocess.
+# uv trusts the system's certificates, as pip does here. Python caches the bytecode of what it
+# imports, even where the environment says not to (PYTHONDONTWRITEBYTECODE): otherwise every
+# process importing torch compiles it again, a few seconds per test subprocess and Ray worker.
 export UV_SYSTEM_CERTS := 1
-export UV_COMPILE_BYTECODE := 1
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: all install build train test test-rust test-python test-ray lint fmt bench bench-quick bench-rust bench-training benchmark-suite soak figures clean
 

@@ -25,3 +25,14 @@ def ray_local():
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Files with tests marked ``install`` first, then those marked ``slow``, each file's tests
+    kept together and in order: the two pytest workers take whole files in this order (``make
+    test-python``), so the longest files start first and the short ones fill in around them."""
+    rank: dict[str, int] = {}
+    for item in items:
+        weight = 0 if item.get_closest_marker("install") else 1 if item.get_closest_marker("slow") else 2
+        rank[item.path] = min(rank.get(item.path, 2), weight)
+    items.sort(key=lambda item: rank[item.path])

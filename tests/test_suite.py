@@ -174,6 +174,7 @@ def task_run(tmp_path_factory) -> Path:
                                          "--seed", "4", *TINY]))
 
 
+@pytest.mark.slow
 def test_task_run_records_its_task(task_run: Path):
     """The run folder is named after the task; config.yml holds the task and the midpoint selection speeds."""
     assert task_run.name == "Damping1v1-v0_1"
@@ -184,6 +185,7 @@ def test_task_run_records_its_task(task_run: Path):
     assert ev["results"].shape[1] == len(T1.eval_speeds_kmh) - 1
 
 
+@pytest.mark.slow
 def test_evaluate_writes_the_task_report(task_run: Path):
     """evaluate --run on a task run writes task_report.* over the task's whole evaluation set, beside the references."""
     evaluate.main(["--run", str(task_run)])
@@ -213,6 +215,7 @@ def _exits_with(capsys, main, argv: list[str], text: str) -> None:
     assert e.value.code == 2 and text in err and err.count("\n") == 1 and "Traceback" not in err, err
 
 
+@pytest.mark.slow
 def test_evaluate_refuses_a_task_with_other_spaces(task_run: Path, tmp_path: Path, capsys):
     """evaluate --task onto a task whose observation/action spaces differ exits, writing nothing."""
     _exits_with(capsys, evaluate.main, ["--run", str(task_run), "--task", "Damping2v2-v0", "--out", str(tmp_path)],
@@ -233,6 +236,7 @@ def _suite(out: Path, *extra: str, seeds: tuple[str, ...] = ("0", "1")) -> dict:
     return json.loads((out / "leaderboard.json").read_text())
 
 
+@pytest.mark.slow
 def test_suite_trains_and_scores_the_policy_search(tmp_path: Path):
     """The suite runs the policy search like an algorithm: its runs get task reports and their own
     leaderboard rows."""
@@ -247,6 +251,7 @@ def test_suite_trains_and_scores_the_policy_search(tmp_path: Path):
     assert "| Braking2v2-v0 | **SEARCH** (1 seeds) |" in (out / "leaderboard.md").read_text()
 
 
+@pytest.mark.slow
 def test_suite_improves_the_oracle_where_a_run_beats_it(tmp_path: Path, two_seed_suite: Path):
     """At the end of the suite the oracle is improved around every run that beats it on an
     episode, the data file's version goes up, and the runs are scored again: none below the oracle."""
@@ -284,6 +289,7 @@ def two_seed_suite(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_suite_end_to_end_reuse_and_missing_reference(two_seed_suite: Path, tmp_path: Path):
     """Suite: two seeds trained in slots, the leaderboard, runs reused, a task without reference data marked."""
     out = two_seed_suite
@@ -484,6 +490,7 @@ def test_variants_change_one_thing():
     assert [g.id for g in generalise.default_variants(t)][1].endswith("@ 60-80 km/h")
 
 
+@pytest.mark.slow
 def test_generalise_scores_a_run_on_a_variant(task_run: Path, tmp_path: Path):
     """generalise() scores the policy against the variant's own references and oracle, which is never above them."""
     from crash_env_train import generalise
@@ -501,6 +508,7 @@ def test_generalise_scores_a_run_on_a_variant(task_run: Path, tmp_path: Path):
     assert json.loads((tmp_path / "generalisation.json").read_text())["variants"][0]["variant"] == v.id
 
 
+@pytest.mark.slow
 def test_evaluate_unknown_task_exits(task_run: Path, capsys):
     """evaluate --task with an unknown task exits with the list of tasks, not a traceback."""
     _exits_with(capsys, evaluate.main, ["--run", str(task_run), "--task", "Nope-v0", "--no-plots"], "Damping1v1-v0")
