@@ -2,8 +2,9 @@
 cloning of a teacher, e.g. the policy search's policy, into the PPO actor's mean, and of the
 teacher's returns into the critic, before PPO learns.
 
-The teacher (any run folder :func:`crash_env_train.runs.load_run` reads: a policy-search run or an
-SB3 run) drives the training env itself for ``steps`` env steps, so the observation statistics of
+The teacher (``run``: any run folder :func:`crash_env_train.runs.load_run` reads, a policy-search
+run or an SB3 run; or ``controller``: a reference controller of the run's task as its reference
+data tuned it, ``"braking law"``, so that a task's hyperparameters can name it) drives the training env itself for ``steps`` env steps, so the observation statistics of
 ``VecNormalize`` are those of the teacher's episodes; the actor's mean is then fitted to the
 teacher's actions and the critic to the discounted returns (normalised as PPO sees them) of the
 episodes that ended within the rollout, by Adam on the mean squared errors."""
@@ -14,17 +15,18 @@ from typing import Any
 
 import numpy as np
 
-#: ``init_from`` keys and their defaults (``run`` is required).
+#: ``init_from`` keys and their defaults (``run`` or ``controller`` is required).
 DEFAULTS: dict[str, Any] = {"steps": 100_000, "epochs": 30, "batch_size": 1024, "learning_rate": 1e-3}
 
 
 def settings(spec: dict[str, Any]) -> dict[str, Any]:
     """``init_from`` with its defaults, checked."""
-    extra = sorted(set(spec) - set(DEFAULTS) - {"run"})
+    extra = sorted(set(spec) - set(DEFAULTS) - {"run", "controller"})
     if extra:
-        raise ValueError(f"init_from: unknown keys {extra} (have run, {', '.join(DEFAULTS)})")
-    if not spec.get("run"):
-        raise ValueError("init_from: needs run (the teacher's run folder)")
+        raise ValueError(f"init_from: unknown keys {extra} (have run or controller, {', '.join(DEFAULTS)})")
+    if bool(spec.get("run")) == bool(spec.get("controller")):
+        raise ValueError("init_from: needs one teacher, run (a run folder) or controller (a reference controller "
+                         "of the task)")
     s = DEFAULTS | dict(spec)
     for k in ("steps", "epochs", "batch_size"):
         if isinstance(s[k], bool) or not isinstance(s[k], (int, float)) or int(s[k]) != s[k] or s[k] < 1:
@@ -49,17 +51,36 @@ def discounted_returns(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> 
     return ret, mask
 
 
-def clone_into(model, train_env, spec: dict[str, Any], seed: int = 0) -> dict[str, Any]:
+def teacher_of(s: dict[str, Any], task_id: str | None):
+    """The teacher of checked ``init_from`` settings ``s``: a batched policy ``obs [n, d] -> actions
+    [n, a]`` on raw observations, and its name."""
+    if s.get("controller"):
+        if task_id is None:
+            raise ValueError(f"init_from.controller = {s['controller']!r}: only for a task (--task)")
+        from crash_env.tasks import task
+
+        from .search import base_controller, base_spec
+
+        try:
+            spec = base_spec(task(task_id), s["controller"])
+        except ValueError as e:
+            raise ValueError(f"init_from.controller: {e}") from None
+        return base_controller(spec), f"{s['controller']} ({task_id})"
+    from .runs import load_run, policy_fn
+
+    teacher_model, _, teacher_norm, _ = load_run(s["run"])
+    return policy_fn(teacher_model, teacher_norm), str(s["run"])
+
+
+def clone_into(model, train_env, spec: dict[str, Any], seed: int = 0, task_id: str | None = None) -> dict[str, Any]:
     """Fit ``model``'s (PPO) actor mean and critic to the teacher of ``spec`` on ``train_env``
-    (updated ``VecNormalize`` statistics included); returns what it did (env steps, losses)."""
+    (updated ``VecNormalize`` statistics included; ``task_id``: the run's task, which a
+    ``controller`` teacher belongs to); returns what it did (env steps, losses)."""
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from .runs import load_run, policy_fn
-
     s = settings(spec)
-    teacher_model, _, teacher_norm, _ = load_run(s["run"])
-    teacher = policy_fn(teacher_model, teacher_norm)
+    teacher, teacher_name = teacher_of(s, task_id)
     policy = model.policy
     if not hasattr(policy, "action_net"):
         raise ValueError("init_from: only for PPO (an actor with an action layer)")
@@ -71,7 +92,7 @@ def clone_into(model, train_env, spec: dict[str, Any], seed: int = 0) -> dict[st
     for _ in range(max(s["steps"] // n, 1)):
         a = np.clip(teacher(np.asarray(raw, dtype=np.float32)), -1, 1)
         if a.shape[1] != train_env.action_space.shape[0]:
-            raise ValueError(f"init_from {s['run']}: the teacher has {a.shape[1]} actions, the task "
+            raise ValueError(f"init_from {teacher_name}: the teacher has {a.shape[1]} actions, the task "
                              f"{train_env.action_space.shape[0]}")
         raws.append(raw.copy())
         acts.append(a)
@@ -119,5 +140,5 @@ def clone_into(model, train_env, spec: dict[str, Any], seed: int = 0) -> dict[st
             tot_v += loss_v.item() * len(i)
         losses = {"action_mse": tot_a / len(perm), "value_mse": tot_v / len(perm)}
     policy.set_training_mode(False)
-    return {"teacher": str(s["run"]), "env_steps": int(raw_all.shape[0] * n),
+    return {"teacher": teacher_name, "env_steps": int(raw_all.shape[0] * n),
             "episodes_ended": int(done_all.sum()), **losses}

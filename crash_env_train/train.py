@@ -88,7 +88,7 @@ def train(args: argparse.Namespace) -> Path:
         from .pretrain import clone_into
 
         t_bc = time.time()
-        cloned = clone_into(model, train_env, cfg["init_from"], seed=cfg["seed"] or 0)
+        cloned = clone_into(model, train_env, cfg["init_from"], seed=cfg["seed"] or 0, task_id=cfg.get("task"))
         cloned["wall_time_s"] = time.time() - t_bc
         print(f"cloned {cloned['teacher']} into the actor and critic: {cloned['env_steps']} env steps, action MSE "
               f"{cloned['action_mse']:.4f}, {cloned['wall_time_s']:.0f} s", flush=True)

@@ -116,6 +116,24 @@ def test_cloning_fits_the_actor_to_the_teacher(teacher: Path):
         pretrain.settings({"run": str(teacher), "steps": 0})
 
 
+def test_cloning_a_reference_controller_of_the_task():
+    # The braking law as the reference data tuned it: the struck train's brakes held released.
+    cfg = config.resolve_config(_args(Path(".")))
+    env = agent.make_train_env(cfg, config.env_kwargs_of(cfg))
+    model = agent.make_model(cfg, env)
+    out = pretrain.clone_into(model, env, {"controller": "braking law", "steps": 400, "epochs": 40,
+                                           "batch_size": 64, "learning_rate": 3e-3}, task_id=BRAKING.id)
+    assert out["teacher"] == "braking law (crash_env/Braking2v2-v0)" and out["env_steps"] == 400
+    assert out["action_mse"] < 0.05
+    act, _ = model.predict(env.reset(), deterministic=True)
+    np.testing.assert_allclose(act[:, 1], -1.0, atol=0.1)
+    for spec, match in (({"controller": "braking law"}, "only for a task"),
+                        ({"controller": "passive"}, "init_from.controller"),
+                        ({"controller": "braking law", "run": "x"}, "one teacher"), ({}, "one teacher")):
+        with pytest.raises(ValueError, match=match):
+            pretrain.clone_into(model, env, spec, task_id=None if match == "only for a task" else BRAKING.id)
+
+
 def test_discounted_returns_stop_at_episode_ends():
     r = np.array([[1.0], [1.0], [1.0], [1.0]])
     d = np.array([[False], [True], [False], [False]])
