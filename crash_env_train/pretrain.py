@@ -4,10 +4,12 @@ teacher's returns into the critic, before PPO learns.
 
 The teacher (``run``: any run folder :func:`crash_env_train.runs.load_run` reads, a policy-search
 run or an SB3 run; or ``controller``: a reference controller of the run's task as its reference
-data tuned it, ``"braking law"``, so that a task's hyperparameters can name it) drives the training env itself for ``steps`` env steps, so the observation statistics of
-``VecNormalize`` are those of the teacher's episodes; the actor's mean is then fitted to the
-teacher's actions and the critic to the discounted returns (normalised as PPO sees them) of the
-episodes that ended within the rollout, by Adam on the mean squared errors."""
+data tuned it, ``"braking law"``, so that a task's hyperparameters can name it) drives the
+training env itself for ``steps`` env steps, so the observation statistics of ``VecNormalize``
+are those of the teacher's episodes; the actor's mean is then fitted to the teacher's actions
+(beyond the bound where the teacher's action is at one, ``saturated``) and the critic to the
+discounted returns (normalised as PPO sees them) of the episodes that ended within the rollout,
+by Adam on the mean squared errors."""
 
 from __future__ import annotations
 
@@ -16,7 +18,11 @@ from typing import Any
 import numpy as np
 
 #: ``init_from`` keys and their defaults (``run`` or ``controller`` is required).
-DEFAULTS: dict[str, Any] = {"steps": 100_000, "epochs": 30, "batch_size": 1024, "learning_rate": 1e-3}
+#: ``saturated``: the mean fitted where the teacher's action is at a bound (±1), in units of the
+#: bound: 1 fits the bound itself; beyond it (PPO clips its actions to the bounds) a clone's small
+#: error there no longer moves the action it takes.
+DEFAULTS: dict[str, Any] = {"steps": 100_000, "epochs": 30, "batch_size": 1024, "learning_rate": 1e-3,
+                            "saturated": 1.0}
 
 
 def settings(spec: dict[str, Any]) -> dict[str, Any]:
@@ -34,6 +40,9 @@ def settings(spec: dict[str, Any]) -> dict[str, Any]:
         s[k] = int(s[k])
     if not (isinstance(s["learning_rate"], (int, float)) and s["learning_rate"] > 0):
         raise ValueError(f"init_from.learning_rate = {s['learning_rate']!r}: must be a number > 0")
+    sat = s["saturated"]
+    if isinstance(sat, bool) or not isinstance(sat, (int, float)) or not 1.0 <= sat <= 10.0:
+        raise ValueError(f"init_from.saturated = {sat!r}: must be a number in [1, 10]")
     return s
 
 
@@ -111,7 +120,9 @@ def clone_into(model, train_env, spec: dict[str, Any], seed: int = 0, task_id: s
     if norm is not None and norm.norm_obs:
         x = norm.normalize_obs(x)
     x_t = torch.as_tensor(np.asarray(x, dtype=np.float32))
-    a_t = torch.as_tensor(act_all.reshape(-1, act_all.shape[-1]), dtype=torch.float32)
+    at_bound = np.abs(act_all) >= 1.0 - 1e-6
+    fit = np.where(at_bound, np.sign(act_all) * s["saturated"], act_all)
+    a_t = torch.as_tensor(fit.reshape(-1, fit.shape[-1]), dtype=torch.float32)
     r_t = torch.as_tensor(ret.reshape(-1), dtype=torch.float32)
     k_t = torch.as_tensor(known.reshape(-1))
     opt = torch.optim.Adam(policy.parameters(), lr=s["learning_rate"])

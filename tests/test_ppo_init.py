@@ -68,9 +68,11 @@ def test_shaping_passes_through_when_disabled_and_refuses_bad_settings():
 
 
 def _args(tmp_path: Path, *extra: str):
+    # Without the task's own teacher (ppo.yml clones the braking law on 300 k env steps).
     return train.parse_args(["--task", "Braking2v2-v0", "--runs", str(tmp_path / "runs"), "--n-envs", "4",
                              "--n-timesteps", "256", "--no-progress", "--hp", "n_steps=64", "--hp",
-                             "batch_size=128", "--hp", "n_epochs=1", "--hp", "eval_speeds_kmh=[30]", *extra])
+                             "batch_size=128", "--hp", "n_epochs=1", "--hp", "eval_speeds_kmh=[30]",
+                             "--hp", "init_from=null", *extra])
 
 
 def test_action_mean_init_sets_the_initial_mean():
@@ -117,16 +119,27 @@ def test_cloning_fits_the_actor_to_the_teacher(teacher: Path):
 
 
 def test_cloning_a_reference_controller_of_the_task():
-    # The braking law as the reference data tuned it: the struck train's brakes held released.
+    # The braking law as the reference data tuned it: the struck train's brakes held released (at
+    # the bound -1, so fitted at -1.5 with saturated 1.5: the clipped action is the bound itself).
+    import torch
+
     cfg = config.resolve_config(_args(Path(".")))
     env = agent.make_train_env(cfg, config.env_kwargs_of(cfg))
     model = agent.make_model(cfg, env)
     out = pretrain.clone_into(model, env, {"controller": "braking law", "steps": 400, "epochs": 40,
-                                           "batch_size": 64, "learning_rate": 3e-3}, task_id=BRAKING.id)
+                                           "batch_size": 64, "learning_rate": 3e-3, "saturated": 1.5},
+                              task_id=BRAKING.id)
     assert out["teacher"] == "braking law (crash_env/Braking2v2-v0)" and out["env_steps"] == 400
     assert out["action_mse"] < 0.05
-    act, _ = model.predict(env.reset(), deterministic=True)
-    np.testing.assert_allclose(act[:, 1], -1.0, atol=0.1)
+    obs, struck = env.reset(), []
+    for _ in range(20):
+        with torch.no_grad():
+            struck.append(model.policy.get_distribution(torch.as_tensor(obs)).distribution.mean[:, 1].numpy())
+        obs = env.step(model.predict(obs, deterministic=True)[0])[0]
+    assert np.median(struck) < -1.2  # beyond the bound, where the teacher's action is at it
+    for bad in (0.5, True, "2", 11):
+        with pytest.raises(ValueError, match="saturated"):
+            pretrain.settings({"controller": "braking law", "saturated": bad})
     for spec, match in (({"controller": "braking law"}, "only for a task"),
                         ({"controller": "passive"}, "init_from.controller"),
                         ({"controller": "braking law", "run": "x"}, "one teacher"), ({}, "one teacher")):
