@@ -72,11 +72,21 @@ crash_env/DampingRealistic-v0: {damping: *damping}
 crash_env/DampingEN15227-v0: {damping: *damping}
 # The 2v2 braking tasks start the actor at the striking train's full brake with the struck train's
 # brakes released (dampers mid-range): from the default mean (half braking) PPO kept the struck
-# train's brakes on; see docs/tasks.md, "Why PPO does not learn braking".
+# train's brakes on; see docs/tasks.md, "Why PPO does not learn braking". Braking2v2-v0 starts
+# from the tuned braking law instead: cloned (actor and critic) on 300 k env steps, the actor's
+# mean fitted beyond the bounds where the law's action is at one (saturated: 2, so full braking
+# and released brakes stay exactly that), then fine-tuned with little noise (sigma 0.08) and a
+# small learning rate so that PPO keeps it: 1.018 x the oracle; from the initial mean alone PPO
+# drifted to 1.0204 x (docs/tasks.md, "PPO on Braking2v2-v0 at the suite's budget").
 crash_env/Braking2v2-v0:
   braking:
     <<: *braking
-    action_mean_init: [1, -1]
+    init_from: {controller: braking law, steps: 300000, epochs: 60, saturated: 2}
+    learning_rate: 5.0e-5
+    policy_kwargs:
+      net_arch: {pi: [64, 64], vf: [64, 64]}
+      activation_fn: tanh
+      log_std_init: -2.5
 crash_env/Both2v2-v0:
   both:
     <<: *braking
