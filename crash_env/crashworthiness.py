@@ -72,6 +72,7 @@ LIMIT_G = 5.0
 #: scenario 3 (see docs/crashworthiness.md for the sources and assumptions).
 SCENARIO_LIMITS_G = {
     "en15227-s1-units-36": 5.0,
+    "en15227-s1-semiactive-36": 5.0,
     "en15227-s2-wagon-36": 5.0,
     "en15227-s3-obstacle-110": 7.5,
 }

@@ -61,7 +61,8 @@ class TrainCollisionEnv(NativeFace, gym.Env):
     ## Rewards
 
     ``r_t = −(P_t − P_{t−1}) / g`` where ``P_t`` is the running peak, over all carriages, of the
-    control-step mean deceleration ``|Δv|/Δt``. The rewards telescope: the undiscounted return is
+    control-step mean deceleration ``|Δv|/Δt`` (masses a scenario's vehicle marks ``crush_zone``
+    left out: the peak is the survival spaces'). The rewards telescope: the undiscounted return is
     ``−info["peak_decel_g"]`` up to the float32 rounding of each reward (within 1e-5 g), and
     ``info["peak_decel_g"]`` is the peak itself. Optional terms, off by default: ``reward_runout`` × metres the
     centre of mass travels after impact, ``reward_jerk`` × change in any carriage's acceleration

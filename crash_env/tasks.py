@@ -125,9 +125,9 @@ TASKS: dict[str, Task] = {
         ),
         Task(
             "crash_env/DampingEN15227-v0",
-            "EN 15227-style scenario 1 (7-mass 80 t units, crush absorbers) at 25-45 km/h; command the "
-            "semi-active damper in parallel with the front crush absorbers",
-            {"scenario": "lumped-unit-semiactive-36", "action_mode": "damping", "speed_range_kmh": (25.0, 45.0),
+            "EN 15227 scenario 1 (two 180 t four-car units with their absorber stacks) at 25-45 km/h; command "
+            "the semi-active dampers at the colliding interface and in the six inter-vehicle couplers",
+            {"scenario": "en15227-s1-semiactive-36", "action_mode": "damping", "speed_range_kmh": (25.0, 45.0),
              "max_time": 0.8},
             GRID_25_45,
             tags=("damping", "crashworthiness"),

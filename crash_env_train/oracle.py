@@ -76,6 +76,10 @@ class OracleSettings:
     #: The pattern search also tries the sum of every improving coordinate move (at 1, ½ and ¼
     #: of the step) besides the best single one.
     combine_moves: bool = False
+    #: The warm starts also hold the contacts' dampers at one constant and the couplers' at
+    #: another, every pair of the constants' log grid (where a task has both kinds), besides
+    #: every damper at one constant.
+    split_constants: bool = False
     #: CMA-ES evaluations per episode, over all (IPOP) runs.
     budget: int = 9600
     #: IPOP restarts after the first run (population doubled each time).
@@ -100,12 +104,16 @@ class OracleSettings:
 #: lower, as on ``BothRealistic-v0``): knots focused on the peak's
 #: formation, and combined pattern-search moves; on ``DampingRealistic-v0`` (9 dampers) also twice
 #: the budgets, since there a search at 2x the default budget still found a mean more than 1 %
-#: lower than three restarts at the default one. Other tasks use ``OracleSettings()``.
+#: lower than three restarts at the default one; ``DampingEN15227-v0`` (7 dampers over a 0.8 s
+#: impact) takes ``DampingRealistic-v0``'s settings, and warm starts with the contact's damper and
+#: the couplers' at different constants (its best constant schedule has the couplers stiff and
+#: the contact soft, which every-damper-alike warm starts miss). Other tasks use ``OracleSettings()``.
 TASK_SETTINGS: dict[str, OracleSettings] = {
     "crash_env/Both2v2-v0": OracleSettings(focus=3.0, combine_moves=True),
     "crash_env/DampingRealistic-v0": OracleSettings(focus=3.0, combine_moves=True, budget=19200, refine_budget=9600),
     "crash_env/BothRealistic-v0": OracleSettings(focus=3.0, combine_moves=True),
-    "crash_env/DampingEN15227-v0": OracleSettings(focus=3.0, knots=32, combine_moves=True),
+    "crash_env/DampingEN15227-v0": OracleSettings(focus=3.0, combine_moves=True, split_constants=True, budget=19200,
+                                                   refine_budget=9600),
 }
 
 
@@ -279,6 +287,13 @@ def _warm_sequences(ep: Episode, settings: OracleSettings) -> dict[str, np.ndarr
         for c in L.c_grid(settings.n_constants):
             for b in brakes:
                 seqs[f"constant {c:.3g} N·s/m, brake {b:+g}"] = baselines.constant_damping(L, c, brake=b)[None]
+        at_contact = np.isin(L.semi, L.model["contacts"])
+        if settings.split_constants and at_contact.any() and not at_contact.all():
+            for cc in L.c_grid(settings.n_constants):
+                for ck in L.c_grid(settings.n_constants):
+                    for b in brakes:
+                        seqs[f"contacts {cc:.3g}, couplers {ck:.3g} N·s/m, brake {b:+g}"] = baselines.constant_damping(
+                            L, np.where(at_contact, cc, ck), brake=b)[None]
         for m in baselines.MARGINS:
             for b in brakes:
                 seqs[f"feedback law {m:g}, brake {b:+g}"] = ep.rollout(baselines.feedback_law(L, m, brake=b))["actions"]

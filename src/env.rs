@@ -1204,12 +1204,12 @@ impl EnvChunk {
                 &self.phys.x[row.clone()],
             );
             let acc = &mut self.accel[row];
-            let mi = m.mass[i];
+            let (mi, w_peak) = (m.mass[i], m.in_peak[i]);
             for l in 0..nl {
                 let a = (v[l] - v0[l]) / dt;
                 jerk[l] = jerk[l].max((a - acc[l]).abs());
                 acc[l] = a;
-                a_max[l] = a_max[l].max(a.abs());
+                a_max[l] = a_max[l].max(w_peak * a.abs());
                 at_rest[l] &= v[l] == 0.0;
                 com_x[l] += mi * x[l];
             }

@@ -62,6 +62,9 @@ pub struct Model {
     pub davis_c: Vec<f64>,
     /// Brake force at `u = 1` after the adhesion limit, N.
     pub brake_max: Vec<f64>,
+    /// Per carriage, 1 where its deceleration counts towards an episode's peak, 0 for a mass its
+    /// vehicle marks `crush_zone` (the peak is the survival spaces').
+    pub in_peak: Vec<f64>,
     /// Brake lag factor per substep, `1 − exp(−h/τ)` (1 for τ = 0).
     pub brake_alpha: Vec<f64>,
     /// Interface is a contact (unilateral).
@@ -133,6 +136,12 @@ impl Model {
             davis_c: vec![],
             brake_max: vec![],
             brake_alpha: vec![],
+            in_peak: sc
+                .trains
+                .iter()
+                .flat_map(|t| t.in_crush_zone())
+                .map(|z| if z { 0.0 } else { 1.0 })
+                .collect(),
             is_contact: vec![],
             is_barrier: vec![],
             k: vec![],

@@ -17,7 +17,7 @@ use crate::scenario::{
 pub const DEFAULT: &str = "default-2v2";
 
 /// Names of the built-in presets.
-pub const NAMES: [&str; 14] = [
+pub const NAMES: [&str; 15] = [
     "seed-1v1-frictionless",
     "seed-1v1",
     "seed-extra-cart",
@@ -29,6 +29,7 @@ pub const NAMES: [&str; 14] = [
     "en15227-s1-units-36",
     "en15227-s2-wagon-36",
     "en15227-s3-obstacle-110",
+    "en15227-s1-semiactive-36",
     "lumped-unit-semiactive-36",
     "peer-c1-wall",
     "peer-ice1-wall",
@@ -573,6 +574,10 @@ fn obstacle() -> Train {
     }
 }
 
+/// Range of `en15227-s1-semiactive-36`'s semi-active dampers (colliding interface and
+/// inter-vehicle couplers), N·s/m (`c_min`, `c_max`).
+const S1_SEMI_ACTIVE: (f64, f64) = (2e4, 3e6);
+
 fn en15227(name: &str) -> Option<Scenario> {
     Some(match name {
         "en15227-s1-units-36" => en15227_scenario(
@@ -605,6 +610,24 @@ fn en15227(name: &str) -> Option<Scenario> {
             vec![four_car_unit(110.0), obstacle()],
             stack(cab_end()),
         ),
+        "en15227-s1-semiactive-36" => {
+            // Scenario 1 with semi-active dampers where a damper can act: one at the colliding
+            // interface, in parallel with the two cab ends' stacks, and one in every
+            // inter-vehicle coupler, in parallel with its draft gear and tube (both units fitted
+            // alike). The cab cars' structures stay passive. The scenario of DampingEN15227-v0.
+            let mut s = en15227("en15227-s1-units-36")?;
+            let (lo, hi) = S1_SEMI_ACTIVE;
+            s.name = name.into();
+            s.description = format!(
+                "{}; semi-active dampers (20 kN·s/m – 3 MN·s/m, 20 ms lag) at the colliding interface and in every inter-vehicle coupler",
+                s.description
+            );
+            for i in std::iter::once(&mut s.contact).chain(s.trains.iter_mut().map(|t| &mut t.coupler)) {
+                i.damping = lo;
+                i.semi_active = semi(lo, hi);
+            }
+            s
+        }
         "lumped-unit-semiactive-36" => {
             // The 7-mass 80 t unit with compression-only links (no tension, no vehicle) into an
             // identical one through two central-coupler curves in series, a semi-active damper
@@ -745,4 +768,61 @@ pub fn preset(name: &str) -> Result<ValidScenario> {
         },
     };
     ValidScenario::new(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::{Chunk, Model};
+
+    /// `en15227-s1-semiactive-36` is scenario 1 with semi-active dampers at the colliding
+    /// interface and the six inter-vehicle couplers and nothing else changed; it validates, and
+    /// with every damper at either end of its range no end stop engages and no structure link
+    /// leaves its elastic range (the vehicles hold together).
+    #[test]
+    fn scenario_1_semi_active_is_scenario_1_with_dampers() {
+        let s1 = preset("en15227-s1-units-36").unwrap();
+        let sa = preset("en15227-s1-semiactive-36").unwrap();
+        assert_eq!(sa.n_carriages(), s1.n_carriages());
+        let (a, b) = (sa.interfaces(), s1.interfaces());
+        assert_eq!(a.len(), b.len());
+        let mut semi_at = vec![];
+        for (j, (x, y)) in a.iter().zip(&b).enumerate() {
+            let mut x_spec = x.spec.clone();
+            if x_spec.semi_active.is_some() {
+                semi_at.push(j);
+                assert_eq!(x_spec.semi_active, semi(S1_SEMI_ACTIVE.0, S1_SEMI_ACTIVE.1));
+                x_spec.semi_active = None;
+                x_spec.damping = 0.0;
+            }
+            assert_eq!(&x_spec, y.spec, "interface {j}");
+        }
+        // Trains of masses [nose, body, car, car, body, nose]: couplers 1-3 and 7-9, contact 5.
+        assert_eq!(semi_at, vec![1, 2, 3, 5, 7, 8, 9]);
+        assert_eq!(sa.semi_active_interfaces(), semi_at);
+        let links: Vec<(usize, f64)> = a
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.field.contains("].vehicles["))
+            .map(|(j, s)| (j, s.spec.crush.as_ref().map(|c| c.tension_force.unwrap() / c.unloading_stiffness).unwrap()))
+            .collect();
+        assert_eq!(links.len(), 4, "two cab cars per unit");
+        let m = Model::new(&sa);
+        for c in [S1_SEMI_ACTIVE.0, S1_SEMI_ACTIVE.1] {
+            let mut ch = Chunk::new(&m, 1);
+            for &j in &m.semi {
+                ch.set_damping(&m, 0, j, c);
+            }
+            for _ in 0..(1.5 / m.h).round() as usize {
+                ch.substep(&m);
+                assert!(!ch.end_stop_now[0], "c = {c}: an end stop engaged");
+                for &(j, range) in &links {
+                    assert!(ch.delta[j].abs() <= range, "c = {c}: link {j} at {} m", ch.delta[j]);
+                }
+            }
+            assert!(ch.ledger(&m, 0).relative_error().abs() < 1e-9);
+        }
+        // The peak leaves out the cab cars' crush-zone masses (the front and rear noses).
+        assert_eq!(m.in_peak, [0., 1., 1., 1., 1., 0., 0., 1., 1., 1., 1., 0.]);
+    }
 }

@@ -619,6 +619,16 @@ impl Train {
         out
     }
 
+    /// Per carriage, whether its vehicle marks it `crush_zone` (outside the survival space).
+    pub fn in_crush_zone(&self) -> Vec<bool> {
+        let mut out = Vec::with_capacity(self.carriages.len());
+        for veh in &self.vehicles {
+            out.extend((0..veh.masses).map(|k| veh.crush_zone.contains(&k)));
+        }
+        out.resize(self.carriages.len(), false);
+        out
+    }
+
     fn validate_vehicles(&self, ti: usize) -> Result<()> {
         if self.vehicles.is_empty() {
             return Ok(());
