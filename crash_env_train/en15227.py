@@ -1,8 +1,8 @@
 """The crashworthiness task judged as EN 15227 judges a collision: for a controller on
 ``crash_env/DampingEN15227-v0`` at the standard's 36 km/h (or other speeds), the peak
-deceleration the task scores and the **mean deceleration** of every carriage over the impact
-(:mod:`crash_env.crashworthiness`: the speed change over the impact window divided by the
-window), against the 5 g criterion.
+deceleration the task scores and the **mean deceleration** of every vehicle's survival space over
+the impact (:mod:`crash_env.crashworthiness`: its centre of mass's speed change over the impact
+window divided by the window), against the 5 g criterion.
 
     python -m crash_env_train.en15227 [--run RUN] [--speeds 36]
 
@@ -51,15 +51,17 @@ def judge(t: Task, acts: np.ndarray, info: dict, limit_g: float = LIMIT_G) -> di
     dt = layout.core.control_dt
     sim = crash_env.simulate(sc, duration=len(acts) * dt, controls={"damping": c}, sample_dt=dt)
     rep = report(sim, limit_g=limit_g)
-    judged = [r for r in rep.carriages if r.assessed]
-    peak = max(r.peak_decel_g for r in rep.carriages)
+    judged = [r for r in rep.vehicles if r.assessed]
+    # The env's peak is the survival spaces' masses' (crush-zone masses left out).
+    survival = {i for v in rep.vehicles for i in v.survival}
+    peak = max(r.peak_decel_g for r in rep.carriages if r.index in survival)
     if not np.isclose(peak, info["peak_decel_g"], rtol=1e-9, atol=1e-9):
         raise RuntimeError(f"replay peak {peak} != episode peak {info['peak_decel_g']}")
     worst = max(judged, key=lambda r: abs(r.mean_decel_g))
     contact = next(e for e in rep.elements if e.kind == "contact")
     return {"speed_kmh": float(info["speed_kmh"]), "peak_decel_g": float(info["peak_decel_g"]),
             "mean_decel_g": [r.mean_decel_g for r in judged], "worst_mean_decel_g": abs(worst.mean_decel_g),
-            "worst_carriage": worst.index, "passes": all(r.passes for r in judged),
+            "worst_vehicle": worst.index, "passes": all(r.passes for r in judged),
             "impact_window_s": [rep.t0, rep.t1], "front_crush_m": contact.max_deflection,
             "front_stroke_m": contact.stroke, "end_stop": contact.end_stop}
 

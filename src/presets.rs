@@ -288,8 +288,8 @@ fn passenger_unit(speed_kmh: f64) -> Train {
 }
 
 /// The passenger unit as its seven masses with compression-only crush elements between them and
-/// no vehicle: links that carry no tension. Kept for `lumped-unit-semiactive-36`, the scenario of
-/// the `DampingEN15227-v0` task, whose reference data were computed on it.
+/// no vehicle: links that carry no tension. Kept for `lumped-unit-semiactive-36`, the scenario the
+/// `DampingEN15227-v0` task ran on before it moved to `en15227-s1-semiactive-36`.
 fn passenger_unit_lumped(speed_kmh: f64) -> Train {
     let (fy, uy) = PEER_UNIT_YIELD;
     Train {
@@ -631,8 +631,8 @@ fn en15227(name: &str) -> Option<Scenario> {
         "lumped-unit-semiactive-36" => {
             // The 7-mass 80 t unit with compression-only links (no tension, no vehicle) into an
             // identical one through two central-coupler curves in series, a semi-active damper
-            // in parallel: the scenario of the DampingEN15227-v0 task, kept as its reference
-            // data were computed on it.
+            // in parallel: the DampingEN15227-v0 task's earlier scenario, kept as the model its
+            // earlier results (and the benchmarks' lumped case) were computed on.
             let mut s = identical_units_of(name, passenger_unit_lumped);
             s.description = "the 7-mass 80 t lumped unit (links without tension) into an identical one at 36 km/h through central-coupler crush curves with a semi-active damper (20 kN·s/m – 3 MN·s/m, 20 ms lag) in parallel".into();
             s.contact.damping = 2e4;
@@ -800,11 +800,13 @@ mod tests {
         // Trains of masses [nose, body, car, car, body, nose]: couplers 1-3 and 7-9, contact 5.
         assert_eq!(semi_at, vec![1, 2, 3, 5, 7, 8, 9]);
         assert_eq!(sa.semi_active_interfaces(), semi_at);
-        let links: Vec<(usize, f64)> = a
+        // Every structure link is a cab car's, of one elastic range.
+        let range = sa.trains[0].vehicles[0].elastic_range();
+        let links: Vec<usize> = a
             .iter()
             .enumerate()
             .filter(|(_, s)| s.field.contains("].vehicles["))
-            .map(|(j, s)| (j, s.spec.crush.as_ref().map(|c| c.tension_force.unwrap() / c.unloading_stiffness).unwrap()))
+            .map(|(j, _)| j)
             .collect();
         assert_eq!(links.len(), 4, "two cab cars per unit");
         let m = Model::new(&sa);
@@ -816,7 +818,7 @@ mod tests {
             for _ in 0..(1.5 / m.h).round() as usize {
                 ch.substep(&m);
                 assert!(!ch.end_stop_now[0], "c = {c}: an end stop engaged");
-                for &(j, range) in &links {
+                for &j in &links {
                     assert!(ch.delta[j].abs() <= range, "c = {c}: link {j} at {} m", ch.delta[j]);
                 }
             }

@@ -255,7 +255,7 @@ fn a_vehicle_that_cannot_carry_tension_is_rejected() {
 }
 
 /// The one preset whose masses are not grouped into vehicles: the `DampingEN15227-v0` task's
-/// scenario, kept as its reference data were computed until that task is rebuilt.
+/// earlier scenario, kept as its earlier results were computed on it.
 const LUMPED_PRESETS: [&str; 1] = ["lumped-unit-semiactive-36"];
 
 #[test]
