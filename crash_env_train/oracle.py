@@ -18,7 +18,8 @@ the peak takes to form (long trains, crush elements), the ``K`` knots can instea
 The search, per episode (:func:`solve`):
 
 1. **warm starts**, replayed open loop: passive, a log grid of constant dampings (with the
-   brakes off and, where braking is an action, fully on), constant brake levels, and the
+   brakes off and, where braking is an action, fully on; with ``split_constants`` also the
+   contacts' and the couplers' dampers at every pair of them), constant brake levels, and the
    feedback law of :mod:`crash_env_train.baselines` at every stroke margin and, where braking is an
    action, the braking law (their closed-loop action sequences recorded and replayed); each both
    at full resolution and projected onto the knots;

@@ -142,9 +142,11 @@ def test_overall_verdict_and_assessed_trains():
 
 
 def test_each_en15227_preset_is_judged_against_its_own_limit():
-    # 5 g in scenarios 1 and 2, 7.5 g in scenario 3; a scenario of another name: 5 g.
-    assert SCENARIO_LIMITS_G == {EN15227[0]: 5.0, EN15227[1]: 5.0, EN15227[2]: 7.5}
-    for name in EN15227:
+    # 5 g in scenarios 1 and 2 (the task's semi-active scenario 1 too), 7.5 g in scenario 3; a
+    # scenario of another name: 5 g.
+    semi = "en15227-s1-semiactive-36"
+    assert SCENARIO_LIMITS_G == {EN15227[0]: 5.0, EN15227[1]: 5.0, EN15227[2]: 7.5, semi: 5.0}
+    for name in [*EN15227, semi]:
         r = report(name)
         assert r.limit_g == SCENARIO_LIMITS_G[name] and f"≤ {r.limit_g:g} g" in r.to_markdown()
         assert r.passes and not r.end_stop_contact and not r.absorbers_used_up

@@ -282,3 +282,21 @@ def test_convergence_table_refuses_a_stale_check():
     data["tasks"][tid]["controllers"]["oracle"]["peaks_g"][i] *= 0.5
     with pytest.raises(ValueError, match="changed after its convergence check"):
         reference.convergence_markdown(data)
+
+
+def test_split_constants_warm_start_the_contact_and_the_couplers_apart():
+    """With ``split_constants`` the warm starts also hold the contact's damper at one constant of
+    the grid and the couplers' at another, every pair; without it only every damper alike."""
+    t = TASKS["crash_env/Damping2v2-v0"]  # dampers: coupler, contact, coupler
+    ep = oracle.Episode(t, 1_000_000, 40.0)
+    plain = oracle._warm_sequences(ep, oracle.OracleSettings(n_constants=3))
+    split = oracle._warm_sequences(ep, oracle.OracleSettings(n_constants=3, split_constants=True))
+    extra = {k: v for k, v in split.items() if k not in plain}
+    assert set(plain) <= set(split) and len(extra) == 9
+    grid = ep.layout.c_grid(3)
+    pairs = set()
+    for seq in extra.values():
+        c = [float(ep.layout.core.damping_of_action(j, seq[:, k])[0]) for k, j in enumerate(ep.layout.semi)]
+        assert c[0] == pytest.approx(c[2])  # the two couplers alike
+        pairs.add((int(np.argmin(abs(grid - c[1]))), int(np.argmin(abs(grid - c[0])))))
+    assert pairs == {(a, b) for a in range(3) for b in range(3)}
