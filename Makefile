@@ -15,6 +15,10 @@ NATIVE   := $(wildcard src/*.rs src/python/*.rs) Cargo.toml pyproject.toml
 # process importing torch compiles it again, a few seconds per test subprocess and Ray worker.
 export UV_SYSTEM_CERTS := 1
 unexport PYTHONDONTWRITEBYTECODE
+# Imported once when a venv is set up, so that their bytecode is compiled by one process rather
+# than by every test worker and Ray worker that starts before the cache exists.
+WARM     := stable_baselines3, matplotlib.pyplot, gymnasium, cma, hypothesis, xdist
+RAY_WARM := ray.tune, ray.rllib.algorithms.ppo, $(WARM)
 
 .PHONY: all install build train test test-rust test-python test-ray lint fmt bench bench-quick bench-rust bench-training benchmark-suite soak figures clean
 
@@ -27,6 +31,7 @@ $(BIN)/python:
 # The dependencies, read from pyproject.toml (torch with SB3 is the big one): once per venv.
 $(STAMP): $(BIN)/python pyproject.toml
 	$(UV) pip install --python $(BIN)/python -r pyproject.toml --extra train --extra plot --extra test "maturin>=1.5,<2"
+	$(BIN)/python -c "import $(WARM)"
 	touch $@
 
 # The extension: an editable install puts _core beside the sources, built with a cargo profile:
@@ -42,6 +47,7 @@ $(RAY_STAMP): $(BIN)/python pyproject.toml
 	$(UV) venv --allow-existing --python $(BIN)/python $(RAY_VENV)
 	$(UV) pip install --python $(RAY_VENV)/bin/python -r pyproject.toml --extra train --extra ray --extra test
 	$(RAY_VENV)/bin/python -c "import site, pathlib; pathlib.Path(site.getsitepackages()[0], 'crash_env_checkout.pth').write_text('$(abspath .)\n')"
+	$(RAY_VENV)/bin/python -c "import $(RAY_WARM)"
 	touch $@
 
 BUILT    := $(VENV)/.built-release
@@ -52,13 +58,19 @@ build: $(BUILT)
 
 # The Rust tests and example, linted while they build: clippy-driver wraps rustc for this crate's
 # own targets, with the lint levels `cargo clippy -- -D warnings` passes it (in CLIPPY_ARGS), so
-# the dependencies are compiled once, for the tests, not again for a separate check. The
-# criterion benchmark is linted where it is built, by `make bench-rust` (built here, criterion
-# would change the features of dependencies the extension then builds again).
+# the dependencies are compiled once, for the tests, not again for a separate check. They build
+# pyo3 as maturin builds the extension (its features in pyproject.toml, the venv's interpreter and
+# signature), so the two builds share every dependency. The criterion benchmark is linted where it
+# is built, by `make bench-rust` (built here, criterion would change the features of dependencies
+# the extension shares). Cargo runs outside any make job server, with every core.
 CLIPPY_DRIVER = $(or $(shell command -v clippy-driver),$(error clippy-driver not found (rustup component add clippy)))
 CLIPPY_ARGS   := -D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__
-test-rust:
-	RUSTC_WORKSPACE_WRAPPER=$(CLIPPY_DRIVER) CLIPPY_ARGS=$(CLIPPY_ARGS) cargo test --profile ci --features python
+PY_SIGNATURE  := import sys; v = sys.version_info; print(f"{sys.implementation.name}-{v[0]}.{v[1]}-{64 if sys.maxsize > 2**32 else 32}bit")
+test-rust: $(STAMP)
+	env -u MAKEFLAGS -u MFLAGS RUSTC_WORKSPACE_WRAPPER=$(CLIPPY_DRIVER) CLIPPY_ARGS=$(CLIPPY_ARGS) \
+	  PYO3_PYTHON=$(abspath $(BIN)/python) PYO3_BUILD_EXTENSION_MODULE=1 \
+	  PYO3_ENVIRONMENT_SIGNATURE=$$($(BIN)/python -c '$(PY_SIGNATURE)') \
+	  cargo test --profile ci --features python,pyo3/extension-module
 	cargo fmt --check
 
 lint: $(STAMP)
@@ -72,7 +84,11 @@ test-python: $(BUILT_CI)
 test-ray: $(BUILT_CI) $(RAY_STAMP)
 	$(RAY_VENV)/bin/python -m pytest -q -m ray
 
-test: test-rust lint test-python test-ray
+# Everything: the two venvs side by side (each install mostly uses one core), then in turn the Rust
+# tests, ruff, the extension, the pytest suite and the Ray tests.
+test:
+	$(MAKE) -j2 $(STAMP) $(RAY_STAMP)
+	$(MAKE) test-rust lint test-python test-ray
 
 fmt:
 	cargo fmt
