@@ -1339,27 +1339,43 @@ mod tests {
     use super::*;
     use crate::presets::preset;
 
+    /// The step tests' cases: damping, both and braking mode, each with its spec.
+    fn step_cases() -> Vec<(&'static str, ActionMode, EnvSpec)> {
+        [
+            ("default-2v2", ActionMode::Damping),
+            ("realistic", ActionMode::Both),
+            ("default-2v2", ActionMode::Braking),
+        ]
+        .into_iter()
+        .map(|(name, mode)| {
+            let spec = EnvSpec::new(&preset(name).unwrap(), EnvConfig::defaults(mode)).unwrap();
+            (name, mode, spec)
+        })
+        .collect()
+    }
+
+    /// A chunk of `lanes` lanes, lane `l` reset with seed `l`, and the observations of the reset.
+    fn seeded_chunk(spec: &EnvSpec, lanes: usize) -> (EnvChunk, Vec<f32>) {
+        let mut ch = EnvChunk::new(spec, lanes, 0);
+        let mut obs = vec![0.0f32; lanes * spec.obs_dim];
+        for l in 0..lanes {
+            let o = ResetOptions {
+                seed: Some(l as u64),
+                ..Default::default()
+            };
+            ch.reset_lane(spec, l, &o, &mut obs[l * spec.obs_dim..(l + 1) * spec.obs_dim]);
+        }
+        (ch, obs)
+    }
+
     /// The dispatched step (AVX-512 or AVX2 copy where the CPU has it) and every copy this CPU
     /// can run give the same bits as the baseline copy: observations, rewards, flags and state,
     /// with brakes and damping commanded and auto-resets in the mix.
     #[test]
     fn every_compiled_copy_of_the_step_gives_the_same_bits() {
-        for (name, mode) in [
-            ("default-2v2", ActionMode::Damping),
-            ("realistic", ActionMode::Both),
-            ("default-2v2", ActionMode::Braking),
-        ] {
-            let spec = EnvSpec::new(&preset(name).unwrap(), EnvConfig::defaults(mode)).unwrap();
+        for (name, _, spec) in step_cases() {
             let lanes = 37;
-            let mut base = EnvChunk::new(&spec, lanes, 0);
-            let mut obs = vec![0.0f32; lanes * spec.obs_dim];
-            for l in 0..lanes {
-                let o = ResetOptions {
-                    seed: Some(l as u64),
-                    ..Default::default()
-                };
-                base.reset_lane(&spec, l, &o, &mut obs[l * spec.obs_dim..(l + 1) * spec.obs_dim]);
-            }
+            let (mut base, _) = seeded_chunk(&spec, lanes);
             type Step = fn(&mut EnvChunk, &EnvSpec, &[f32], Autoreset, StepOut<'_>);
             let mut copies: Vec<(&str, Step)> = vec![("dispatched", |c, s, a, r, o| c.step(s, a, r, o))];
             #[cfg(target_arch = "x86_64")]
@@ -1415,22 +1431,9 @@ mod tests {
     /// memo, auto-resets in the mix.
     #[test]
     fn observations_read_from_the_memo_are_those_written_without_it() {
-        for (name, mode) in [
-            ("default-2v2", ActionMode::Damping),
-            ("realistic", ActionMode::Both),
-            ("default-2v2", ActionMode::Braking),
-        ] {
-            let spec = EnvSpec::new(&preset(name).unwrap(), EnvConfig::defaults(mode)).unwrap();
+        for (name, mode, spec) in step_cases() {
             let (lanes, od, ad) = (19, spec.obs_dim, spec.act_dim);
-            let mut ch = EnvChunk::new(&spec, lanes, 0);
-            let mut obs = vec![0.0f32; lanes * od];
-            for l in 0..lanes {
-                let o = ResetOptions {
-                    seed: Some(l as u64),
-                    ..Default::default()
-                };
-                ch.reset_lane(&spec, l, &o, &mut obs[l * od..(l + 1) * od]);
-            }
+            let (mut ch, mut obs) = seeded_chunk(&spec, lanes);
             let (mut fin, mut rew) = (vec![0.0f32; lanes * od], vec![0.0f32; lanes]);
             let (mut te, mut tr) = (vec![false; lanes], vec![false; lanes]);
             let mut a = vec![0.0f32; lanes * ad];
