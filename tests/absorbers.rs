@@ -8,7 +8,7 @@ use crash_env::physics::{AbsorberModel, AbsorberState};
 use crash_env::scenario::{Absorber, Crush, DraftGear, Interface};
 use crash_env::{preset, Chunk, Model};
 
-mod common;
+use crate::common;
 
 fn tube(f: f64, k_u: f64) -> Crush {
     Crush {

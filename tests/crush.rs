@@ -6,7 +6,7 @@
 use crash_env::scenario::{Crush, Interface};
 use crash_env::{preset, Chunk, Model, ValidScenario};
 
-mod common;
+use crate::common;
 
 /// One carriage of `m` kg at `v` m/s into a fixed barrier through a crush element of constant
 /// force `f` and unloading stiffness `k_u`; no friction, no spring, no damper.

@@ -12,7 +12,7 @@
 //! finite ([`accepted_scenarios_stay_finite`]).
 //!
 //! 256 cases per test by default (a few seconds in release); the long mode is
-//! `PROPTEST_CASES=100000 cargo test --release --test fuzz_scenario`.
+//! `PROPTEST_CASES=100000 cargo test --release --test integration fuzz_scenario::`.
 
 use std::collections::BTreeMap;
 
@@ -20,8 +20,7 @@ use crash_env::env::{ActionMode, EnvConfig, EnvSpec, ResetOptions};
 use crash_env::{preset, Batch, Chunk, Model, Scenario, ValidScenario};
 use proptest::prelude::*;
 
-mod common;
-use common::cfg;
+use crate::common::cfg;
 
 /// Values that stress validation: signs, zero, subnormals, huge, non-finite, wrong types.
 const EXTREME: &[&str] = &[

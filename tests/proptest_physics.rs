@@ -9,7 +9,7 @@
 //! Davis resistance, brakes, gaps and speeds; substep `min(1 ms, ½·max_stable_substep)`.
 //!
 //! Cases per property: 24 by default (about 10 s in release); `PROPTEST_CASES=2000 cargo test
-//! --release --test proptest_physics` for a long run.
+//! --release --test integration proptest_physics::` for a long run.
 //!
 //! Energy tolerance: the ledger's relative balance error `|K + U + dissipated − E0| / E0` is
 //! first order in the substep. Over random scenarios at h = 1 ms it stays below [`LEDGER_TOL`] =
@@ -24,8 +24,7 @@ use crash_env::scenario::{Carriage, Interface, Resistance, SemiActive, Train};
 use crash_env::{Chunk, Model, Scenario, ValidScenario};
 use proptest::prelude::*;
 
-mod common;
-use common::cfg;
+use crate::common::cfg;
 
 /// Relative energy-balance tolerance at substep ≤ 1 ms, random scenarios.
 const LEDGER_TOL: f64 = 0.15;

@@ -1,5 +1,6 @@
 """Files a user reads before the code: CITATION.cff (valid CFF 1.2.0, the version Cargo.toml
-gives) and the README's install line (the ``[train]`` extra as pyproject.toml lists it)."""
+gives) and the README's install line (the ``[train]`` extra as pyproject.toml lists it); and the
+Rust test files, every one of which cargo runs."""
 
 from __future__ import annotations
 
@@ -49,3 +50,15 @@ def test_readme_lists_the_train_extra_as_pyproject_has_it():
     listed = line.split(":", 1)[1]
     listed = re.sub(r"\([^)]*\)", "", listed)  # "(PyTorch)" explains, it is not a requirement
     assert _names([w.strip() for w in listed.split(",") if w.strip()]) == extra
+
+
+def test_every_rust_test_file_is_built():
+    """Cargo.toml lists the test targets (autotests off): each ``tests/*.rs`` is a target's path or
+    a module of ``tests/integration.rs``, so that no test file is silently left out."""
+    text = (ROOT / "Cargo.toml").read_text(encoding="utf-8")
+    assert re.search(r"(?m)^autotests\s*=\s*false", text)
+    targets = set(re.findall(r'(?m)^path\s*=\s*"tests/([^"/]+)\.rs"', text))
+    modules = set(re.findall(r"(?m)^mod (\w+);", (ROOT / "tests" / "integration.rs").read_text(encoding="utf-8")))
+    files = {p.stem for p in (ROOT / "tests").glob("*.rs")}
+    assert {"integration", "alloc_count"} <= targets
+    assert files == targets | (modules - {"common"}), files ^ (targets | modules)

@@ -12,8 +12,7 @@ use crash_env::scenario::{Carriage, Crush, Elastic, Hysteresis, Interface, Resis
 use crash_env::{preset, presets, Chunk, Model, Scenario, ValidScenario};
 use proptest::prelude::*;
 
-mod common;
-use common::cfg;
+use crate::common::{self, cfg};
 
 /// One mass `m` at `v` into a barrier carrying `law`; no friction.
 fn mass_on_wall(m: f64, v: f64, law: Elastic, h: f64) -> ValidScenario {
