@@ -124,7 +124,7 @@ impl Batch {
         let mut first = 0;
         while first < num_envs {
             let n = lpc.min(num_envs - first);
-            chunks.push(EnvChunk::new(&spec, n, first));
+            chunks.push(EnvChunk::new(&spec, n));
             first += n;
         }
         Ok(Batch {

@@ -854,12 +854,11 @@ fn put_column(obs: &mut [f32], od: usize, k: usize, vals: impl Iterator<Item = f
 }
 
 impl EnvChunk {
-    /// `lanes` lanes, seeded from `base_seed + lane` (or OS entropy when `None`). Not reset yet.
-    pub fn new(spec: &EnvSpec, lanes: usize, first_lane: usize) -> Self {
+    /// `lanes` lanes, each with its own PCG64 drawn from OS entropy (a reset with a seed reseeds
+    /// it). Not reset yet.
+    pub fn new(spec: &EnvSpec, lanes: usize) -> Self {
         let m = &spec.model;
-        let rng = (0..lanes)
-            .map(|l| Pcg64::seed_from_u64(rand::random::<u64>().wrapping_add((first_lane + l) as u64)))
-            .collect();
+        let rng = (0..lanes).map(|_| Pcg64::from_os_rng()).collect();
         EnvChunk {
             phys: Chunk::new(m, lanes),
             stats: Stats::new(m.n_if, lanes),
@@ -1356,7 +1355,7 @@ mod tests {
 
     /// A chunk of `lanes` lanes, lane `l` reset with seed `l`, and the observations of the reset.
     fn seeded_chunk(spec: &EnvSpec, lanes: usize) -> (EnvChunk, Vec<f32>) {
-        let mut ch = EnvChunk::new(spec, lanes, 0);
+        let mut ch = EnvChunk::new(spec, lanes);
         let mut obs = vec![0.0f32; lanes * spec.obs_dim];
         for l in 0..lanes {
             let o = ResetOptions {
