@@ -23,7 +23,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{Absorber, Crush, Elastic, Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH, MIN_ONSET_RATE};
+use crate::scenario::{
+    Absorber, Crush, Elastic, Kind, ValidScenario, MAX_COEFF, MAX_SPEED_KMH, MAX_STAGES, MIN_ONSET_RATE,
+};
 
 /// Carriage-to-carriage index of "no right neighbour" (the fixed barrier).
 pub const BARRIER: usize = usize::MAX;
@@ -274,10 +276,25 @@ pub struct AbsorberModel {
     pub dg: (f64, f64, f64, f64),
     /// The draft gear works in tension too.
     pub bilateral: bool,
-    /// Tube curve (empty without a tube) and its elastic slope, N/m (0 without a tube).
-    pub tube: (Vec<[f64; 2]>, f64),
+    /// Crush stages in series after the draft gear (empty without one).
+    pub stages: Vec<StageModel>,
+    /// Elastic slope beyond the closed draft gear, N/m: the stages' in series, `1/Σ(1/k_u)`, or
+    /// the draft gear's `k_t` on a path of a draft gear alone (solid beyond its stroke).
+    pub k_e: f64,
     /// Shear-off force, N (`inf` if it never breaks).
     pub shear: f64,
+}
+
+/// One crush stage of an absorber path as the physics uses it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageModel {
+    /// Loading curve, `[stage crush m, force N]`.
+    pub curve: Vec<[f64; 2]>,
+    /// Stroke, m (`inf`: unlimited): solid once its permanent crush reaches it.
+    pub stroke: f64,
+    /// Its share of the path's elastic deflection beyond the draft gear, `k_e/k_u` (1 for a single
+    /// stage): elements in series carry the same force.
+    pub share: f64,
 }
 
 /// The state of one absorber path in one lane.
@@ -287,9 +304,9 @@ pub struct AbsorberState {
     pub u_dg: f64,
     /// Draft-gear friction force, N (within `±μ·k·u_dg`).
     pub z: f64,
-    /// The tube's permanent crush, m (≥ 0).
+    /// The crush stages' permanent crush, m (≥ 0; their sum).
     pub p: f64,
-    /// The tube's elastic deflection beyond the closed draft gear at the last evaluation, m.
+    /// The crush stages' elastic deflection beyond the closed draft gear at the last evaluation, m.
     pub e: f64,
     /// The path has sheared off.
     pub broken: bool,
@@ -297,38 +314,51 @@ pub struct AbsorberState {
     pub f: f64,
     /// Work done on it so far, J.
     pub work: f64,
+    /// Permanent crush of each crush stage, m (in `[0, its stroke]`; 0 past the path's stages).
+    #[serde(default)]
+    pub crush: [f64; MAX_STAGES],
 }
 
 impl AbsorberModel {
     /// The path `ab` at interface `j`.
     pub fn new(j: usize, ab: &Absorber) -> Self {
+        let dg = ab
+            .draft_gear
+            .as_ref()
+            .map_or((0.0, 0.0, 0.0, 0.0), |d| (d.stiffness, d.friction, d.k_t(), d.stroke));
+        let stages = ab.crush_stages();
+        let k_e = if stages.is_empty() { dg.2 } else { ab.stages_stiffness() };
         AbsorberModel {
             j,
             gap: ab.gap,
-            dg: ab
-                .draft_gear
-                .as_ref()
-                .map_or((0.0, 0.0, 0.0, 0.0), |d| (d.stiffness, d.friction, d.k_t(), d.stroke)),
+            dg,
             bilateral: ab.draft_gear.as_ref().is_some_and(|d| d.bilateral),
-            tube: ab
-                .tube
-                .as_ref()
-                .map_or((vec![], 0.0), |t| (t.curve.clone(), t.unloading_stiffness)),
+            stages: stages
+                .iter()
+                .map(|(c, stroke)| StageModel {
+                    curve: c.curve.clone(),
+                    stroke: *stroke,
+                    share: k_e / c.unloading_stiffness,
+                })
+                .collect(),
+            k_e,
             shear: ab.shear_off.unwrap_or(f64::INFINITY),
         }
     }
 
     /// Force (N) at interface deflection `d`, updating `st` (see [`crate::scenario::Absorber`]):
-    /// the draft gear takes `u = d − gap − p` up to its stroke; beyond it the tube's elastic
-    /// slope, capped by the larger of the tube's curve (at its total crush) and the draft gear's
-    /// force, above which the tube flows; at the shear-off force the path breaks for good.
+    /// the draft gear takes `u = d − gap − p` up to its stroke; beyond it the stages' series
+    /// elastic slope `k_e`, capped by the lowest flow force of the stages not yet solid (the
+    /// larger of its curve at its own crush plus its share of the elastic deflection and the draft
+    /// gear's force), where that stage flows; a stage that reaches its stroke goes solid and the
+    /// next-lowest takes over; at the shear-off force the path breaks for good.
     #[inline]
     pub fn force(&self, d: f64, st: &mut AbsorberState) -> f64 {
         if st.broken {
             return 0.0;
         }
         let (k, mu, kt, s) = self.dg;
-        let (curve, k_u) = (&self.tube.0, self.tube.1);
+        let k_e = self.k_e;
         let u = d - self.gap - st.p;
         let udg = u.clamp(if self.bilateral { -s } else { 0.0 }, s);
         let cap = mu * k * udg.abs();
@@ -338,14 +368,41 @@ impl AbsorberModel {
         let e = (u - s).max(0.0);
         // In draft beyond its stroke a bilateral draft gear is solid at k_t.
         let e_t = if self.bilateral { (-s - u).max(0.0) } else { 0.0 };
-        let mut f = f_dg + k_u * e - kt * e_t;
+        let mut f = f_dg + k_e * e - kt * e_t;
         st.e = e;
-        if !curve.is_empty() && e > 0.0 {
-            let fc = Crush::force_at(curve, st.p + e).max(f_dg);
-            if f > fc {
-                f = fc;
-                st.e = (fc - f_dg) / k_u;
-                st.p = d - self.gap - s - st.e;
+        if e > 0.0 {
+            // Each pass either ends the flow or makes one more stage solid.
+            for _ in 0..self.stages.len() {
+                let mut weakest: Option<(usize, f64)> = None;
+                for (i, sm) in self.stages.iter().enumerate() {
+                    if st.crush[i] < sm.stroke {
+                        let fc = Crush::force_at(&sm.curve, st.crush[i] + sm.share * st.e).max(f_dg);
+                        if !matches!(weakest, Some((_, w)) if fc >= w) {
+                            weakest = Some((i, fc));
+                        }
+                    }
+                }
+                let Some((i, fc)) = weakest else { break };
+                if f <= fc {
+                    break;
+                }
+                let others: f64 = (0..self.stages.len()).filter(|&q| q != i).map(|q| st.crush[q]).sum();
+                let e_new = (fc - f_dg) / k_e;
+                let p_new = d - self.gap - s - e_new;
+                let c_new = p_new - others;
+                if c_new <= self.stages[i].stroke {
+                    f = fc;
+                    st.e = e_new;
+                    st.p = p_new;
+                    st.crush[i] = c_new;
+                    break;
+                }
+                // Solid at its stroke: the rest of the deflection is elastic until the next stage
+                // (if any) flows.
+                st.crush[i] = self.stages[i].stroke;
+                st.p = others + st.crush[i];
+                st.e = d - self.gap - s - st.p;
+                f = f_dg + k_e * st.e;
             }
         }
         if f >= self.shear {
@@ -357,8 +414,8 @@ impl AbsorberModel {
     }
 
     /// Elastic energy the path holds at deflection `d` in state `st`, J (0 once broken): the
-    /// draft gear's `k·u²/2 + z²/(2k_t)` and, beyond its stroke, the tube's elastic part
-    /// `F_dg·e + k_u·e²/2`, the state advanced to `d` as a trial.
+    /// draft gear's `k·u²/2 + z²/(2k_t)` and, beyond its stroke, the stages' elastic part
+    /// `F_dg·e + k_e·e²/2`, the state advanced to `d` as a trial.
     pub fn stored(&self, d: f64, st: &AbsorberState) -> f64 {
         let mut t = *st;
         self.force(d, &mut t);
@@ -373,7 +430,7 @@ impl AbsorberModel {
         } else {
             0.0
         };
-        dg + f_dg * t.e + 0.5 * self.tube.1 * t.e * t.e - f_dg * e_t + 0.5 * kt * e_t * e_t
+        dg + f_dg * t.e + 0.5 * self.k_e * t.e * t.e - f_dg * e_t + 0.5 * kt * e_t * e_t
     }
 }
 
@@ -580,12 +637,17 @@ impl Chunk {
         for (i, st) in self.absorber.iter().enumerate() {
             let ab = &model.absorbers[i / n.max(1)];
             let (s, lo) = (ab.dg.3, if ab.bilateral { -ab.dg.3 } else { 0.0 });
+            let stages_ok = st.crush.iter().enumerate().all(|(q, &c)| match ab.stages.get(q) {
+                Some(sm) => (0.0..=sm.stroke).contains(&c),
+                None => c == 0.0,
+            });
             let ok = [st.u_dg, st.z, st.p, st.e, st.f, st.work]
                 .iter()
                 .all(|x| x.is_finite() && x.abs() <= big)
                 && (lo..=s).contains(&st.u_dg)
                 && st.p >= 0.0
                 && st.e >= 0.0
+                && stages_ok
                 && (ab.bilateral || st.f >= 0.0);
             if !ok {
                 return Err(format!(

@@ -402,6 +402,7 @@ fn absorber(
             unloading_stiffness: ABSORBER_K_U,
             tension_force: None,
         }),
+        stages: vec![],
         shear_off: shear,
         stroke: Some(stroke),
     }

@@ -211,15 +211,24 @@ impl DraftGear {
 
 /// One energy-absorbing path of an absorber stack, in parallel with the interface's other
 /// elements and paths: after its engagement `gap` it takes the interface's deflection beyond it,
-/// `u = δ − gap`, through up to three stages in series, in the order a vehicle end uses them:
-/// a `draft_gear` (hysteretic elastic, up to its stroke, then solid), a `tube` (a crush element:
-/// a coupler deformation tube, crash box, anti-climber or crumple zone; it flows only once the
-/// force exceeds both its curve and the draft gear's closing force, so it takes the deflection
-/// after the draft gear has closed; its elastic slope `unloading_stiffness` is the solid draft
-/// gear's), and a `shear_off` force: once the path's force reaches it the path breaks and carries
-/// nothing from then on (a coupler's shear-off bolts). Compression only. Its `stroke` (from
-/// engagement) is what its tube may use; past it the path is marked as used up (the force follows
-/// the tube's curve, its last force held; the interface's own stroke is where the end stop acts).
+/// `u = δ − gap`, through its stages in series, in the order a vehicle end uses them: a
+/// `draft_gear` (hysteretic elastic, up to its stroke, then solid), crush stages (a coupler
+/// deformation tube, crash boxes, anti-climbers, a crumple zone: either one `tube` or a list of
+/// `stages`), and a `shear_off` force: once the path's force reaches it the path breaks and
+/// carries nothing from then on (a coupler's shear-off bolts). Compression only.
+///
+/// Elements in series carry the same force. The crush stages take the deflection after the draft
+/// gear has closed, at their series elastic slope `1/Σ(1/k_u)` (the closed draft gear is solid);
+/// where the force would pass the lowest flow force of the stages not yet solid, that stage flows
+/// (its permanent crush grows), a stage's flow force being the larger of its curve at its own
+/// crush and the draft gear's force. A stage whose permanent crush reaches its stroke is solid (a
+/// compacted block, elastic at its slope) and the next-lowest takes over; once every stage is
+/// solid the path is a solid block at that slope. A path of a draft gear alone is solid beyond the
+/// draft gear's stroke at its `transition_stiffness`, as a bilateral one is in draft.
+///
+/// Its usable stroke (from engagement) is [`Absorber::usable_stroke`]: the `stroke` given with a
+/// `tube` (the tube may crush `stroke` minus the draft gear's), the draft gear's plus the stages'
+/// strokes with `stages`, the draft gear's alone without either.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Absorber {
@@ -232,26 +241,51 @@ pub struct Absorber {
     /// Draft gear (first stage); omitted: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub draft_gear: Option<DraftGear>,
-    /// Crush element (after the draft gear); omitted: none. Compression only (no `tension_force`).
+    /// One crush stage after the draft gear, its stroke the path's `stroke` less the draft gear's
+    /// (unlimited without a `stroke`); omitted: none. Compression only (no `tension_force`). Not
+    /// with `stages`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tube: Option<Crush>,
+    /// Crush stages in series after the draft gear, each with its own stroke (1 to
+    /// [`MAX_STAGES`]); default none. Not with `tube` or `stroke`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub stages: Vec<CrushStage>,
     /// Shear-off force, N (> 0); omitted: the path never breaks.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shear_off: Option<f64>,
-    /// Usable stroke of the path from engagement, m (> 0; at least the draft gear's); omitted:
-    /// unlimited.
+    /// Usable stroke of the path from engagement, m (> 0; at least the draft gear's, equal to it
+    /// on a path without a `tube`); only with a `tube` or a draft gear alone (with `stages` it is
+    /// theirs). Omitted: unlimited with a `tube`, the draft gear's without.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stroke: Option<f64>,
+}
+
+/// Most crush stages in series on one absorber path.
+pub const MAX_STAGES: usize = 4;
+
+/// One crush stage of an absorber path's series: a crush element (compression only) that crushes
+/// up to its own stroke, then is solid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CrushStage {
+    /// Free text naming the stage ("crash boxes", ...). Default "".
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub name: String,
+    /// Its crush element: the loading curve is force against this stage's own crush (m, N), its
+    /// `unloading_stiffness` (N/m) the stage's elastic slope, also once solid. No `tension_force`.
+    pub crush: Crush,
+    /// Usable crush, m (> 0): once the stage's permanent crush reaches it the stage is solid.
+    pub stroke: f64,
 }
 
 impl Absorber {
     fn validate(&self, field: &str) -> Result<()> {
         check_nonneg(&format!("{field}.gap"), self.gap, MAX_LENGTH, "m")?;
-        if self.draft_gear.is_none() && self.tube.is_none() {
+        if self.draft_gear.is_none() && self.tube.is_none() && self.stages.is_empty() {
             return Err(Error::scenario(
                 field,
                 "no stage",
-                "an absorber needs a draft_gear, a tube, or both",
+                "an absorber needs a draft_gear, a tube or stages, or a draft_gear with either",
             ));
         }
         if let Some(dg) = &self.draft_gear {
@@ -264,14 +298,46 @@ impl Absorber {
                 ));
             }
         }
-        if let Some(t) = &self.tube {
-            t.validate(&format!("{field}.tube"))?;
-            if t.tension_force.is_some() {
-                return Err(Error::scenario(
-                    format!("{field}.tube.tension_force"),
-                    num(t.tension_force.unwrap_or(0.0)),
+        let compression_only = |c: &Crush, f: String| -> Result<()> {
+            c.validate(&f)?;
+            match c.tension_force {
+                Some(ft) => Err(Error::scenario(
+                    format!("{f}.tension_force"),
+                    num(ft),
                     "an absorber acts in compression only: omit the tension_force",
+                )),
+                None => Ok(()),
+            }
+        };
+        if let Some(t) = &self.tube {
+            compression_only(t, format!("{field}.tube"))?;
+        }
+        if !self.stages.is_empty() {
+            if self.tube.is_some() {
+                return Err(Error::scenario(
+                    format!("{field}.stages"),
+                    format!("{} stages and a tube", self.stages.len()),
+                    "either one tube or a list of stages, not both",
                 ));
+            }
+            if self.stages.len() > MAX_STAGES {
+                return Err(Error::scenario(
+                    format!("{field}.stages"),
+                    format!("{} stages", self.stages.len()),
+                    format!("1 to {MAX_STAGES} crush stages in series"),
+                ));
+            }
+            if let Some(s) = self.stroke {
+                return Err(Error::scenario(
+                    format!("{field}.stroke"),
+                    num(s),
+                    "omit it with stages: the path's stroke is its draft gear's plus its stages' strokes",
+                ));
+            }
+            for (k, st) in self.stages.iter().enumerate() {
+                let f = format!("{field}.stages[{k}]");
+                compression_only(&st.crush, format!("{f}.crush"))?;
+                check_pos(&format!("{f}.stroke"), st.stroke, MAX_LENGTH, "m")?;
             }
         }
         if let Some(fs) = self.shear_off {
@@ -292,15 +358,57 @@ impl Absorber {
                     format!("must be >= the draft gear's stroke {} (m)", num(lo)),
                 ));
             }
+            if self.tube.is_none() && s != lo {
+                return Err(Error::scenario(
+                    format!("{field}.stroke"),
+                    num(s),
+                    format!(
+                        "a draft gear alone is solid beyond its stroke: omit it or give the draft gear's {} (m)",
+                        num(lo)
+                    ),
+                ));
+            }
         }
         Ok(())
+    }
+
+    /// The path's crush stages in series after its draft gear: `(crush element, stroke m)`, the
+    /// `tube`'s stroke being the path's `stroke` less the draft gear's (`inf` without a stroke).
+    pub fn crush_stages(&self) -> Vec<(&Crush, f64)> {
+        match &self.tube {
+            Some(t) => {
+                let s_dg = self.draft_gear.as_ref().map_or(0.0, |d| d.stroke);
+                vec![(t, self.stroke.map_or(f64::INFINITY, |s| s - s_dg))]
+            }
+            None => self.stages.iter().map(|st| (&st.crush, st.stroke)).collect(),
+        }
+    }
+
+    /// Usable stroke of the path from engagement, m: the `stroke` given with a tube (`inf`
+    /// without one), else the draft gear's stroke plus its stages' strokes.
+    pub fn usable_stroke(&self) -> f64 {
+        if self.tube.is_some() {
+            return self.stroke.unwrap_or(f64::INFINITY);
+        }
+        let s_dg = self.draft_gear.as_ref().map_or(0.0, |d| d.stroke);
+        s_dg + self.stages.iter().map(|st| st.stroke).sum::<f64>()
+    }
+
+    /// Elastic slope of the path's crush stages in series, `1/Σ(1/k_u)`, N/m (a single stage's own
+    /// `k_u`); 0 without a crush stage.
+    pub fn stages_stiffness(&self) -> f64 {
+        let stages = self.crush_stages();
+        match stages.as_slice() {
+            [] => 0.0,
+            [(c, _)] => c.unloading_stiffness,
+            more => 1.0 / more.iter().map(|(c, _)| 1.0 / c.unloading_stiffness).sum::<f64>(),
+        }
     }
 
     /// Largest tangent stiffness of the path, N/m (for the stability limit).
     pub fn stiffness(&self) -> f64 {
         let dg = self.draft_gear.as_ref().map_or(0.0, |d| d.stiffness + d.k_t());
-        let tube = self.tube.as_ref().map_or(0.0, |t| t.unloading_stiffness);
-        dg.max(tube)
+        dg.max(self.stages_stiffness())
     }
 }
 

@@ -58,7 +58,8 @@ pub struct Series {
     pub absorber_force: Vec<f64>,
     /// Draft-gear deflection of each absorber path, m.
     pub absorber_draft_gear: Vec<f64>,
-    /// Tube deflection (permanent crush plus elastic part) of each absorber path, m.
+    /// Deflection of each absorber path's crush stages (its tube or its stages in series: their
+    /// permanent crush plus elastic part), m.
     pub absorber_tube: Vec<f64>,
     /// 1 once the path has sheared off, else 0.
     pub absorber_broken: Vec<f64>,

@@ -5,7 +5,7 @@
 //! parameters are refused with the field and the range named.
 
 use crash_env::physics::{AbsorberModel, AbsorberState};
-use crash_env::scenario::{Absorber, Crush, DraftGear, Interface};
+use crash_env::scenario::{Absorber, Crush, CrushStage, DraftGear, Interface};
 use crash_env::{preset, Chunk, Model};
 
 mod common;
@@ -34,6 +34,7 @@ fn path(gap: f64, dg: Option<DraftGear>, tube: Option<Crush>, shear: Option<f64>
         gap,
         draft_gear: dg,
         tube,
+        stages: vec![],
         shear_off: shear,
         stroke: None,
     }
@@ -218,7 +219,7 @@ fn bad_absorbers_are_refused_naming_the_field_and_range() {
         (
             path(0.0, None, None, None),
             "contact.absorbers[0]",
-            "draft_gear, a tube, or both",
+            "a draft_gear, a tube or stages",
         ),
         (
             path(0.0, Some(draft_gear(1e7, 1.5, 1e9, 0.1)), None, None),
@@ -266,6 +267,63 @@ fn bad_absorbers_are_refused_naming_the_field_and_range() {
             "contact.absorbers[0].tube.tension_force",
             "compression only",
         ),
+        (
+            Absorber {
+                stages: vec![stage(1e6, 1e9, 0.2)],
+                ..path(0.0, None, Some(tube(1e6, 1e9)), None)
+            },
+            "contact.absorbers[0].stages",
+            "not both",
+        ),
+        (
+            series(0.0, None, vec![stage(1e6, 1e9, 0.2); 5]),
+            "contact.absorbers[0].stages",
+            "1 to 4 crush stages",
+        ),
+        (
+            Absorber {
+                stroke: Some(0.5),
+                ..series(0.0, None, vec![stage(1e6, 1e9, 0.2)])
+            },
+            "contact.absorbers[0].stroke",
+            "omit it with stages",
+        ),
+        (
+            series(0.0, None, vec![stage(1e6, 1e9, 0.2), stage(2e6, 1e9, 0.0)]),
+            "contact.absorbers[0].stages[1].stroke",
+            "> 0",
+        ),
+        (
+            series(
+                0.0,
+                None,
+                vec![
+                    stage(1e6, 1e9, 0.2),
+                    CrushStage {
+                        crush: Crush {
+                            tension_force: Some(1e6),
+                            ..tube(2e6, 1e9)
+                        },
+                        ..stage(2e6, 1e9, 0.2)
+                    },
+                ],
+            ),
+            "contact.absorbers[0].stages[1].crush.tension_force",
+            "compression only",
+        ),
+        (
+            series(0.0, None, vec![stage(1e6, -1.0, 0.2)]),
+            "contact.absorbers[0].stages[0].crush.unloading_stiffness",
+            "> 0",
+        ),
+        (
+            Absorber {
+                stroke: Some(0.2),
+                ..path(0.0, Some(draft_gear(1e7, 0.0, 1e9, 0.1)), None, None)
+            },
+            "contact.absorbers[0].stroke",
+            "a draft gear alone is solid beyond its stroke",
+        ),
     ];
     for (ab, field, range) in cases {
         let mut s = base.clone();
@@ -288,7 +346,7 @@ fn the_en15227_presets_do_not_bottom_out() {
         let strokes: Vec<f64> = sc
             .interfaces()
             .iter()
-            .flat_map(|s| s.spec.absorbers.iter().map(|a| a.stroke.unwrap()))
+            .flat_map(|s| s.spec.absorbers.iter().map(|a| a.usable_stroke()))
             .collect();
         let mut ch = Chunk::new(&m, 1);
         let mut used = vec![0.0f64; strokes.len()];
@@ -307,11 +365,164 @@ fn the_en15227_presets_do_not_bottom_out() {
     }
 }
 
+fn stage(f: f64, k_u: f64, stroke: f64) -> CrushStage {
+    CrushStage {
+        name: String::new(),
+        crush: tube(f, k_u),
+        stroke,
+    }
+}
+
+fn series(gap: f64, dg: Option<DraftGear>, stages: Vec<CrushStage>) -> Absorber {
+    Absorber {
+        stages,
+        ..path(gap, dg, None, None)
+    }
+}
+
+/// Stop a mass `m` at `v` m/s against a barrier of `barrier` (substep `h`): the largest
+/// deflection, the time of it (the first substep the velocity is no longer positive), the final
+/// state of each path and the ledger's worst relative error.
+fn stop(m: f64, v: f64, barrier: Interface, h: f64) -> (f64, f64, Vec<AbsorberState>, f64) {
+    let sc = common::mass_into_barrier(m, 20.0, v, barrier, h);
+    let model = Model::new(&sc);
+    let mut ch = Chunk::new(&model, 1);
+    let (mut d_max, mut worst, mut n) = (0.0f64, 0.0f64, 0usize);
+    while ch.v[0] > 0.0 {
+        ch.substep(&model);
+        n += 1;
+        d_max = d_max.max(ch.delta[0]);
+        worst = worst.max(ch.ledger(&model, 0).relative_error().abs());
+    }
+    (d_max, n as f64 * h, ch.absorber.clone(), worst)
+}
+
+#[test]
+fn stages_in_series_crush_weakest_first_each_up_to_its_stroke() {
+    // Listed strong first: a 2.0 MN stage over 0.3 m and a 1.2 MN one over 0.2 m, each 1e9 N/m
+    // (in series 5e8 N/m). The weaker flows first, its full 0.2 m, then the stronger, its 0.3 m;
+    // then the path is a solid block at 5e8 N/m.
+    let (f1, s1, f2, s2, k) = (1.2e6, 0.2, 2.0e6, 0.3, 1e9);
+    let ab = series(0.0, None, vec![stage(f2, k, s2), stage(f1, k, s1)]);
+    let k_e = 0.5 * k;
+    let end = s1 + s2 + 0.1;
+    let ds = ramp(0.0, end, 600_000);
+    let (w, fs, st) = drive(&ab, &ds);
+    let exact = |d: f64| -> f64 {
+        // The closed form: ramps at k_e between the plateaus F1 and F2, solid after both.
+        (k_e * d).min(f1).max((k_e * (d - s1)).min(f2)).max(k_e * (d - s1 - s2))
+    };
+    for (&d, &f) in ds.iter().zip(&fs) {
+        assert!((f - exact(d)).abs() < 1e-6 * f2, "at {d}: {f} vs {}", exact(d));
+    }
+    assert_eq!(st.crush[..2], [s2, s1], "both stages solid at their strokes: {st:?}");
+    assert!((st.p - (s1 + s2)).abs() < 1e-15, "{st:?}");
+    // Work: F1·s1 + F2·s2 + what the solid block holds, (k_e·(end − s1 − s2))²/(2k_e).
+    let f_end = k_e * (end - s1 - s2);
+    let expect = f1 * s1 + f2 * s2 + f_end * f_end / (2.0 * k_e);
+    assert!((w - expect).abs() < 1e-6 * expect, "{w} vs {expect}");
+    let held = AbsorberModel::new(0, &ab).stored(end, &st);
+    assert!((held - f_end * f_end / (2.0 * k_e)).abs() < 1e-9 * held, "{held}");
+    // Half way into the weaker stage only it has crushed.
+    let (_, _, st_half) = drive(&ab, &ramp(0.0, 0.1 + f1 / k_e, 1000));
+    assert!(
+        st_half.crush[0] == 0.0 && (st_half.crush[1] - 0.1).abs() < 1e-12,
+        "{st_half:?}"
+    );
+}
+
+#[test]
+fn a_mass_stopped_by_two_stages_in_series_crushes_and_stops_as_the_closed_form() {
+    // 20 t at 10 m/s (1 MJ) into a wall through F1 = 1 MN over s1 = 0.3 m, then F2 = 2 MN
+    // (unlimited): the first takes F1·s1 = 0.3 MJ, the second the rest.
+    let (m, v, f1, s1, f2, k) = (20_000.0, 10.0, 1e6, 0.3, 2e6, 2e10);
+    let barrier = Interface {
+        absorbers: vec![series(0.0, None, vec![stage(f2, k, 10.0), stage(f1, k, s1)])],
+        ..Interface::default()
+    };
+    let (d_max, t_stop, st, worst) = stop(m, v, barrier, 1e-6);
+    let k_e = 0.5 * k;
+    let e0 = 0.5 * m * v * v;
+    // m v²/2 = F1 s1 + F2 x2 + F2²/(2 k_e); the largest deflection s1 + x2 + F2/k_e.
+    let x2 = (e0 - f1 * s1 - f2 * f2 / (2.0 * k_e)) / f2;
+    assert!(
+        (d_max - (s1 + x2 + f2 / k_e)).abs() < 1e-5,
+        "{d_max} vs {}",
+        s1 + x2 + f2 / k_e
+    );
+    assert!(
+        (st[0].crush[1] - s1).abs() < 1e-15 && (st[0].crush[0] - x2).abs() < 1e-5,
+        "{:?}",
+        st[0]
+    );
+    // Piecewise constant deceleration F1/m over s1, then F2/m to rest.
+    let v1 = (v * v - 2.0 * f1 * s1 / m).sqrt();
+    let t_expect = m * (v - v1) / f1 + m * v1 / f2;
+    assert!((t_stop - t_expect).abs() < 3e-4 * t_expect, "{t_stop} vs {t_expect}");
+    assert!(worst < 1e-6, "ledger error {worst}");
+}
+
+#[test]
+fn a_path_is_solid_past_its_stroke_and_gives_back_what_it_holds() {
+    // A 1 MN tube with a 0.2 m stroke stopping 10 t at 8 m/s (320 kJ): it takes F·s = 200 kJ,
+    // then is a solid block at k_u holding the remaining 120 kJ elastically, which it gives back:
+    // the mass rebounds at √(2·(E − F·s)/m) and the crush stays at the stroke.
+    let (m, v, f, s, k) = (10_000.0, 8.0, 1e6, 0.2, 1e9);
+    let coupler = Absorber {
+        stroke: Some(s),
+        ..path(0.0, None, Some(tube(f, k)), None)
+    };
+    let barrier = Interface {
+        absorbers: vec![coupler.clone()],
+        ..Interface::default()
+    };
+    let sc = common::mass_into_barrier(m, 20.0, v, barrier, 1e-6);
+    let model = Model::new(&sc);
+    let mut ch = Chunk::new(&model, 1);
+    let (mut d_max, mut worst) = (0.0f64, 0.0f64);
+    while ch.delta[0] > 0.0 || ch.v[0] > 0.0 {
+        ch.substep(&model);
+        d_max = d_max.max(ch.delta[0]);
+        worst = worst.max(ch.ledger(&model, 0).relative_error().abs());
+    }
+    let e_solid = 0.5 * m * v * v - f * s;
+    let f_max = (2.0 * k * e_solid).sqrt();
+    assert!((d_max - (s + f_max / k)).abs() < 1e-5, "{d_max} vs {}", s + f_max / k);
+    assert_eq!((ch.absorber[0].p, ch.absorber[0].crush[0]), (s, s));
+    let v_back = (2.0 * e_solid / m).sqrt();
+    assert!((ch.v[0] + v_back).abs() < 1e-3 * v_back, "{} vs {}", ch.v[0], -v_back);
+    assert!(worst < 1e-6, "ledger error {worst}");
+    // The same path written as one stage: the same force, bit for bit.
+    let (dg_s, total) = (0.125, 0.5);
+    let as_tube = Absorber {
+        stroke: Some(total),
+        ..path(0.0, Some(draft_gear(1e7, 0.3, 1e9, dg_s)), Some(tube(f, k)), None)
+    };
+    let as_stage = series(
+        0.0,
+        Some(draft_gear(1e7, 0.3, 1e9, dg_s)),
+        vec![stage(f, k, total - dg_s)],
+    );
+    let mut ds = ramp(0.0, 0.7, 7000);
+    ds.extend(ramp(0.7, 0.3, 4000));
+    let (w1, f1, _) = drive(&as_tube, &ds);
+    let (w2, f2, _) = drive(&as_stage, &ds);
+    assert_eq!((w1.to_bits(), &f1), (w2.to_bits(), &f2));
+    // A draft gear alone is solid beyond its stroke at its transition stiffness.
+    let (k_dg, mu, kt, s_dg) = (1e7, 0.2, 5e8, 0.1);
+    let (_, fs, _) = drive(
+        &path(0.0, Some(draft_gear(k_dg, mu, kt, s_dg)), None, None),
+        &[0.0, 0.05, 0.1, 0.11],
+    );
+    let closed = (1.0 + mu) * k_dg * s_dg;
+    assert!((fs[3] - (closed + kt * 0.01)).abs() < 1e-6 * closed, "{fs:?}");
+}
+
 proptest::proptest! {
     #![proptest_config(common::cfg(48))]
 
     /// Random stacks (a coupler path of draft gear, tube and maybe a shear-off; crash boxes after
-    /// a gap) stopping a mass: a compression-only path never pulls, a sheared path stays at zero,
+    /// a gap; three stages in series behind a draft gear) stopping a mass: a compression-only path never pulls, a sheared path stays at zero,
     /// permanent crush never recovers, and the ledger closes.
     #[test]
     fn random_stacks_never_pull_and_close_the_ledger(
@@ -324,24 +535,36 @@ proptest::proptest! {
         shear in proptest::option::of(2e5..4e6f64),
         gap in 0.0..0.5f64,
         f_box in 5e5..4e6f64,
+        series_f in proptest::array::uniform3(2e5..3e6f64),
+        series_s in proptest::array::uniform3(0.01..0.3f64),
     ) {
+        // A third path: three crush stages in series behind a draft gear, after the same gap.
+        let stages = series_f.iter().zip(&series_s).map(|(&f, &s)| stage(f, 1e9, s)).collect();
         let barrier = Interface {
             absorbers: vec![
                 path(0.0, Some(draft_gear(k, mu, 100.0 * k, s_dg)), Some(tube(f_tube, 1e9)), shear),
                 path(gap, None, Some(tube(f_box, 1e9)), None),
+                series(gap, Some(draft_gear(k, mu, 100.0 * k, s_dg)), stages),
             ],
             ..Interface::default()
         };
         let sc = common::mass_into_barrier(m, 20.0, v, barrier, 1e-4);
         let model = Model::new(&sc);
         let mut ch = Chunk::new(&model, 1);
-        let (mut worst, mut p_prev, mut was_broken) = (0.0f64, [0.0f64; 2], false);
+        let (mut worst, mut p_prev, mut was_broken) = (0.0f64, [0.0f64; 3], false);
+        let mut c_prev = [0.0f64; 3];
         for _ in 0..20_000 {
             ch.substep(&model);
             for (q, st) in ch.absorber.iter().enumerate() {
                 proptest::prop_assert!(st.f >= 0.0, "path {q} pulls: {st:?}");
-                proptest::prop_assert!(st.p >= p_prev[q], "path {q}'s crush recovered");
+                proptest::prop_assert!(st.p >= p_prev[q] - 1e-15, "path {q}'s crush recovered");
                 p_prev[q] = st.p;
+            }
+            // Each stage in series crushes within its stroke and never recovers.
+            let st = ch.absorber[2];
+            for (c, (&now, &s)) in c_prev.iter_mut().zip(st.crush.iter().zip(&series_s)) {
+                proptest::prop_assert!(now >= *c && now <= s, "{st:?}");
+                *c = now;
             }
             let st = ch.absorber[0];
             proptest::prop_assert!(!was_broken || (st.broken && st.f == 0.0), "{st:?}");
