@@ -45,10 +45,11 @@ Markdown. The definitions (also in ``docs/crashworthiness.md``):
   links inside a vehicle are its structure (kind ``structure``); one whose deflection leaves the
   structure's elastic range (``±`` its range) is flagged.
 * **Absorbers** (the paths of an interface's absorber stack): per path the stroke used (its draft
-  gear's plus its tube's deflection, largest over the run) against its stroke, the margin left,
-  whether it was used up or sheared off, its peak force, and its energy per stage: the work on its
-  draft gear and on its tube (trapezoid rule over the samples) and the path's total work as the
-  core sums it.
+  gear's plus its crush stages' deflection, largest over the run) against its usable stroke
+  (``Scenario.absorber_strokes``: past it the path is a solid block), the margin left, whether it
+  was used up or sheared off, its peak force, and its energy per stage: the work on its draft gear
+  and on its crush stages (``tube``: its tube, or its stages in series together; trapezoid rule
+  over the samples) and the path's total work as the core sums it.
 """
 
 from __future__ import annotations
@@ -202,14 +203,15 @@ class AbsorberResult:
     #: Engagement gap and usable stroke from engagement, m (``inf``: unlimited).
     gap: float
     stroke: float
-    #: Largest stroke used (draft gear plus tube deflection), m, and whether it passed the stroke.
+    #: Largest stroke used (draft gear plus crush stages' deflection), m, and whether it passed the
+    #: stroke (the path then a solid block).
     used: float
     used_up: bool
     peak_force: float
     #: Time it sheared off, s (None: it did not).
     sheared_at: float | None
-    #: Work on its draft gear and on its tube (trapezoid rule over the samples), and the path's
-    #: total work as the core sums it, J.
+    #: Work on its draft gear and on its crush stages together (its tube or its stages; trapezoid
+    #: rule over the samples), and the path's total work as the core sums it, J.
     draft_gear: float
     tube: float
     work: float
@@ -652,12 +654,13 @@ def report(
 
     absorbers = []
     ab = sim.absorbers
+    strokes = sc.absorber_strokes
     for q, (j, a) in enumerate(_absorber_specs(sc)):
         dg, tube = ab["draft_gear"][:, q], ab["tube"][:, q]
         f = ab["force"][:, q]
         broken = np.nonzero(ab["broken"][:, q] > 0.0)[0]
         used = float(np.max(dg + tube))
-        stroke = float(a.get("stroke", math.inf))
+        stroke = float(strokes[q])
         absorbers.append(AbsorberResult(
             interface=j, index=q, name=str(a.get("name", "")), gap=float(a.get("gap", 0.0)), stroke=stroke,
             used=used, used_up=used > stroke, peak_force=float(np.max(np.abs(f))),

@@ -34,7 +34,7 @@ class Simulation:
     #: Permanent crush of each interface's crush element, m ``(n, interfaces)`` (0 without one).
     crush: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     #: Absorber paths in interface order (``Interface.absorbers``), each ``(n, absorbers)``:
-    #: ``force`` (N), ``draft_gear`` deflection (m), ``tube`` deflection (m), ``broken``
+    #: ``force`` (N), ``draft_gear`` deflection (m), ``tube`` deflection (its crush stages', m), ``broken``
     #: (1 once sheared off) and ``work`` done on it so far (J).
     absorbers: dict[str, np.ndarray] = field(default_factory=dict)
     energy: dict[str, Any] = field(default_factory=dict)

@@ -4,6 +4,8 @@ absorber table, Markdown and the CLI."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -170,13 +172,41 @@ def test_the_absorber_table_reports_stroke_shear_off_and_energy_per_stage():
     d = constant_force_wall()
     d["barrier"] = {"absorbers": [{"name": "box", "tube": {"curve": [[0.0, F]], "unloading_stiffness": 1e9},
                                    "stroke": 1.0}]}
+    d["substep"] = 1e-5  # the solid block's rebound (k = 1e9 N/m on 1 t) resolved to 1e-3
     short = report(d, duration=1.5)
     (box,) = short.absorbers
     assert box.used_up and short.absorbers_used_up == [0] and "Absorbers used up: **yes**" in short.to_markdown()
-    # Its work: the kinetic energy it took less the elastic part F²/(2 k_u) it gave back, all in
-    # its tube.
-    assert box.work == pytest.approx(0.5 * M * 10.0**2 - F**2 / 2e9, abs=1e-3)
-    assert box.tube == pytest.approx(box.work, rel=1e-6) and box.draft_gear == 0.0
+    # Used up, it is a solid block: it keeps F times its stroke, all in its tube, and gives the
+    # rest back elastically (the mass rebounds with it).
+    e_solid = 0.5 * M * 10.0**2 - F * 1.0
+    assert box.stroke == 1.0 and box.used == pytest.approx(1.0 + math.sqrt(2 * e_solid / 1e9), rel=1e-3)
+    assert box.work == pytest.approx(F * 1.0, rel=1e-3)
+    assert box.tube == pytest.approx(box.work, rel=1e-3) and box.draft_gear == 0.0
+    assert short.energy["kinetic"] == pytest.approx(e_solid, rel=1e-3)
+
+
+def test_stages_in_series_crush_weakest_first_and_report_the_path_stroke():
+    # A draft gear (0.1 m), then two constant-force stages listed strong first: 2F over 2 m and F
+    # over 1 m; 50 kJ into them. The weaker takes its full metre (F * 1 m = 10 kJ), the stronger
+    # the rest at 2F: 2 m of use at most, well inside the stages' 3 m.
+    d = constant_force_wall()
+    dg = {"stiffness": 1e5, "stroke": 0.1}
+    stages = [{"name": "crumple zone", "crush": {"curve": [[0.0, 2 * F]], "unloading_stiffness": 1e9}, "stroke": 2.0},
+              {"name": "crash boxes", "crush": {"curve": [[0.0, F]], "unloading_stiffness": 1e9}, "stroke": 1.0}]
+    d["barrier"] = {"absorbers": [{"name": "series", "draft_gear": dg, "stages": stages}]}
+    sc = crash_env.Scenario.from_dict(d)
+    assert crash_env.Scenario.from_dict(sc.to_dict()) == sc
+    assert [st["name"] for st in sc.to_dict()["barrier"]["absorbers"][0]["stages"]] == ["crumple zone", "crash boxes"]
+    assert sc.absorber_strokes == [pytest.approx(3.1)]
+    r = report(sc, duration=1.5)
+    (a,) = r.absorbers
+    e0, e_dg = 0.5 * M * 10.0**2, 0.5 * 1e5 * 0.1**2
+    x2 = (e0 - e_dg - F * 1.0) / (2 * F)
+    assert a.stroke == pytest.approx(3.1) and not a.used_up
+    assert a.used == pytest.approx(0.1 + 1.0 + x2, rel=1e-3) and a.peak_force == pytest.approx(2 * F, rel=1e-3)
+    # The draft gear gives back what it held (the mass rebounds with it), the stages keep theirs.
+    assert a.work == pytest.approx(e0 - e_dg, rel=1e-4) and a.tube == pytest.approx(e0 - e_dg, rel=1e-4)
+    assert abs(a.draft_gear) < 1e-3 * e_dg
 
 
 def two_mass_vehicle(crush_zone: list[int]) -> dict:
@@ -304,7 +334,12 @@ def test_end_stop_contact_and_stroke_margin_are_reported():
     ({"tube": {"curve": [[0.0, 1e6]], "unloading_stiffness": 1e9}, "gap": -0.1}, "absorbers[0].gap", ">= 0"),
     ({"tube": {"curve": [[0.0, 1e6]], "unloading_stiffness": 1e9}, "shear_off": -1.0}, "absorbers[0].shear_off",
      "> 0"),
-    ({}, "absorbers[0]", "draft_gear, a tube, or both"),
+    ({}, "absorbers[0]", "a draft_gear, a tube or stages"),
+    ({"stages": [{"crush": {"curve": [[0.0, 1e6]], "unloading_stiffness": 1e9}, "stroke": 0.0}]},
+     "absorbers[0].stages[0].stroke", "> 0"),
+    ({"stages": [{"crush": {"curve": [[0.0, 1e6]], "unloading_stiffness": 1e9}, "stroke": 0.2}], "stroke": 0.5},
+     "absorbers[0].stroke", "omit it with stages"),
+    ({"stages": [{"crush": {"curve": [[0.0, 1e6]], "unloading_stiffness": 1e9}}]}, "stroke", "missing"),
     ({"draft_gear": {"stiffness": 1e7, "stroke": 0.1, "bilateral": True}}, "barrier.absorbers[0].draft_gear.bilateral",
      "never pulls"),
 ])
@@ -328,6 +363,9 @@ def test_the_absorber_example_of_the_scenario_page_runs():
     # (the default μk) a little, and what is left rebounds.
     assert coupler.name == "coupler" and coupler.sheared_at is not None
     assert boxes.used < boxes.stroke and not r.end_stop_contact and not r.absorbers_used_up
+    # The crash boxes (1.5 MN over 0.4 m) crush first, then the crumple zone at 3 MN.
+    assert boxes.stroke == pytest.approx(0.8) and boxes.used > 0.4
+    assert boxes.peak_force == pytest.approx(3e6, rel=1e-3)
     e = r.energy
     assert e["initial"] == pytest.approx(0.5 * 40000 * (30 / 3.6) ** 2, rel=1e-12)
     assert coupler.work + boxes.work + e["friction"] + e["kinetic"] == pytest.approx(e["initial"], rel=1e-6)

@@ -251,6 +251,16 @@ impl PyScenario {
             .map(|s| s.spec.stroke.unwrap_or(f64::INFINITY))
             .collect()
     }
+    /// Usable stroke of each absorber path from its engagement, m, in interface order (`inf`:
+    /// unlimited): its draft gear's plus its crush stages'.
+    #[getter]
+    fn absorber_strokes(&self) -> Vec<f64> {
+        self.inner
+            .interfaces()
+            .iter()
+            .flat_map(|s| s.spec.absorbers.iter().map(|a| a.usable_stroke()))
+            .collect()
+    }
     /// Whether a fixed barrier stands ahead of the last train.
     #[getter]
     fn has_barrier(&self) -> bool {
