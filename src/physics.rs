@@ -637,10 +637,11 @@ impl Chunk {
         for (i, st) in self.absorber.iter().enumerate() {
             let ab = &model.absorbers[i / n.max(1)];
             let (s, lo) = (ab.dg.3, if ab.bilateral { -ab.dg.3 } else { 0.0 });
+            // Each stage within its stroke, and together the path's permanent crush (to rounding).
             let stages_ok = st.crush.iter().enumerate().all(|(q, &c)| match ab.stages.get(q) {
                 Some(sm) => (0.0..=sm.stroke).contains(&c),
                 None => c == 0.0,
-            });
+            }) && (st.crush.iter().sum::<f64>() - st.p).abs() <= 1e-12 * (1.0 + st.p);
             let ok = [st.u_dg, st.z, st.p, st.e, st.f, st.work]
                 .iter()
                 .all(|x| x.is_finite() && x.abs() <= big)

@@ -432,6 +432,33 @@ fn stages_in_series_crush_weakest_first_each_up_to_its_stroke() {
 }
 
 #[test]
+fn a_state_whose_stages_disagree_with_the_path_is_refused() {
+    // After the weaker of two stages has crushed, a restored state must keep each stage within
+    // its stroke and their sum equal to the path's permanent crush.
+    let barrier = Interface {
+        absorbers: vec![series(0.0, None, vec![stage(2e6, 1e9, 0.3), stage(1e6, 1e9, 0.2)])],
+        ..Interface::default()
+    };
+    let sc = common::mass_into_barrier(10_000.0, 20.0, 10.0, barrier, 1e-5);
+    let model = Model::new(&sc);
+    let mut ch = Chunk::new(&model, 1);
+    ch.advance(&model, 2_000);
+    let st = ch.absorber[0];
+    assert!(st.crush[1] > 0.1 && st.crush[0] == 0.0 && st.p == st.crush[1], "{st:?}");
+    assert_eq!(ch.check(&model), Ok(()));
+    for bad in [
+        [0.1, st.crush[1], 0.0, 0.0],
+        [0.0, 0.25, 0.0, 0.0],
+        [0.0, st.crush[1], 0.1, 0.0],
+    ] {
+        let mut c = ch.clone();
+        c.absorber[0].crush = bad;
+        let why = c.check(&model).unwrap_err();
+        assert!(why.contains("impossible state at absorber 0"), "{why}");
+    }
+}
+
+#[test]
 fn a_mass_stopped_by_two_stages_in_series_crushes_and_stops_as_the_closed_form() {
     // 20 t at 10 m/s (1 MJ) into a wall through F1 = 1 MN over s1 = 0.3 m, then F2 = 2 MN
     // (unlimited): the first takes F1·s1 = 0.3 MJ, the second the rest.
