@@ -8,6 +8,16 @@ on the same 2-core machine; see docs/peer/README.md).
 
     .venv/bin/python benchmarks/bench_peer.py [--repeats 21] [--sample-dt 0.001] [--plot docs/crashworthiness]
 
+``--side-by-side PEER_PYTHON`` measures both simulators in one run instead: PEER_PYTHON is an
+interpreter with railway-impact-simulator installed (commit 9f35904; nothing of it is in this
+repository), which runs each ``--peer-case`` file (default: its C1 and ice1 case files in
+docs/peer/) through its own ``apply_collision_to_params`` and ``run_simulation`` once, timed in its
+process (wall and CPU time, BLAS on one thread); crash_env then runs the ported cases and the
+EN 15227 scenario-1 presets, median of ``--repeats``. The load average before and after is
+printed, and each crash_env case is set against the peer's closest case by CPU real-time factor:
+
+    .venv/bin/python benchmarks/bench_peer.py --side-by-side /path/to/peer/python [--peer-case FILE[:T_MAX]]
+
 ``--plot DIR`` also runs the comparisons with the peer on its C1 and ice1 cases and draws the
 figures of docs/crashworthiness.md into DIR; ``--tables`` prints that page's comparison tables.
 Each case is run four ways: crash_env as ported (its preset), crash_env with the peer's Rayleigh
@@ -18,8 +28,11 @@ the peer with ``alpha = 0`` (its results from a local patch, docs/peer/README.md
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import platform
 import statistics
+import subprocess
 import time
 from pathlib import Path
 
@@ -53,6 +66,86 @@ ENERGY_ROWS = {
 PEER_DIR = Path(__file__).resolve().parents[1] / "docs" / "peer"
 
 
+#: Run in the peer's interpreter: one case file (its T_max optionally overridden) through the
+#: peer's own loader and solver, timed around its solver in its own process.
+PEER_DRIVER = """
+import json, sys, time
+from pathlib import Path
+from railway_simulator.config.loader import apply_collision_to_params, load_simulation_config
+from railway_simulator.core.engine import run_simulation
+cfg = Path(sys.argv[1])
+params = apply_collision_to_params(load_simulation_config(cfg), config_path=cfg)
+if len(sys.argv) > 2:
+    params["T_max"] = float(sys.argv[2])
+t0, c0 = time.perf_counter(), time.process_time()
+run_simulation(params)
+print(json.dumps({"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+                  "simulated_s": float(params["T_max"]), "n_masses": int(params["n_masses"])}))
+"""
+#: crash_env's side of the side-by-side run: preset, simulated time (s), the peer case (file stem)
+#: it is set against. The scenario-1 presets (two 180 t units, 12 masses) have no counterpart
+#: among the peer's cases, which all run one train into a rigid wall; its closest is its EN 15227
+#: C1 case (36 km/h), or its 14-car trainset's C1 case when that file is given.
+SIDE_BY_SIDE = [
+    ("peer-c1-wall", 0.4, "generic_passenger__EN15227_C1"),
+    ("peer-ice1-wall", 0.4, "ice1_80kmh"),
+    ("en15227-s1-units-36", 1.0, "generic_passenger__EN15227_C1"),
+    ("en15227-s1-semiactive-36", 1.0, "generic_passenger__EN15227_C1"),
+    ("en15227-s1-units-36", 1.0, "ice1_trainset_14car__EN15227_C1"),
+    ("en15227-s1-semiactive-36", 1.0, "ice1_trainset_14car__EN15227_C1"),
+]
+
+
+def timed_cpu(fn, repeats: int) -> tuple[float, float]:
+    """Median wall and CPU time of ``repeats`` calls after a warm-up, s."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def side_by_side(peer_python: str, peer_cases: list[str], repeats: int, sample_dt: float) -> list[dict]:
+    """The peer's cases and crash_env's, measured in one run (see the module docstring)."""
+    load0 = os.getloadavg()
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    peer = {}
+    for spec in peer_cases:
+        path, _, t_max = spec.partition(":")
+        out = subprocess.run([peer_python, "-c", PEER_DRIVER, path, *([t_max] if t_max else [])], env=env,
+                             capture_output=True, text=True, check=True).stdout
+        r = json.loads(out.strip().splitlines()[-1])
+        peer[Path(path).stem] = r
+        print(f"peer {Path(path).stem}: {r}", flush=True)
+    rows = [{"case": f"{name} (railway-impact-simulator)", "masses": r["n_masses"], "simulated_s": r["simulated_s"],
+             "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "rtf": r["simulated_s"] / r["cpu_s"], "vs": None}
+            for name, r in peer.items()]
+    for preset, duration, against in SIDE_BY_SIDE:
+        if against not in peer:
+            continue
+        sc = crash_env.Scenario.preset(preset)
+        wall, cpu = timed_cpu(lambda sc=sc, d=duration: crash_env.simulate(sc, duration=d, sample_dt=sample_dt),
+                              repeats)
+        rtf = duration / cpu
+        rows.append({"case": preset, "masses": sc.n_carriages, "simulated_s": duration, "wall_s": wall, "cpu_s": cpu,
+                     "rtf": rtf, "vs": against, "ratio": rtf / (peer[against]["simulated_s"] / peer[against]["cpu_s"])})
+    load1 = os.getloadavg()
+    print(f"# {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} CPUs, Python "
+          f"{platform.python_version()}; load average (1 min) {load0[0]:.1f} before, {load1[0]:.1f} after; "
+          f"crash_env median of {repeats}, sampled every {sample_dt * 1e3:g} ms; the peer once per case")
+    print("| case | masses | simulated (s) | CPU time | wall time | real-time factor (CPU) | × the peer's, against |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        fmt = (lambda t: f"{t:.1f} s") if r["cpu_s"] > 1 else (lambda t: f"{t * 1e3:.2f} ms")
+        vs = "—" if r["vs"] is None else f"{r['ratio']:,.0f} × {r['vs']}"
+        print(f"| {r['case']} | {r['masses']} | {r['simulated_s']:g} | {fmt(r['cpu_s'])} | {fmt(r['wall_s'])} "
+              f"| {r['rtf']:.4g} | {vs} |")
+    return rows
+
+
 def timed(fn, repeats: int) -> list[float]:
     fn()  # warm-up
     out = []
@@ -70,7 +163,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--plot", metavar="DIR", help="also compare with the peer's results; figures into DIR")
     p.add_argument("--tables", action="store_true",
                    help="print the comparison tables of docs/crashworthiness.md and stop")
+    p.add_argument("--side-by-side", metavar="PEER_PYTHON",
+                   help="measure the peer (an interpreter with it installed) and crash_env in one run and stop")
+    p.add_argument("--peer-case", action="append", metavar="FILE[:T_MAX]",
+                   help="a peer case file for --side-by-side, its T_max optionally overridden (s); "
+                        "default: docs/peer's C1 and ice1 case files")
     args = p.parse_args(argv)
+    if args.side_by_side:
+        cases = args.peer_case or [str(PEER_DIR / "generic_passenger__EN15227_C1.yml"), str(PEER_DIR / "ice1_80kmh.yml")]
+        return side_by_side(args.side_by_side, cases, args.repeats, args.sample_dt)
     if args.tables:
         for case in CASES:
             print(f"### {case}\n\n{table(case)}\n")

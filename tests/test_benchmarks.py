@@ -117,3 +117,36 @@ def test_peer_comparison(case, tmp_path):
     assert damped["energy_MJ"]["damping"] == pytest.approx(peer["energy_MJ"]["damping"], abs=0.03 * e0 / 1e6)
     docs = (BENCH.parent / "docs" / "crashworthiness.md").read_text()
     assert bench_peer.table(case, series) in docs
+
+
+def test_peer_side_by_side_sets_each_case_against_the_peers(tmp_path, capsys, monkeypatch):
+    """bench_peer --side-by-side runs the peer's driver in the given interpreter and sets
+    crash_env's cases against the peer case each names: here a stand-in for the peer package
+    (its two functions, a solver that takes no time) in this interpreter."""
+    pkg = tmp_path / "railway_simulator"
+    (pkg / "config").mkdir(parents=True)
+    (pkg / "core").mkdir()
+    for d in (pkg, pkg / "config", pkg / "core"):
+        (d / "__init__.py").write_text("")
+    (pkg / "config" / "loader.py").write_text(
+        "def load_simulation_config(p):\n    return {'T_max': 0.4, 'n_masses': 7}\n"
+        "def apply_collision_to_params(p, config_path):\n    return p\n")
+    (pkg / "core" / "engine.py").write_text(
+        "import time\ndef run_simulation(p):\n    t = time.process_time()\n"
+        "    while time.process_time() - t < 0.05:\n        pass\n")
+    case = tmp_path / "generic_passenger__EN15227_C1.yml"
+    case.write_text("T_max: 0.4\n")
+    sys.path.insert(0, str(BENCH))
+    try:
+        import bench_peer
+    finally:
+        sys.path.remove(str(BENCH))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    rows = bench_peer.main(["--side-by-side", sys.executable, "--peer-case", f"{case}:0.2", "--repeats", "1"])
+    peer, *ours = rows
+    assert peer["simulated_s"] == 0.2 and peer["masses"] == 7 and peer["cpu_s"] >= 0.05
+    # The C1 case's counterparts only (no ice1 file given): the ported case and scenario 1.
+    assert [r["case"] for r in ours] == ["peer-c1-wall", "en15227-s1-units-36", "en15227-s1-semiactive-36"]
+    for r in ours:
+        assert r["ratio"] == pytest.approx(r["rtf"] / (0.2 / peer["cpu_s"]))
+    assert "| en15227-s1-units-36 | 12 | 1 |" in capsys.readouterr().out
