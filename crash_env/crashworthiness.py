@@ -49,7 +49,9 @@ Markdown. The definitions (also in ``docs/crashworthiness.md``):
   (``Scenario.absorber_strokes``: past it the path is a solid block), the margin left, whether it
   was used up or sheared off, its peak force, and its energy per stage: the work on its draft gear
   and on its crush stages (``tube``: its tube, or its stages in series together; trapezoid rule
-  over the samples) and the path's total work as the core sums it.
+  over the samples) and the path's total work as the core sums it; per crush stage
+  (``AbsorberResult.stages``, a table of its own for paths of several stages in series) its stroke,
+  largest deflection, margin and work.
 """
 
 from __future__ import annotations
@@ -193,6 +195,19 @@ class ElementResult:
 
 
 @dataclass
+class StageResult:
+    """One crush stage of an absorber path (its ``tube``, or one of its ``stages`` in series)."""
+
+    #: Its name ("" for a tube) and stroke, m (``inf``: unlimited).
+    name: str
+    stroke: float
+    #: Largest deflection (its crush plus its share of the path's elastic part), m, and the work
+    #: on it (trapezoid rule over the samples), J.
+    used: float
+    work: float
+
+
+@dataclass
 class AbsorberResult:
     """One absorber path of an interface's stack (``Interface.absorbers``)."""
 
@@ -215,6 +230,8 @@ class AbsorberResult:
     draft_gear: float
     tube: float
     work: float
+    #: Its crush stages one by one (one for a tube), in the order the path lists them.
+    stages: list[StageResult] = field(default_factory=list)
 
 
 @dataclass
@@ -341,6 +358,19 @@ class CrashReport:
                     f"| {margin} | {a.peak_force / 1e6:.3f} | {sheared} | {mj(a.draft_gear)} | {mj(a.tube)} "
                     f"| {mj(a.work)} |"
                 )
+        series = [a for a in self.absorbers if len(a.stages) > 1]
+        if series:
+            lines += [
+                "",
+                "| interface | absorber | stage in series | stroke (m) | used (m) | margin (m) | energy (MJ) |",
+                "|---|---|---|---|---|---|---|",
+            ]
+            for a in series:
+                for k, st in enumerate(a.stages):
+                    stroke = "unlimited" if math.isinf(st.stroke) else f"{st.stroke:.3f}"
+                    margin = "—" if math.isinf(st.stroke) else f"{st.stroke - st.used:.3f}"
+                    lines.append(f"| {a.interface} | {a.index}: {a.name or '(unnamed)'} | {k}: {st.name or '(unnamed)'} "
+                                 f"| {stroke} | {st.used:.3f} | {margin} | {mj(st.work)} |")
         e = self.energy
         absorbed = sum(el.absorbed for el in self.elements)
         lines += [
@@ -655,6 +685,8 @@ def report(
     absorbers = []
     ab = sim.absorbers
     strokes = sc.absorber_strokes
+    stage_specs = sc.absorber_stages
+    first_stage = np.cumsum([0] + [len(s) for s in stage_specs])
     for q, (j, a) in enumerate(_absorber_specs(sc)):
         dg, tube = ab["draft_gear"][:, q], ab["tube"][:, q]
         f = ab["force"][:, q]
@@ -666,6 +698,9 @@ def report(
             used=used, used_up=used > stroke, peak_force=float(np.max(np.abs(f))),
             sheared_at=float(t[broken[0]]) if len(broken) else None,
             draft_gear=_trapezoid(f, dg), tube=_trapezoid(f, tube), work=float(ab["work"][-1, q]),
+            stages=[StageResult(name=name, stroke=float(s), used=float(np.max(x)), work=_trapezoid(f, x))
+                    for (name, s), x in zip(stage_specs[q], ab["stages"][:, first_stage[q]:first_stage[q + 1]].T,
+                                            strict=True)],
         ))
 
     e = sim.energy

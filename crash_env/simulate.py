@@ -35,7 +35,8 @@ class Simulation:
     crush: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     #: Absorber paths in interface order (``Interface.absorbers``), each ``(n, absorbers)``:
     #: ``force`` (N), ``draft_gear`` deflection (m), ``tube`` deflection (its crush stages', m), ``broken``
-    #: (1 once sheared off) and ``work`` done on it so far (J).
+    #: (1 once sheared off) and ``work`` done on it so far (J); and ``stages`` ``(n, stages)``,
+    #: each crush stage's deflection (m), the paths' in order (``Scenario.absorber_stages``).
     absorbers: dict[str, np.ndarray] = field(default_factory=dict)
     energy: dict[str, Any] = field(default_factory=dict)
 

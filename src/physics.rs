@@ -335,7 +335,7 @@ impl AbsorberModel {
             bilateral: ab.draft_gear.as_ref().is_some_and(|d| d.bilateral),
             stages: stages
                 .iter()
-                .map(|(c, stroke)| StageModel {
+                .map(|(_, c, stroke)| StageModel {
                     curve: c.curve.clone(),
                     stroke: *stroke,
                     share: k_e / c.unloading_stiffness,

@@ -372,15 +372,19 @@ impl Absorber {
         Ok(())
     }
 
-    /// The path's crush stages in series after its draft gear: `(crush element, stroke m)`, the
-    /// `tube`'s stroke being the path's `stroke` less the draft gear's (`inf` without a stroke).
-    pub fn crush_stages(&self) -> Vec<(&Crush, f64)> {
+    /// The path's crush stages in series after its draft gear: `(name, crush element, stroke m)`,
+    /// a `tube` unnamed, its stroke the path's `stroke` less the draft gear's (`inf` without one).
+    pub fn crush_stages(&self) -> Vec<(&str, &Crush, f64)> {
         match &self.tube {
             Some(t) => {
                 let s_dg = self.draft_gear.as_ref().map_or(0.0, |d| d.stroke);
-                vec![(t, self.stroke.map_or(f64::INFINITY, |s| s - s_dg))]
+                vec![("", t, self.stroke.map_or(f64::INFINITY, |s| s - s_dg))]
             }
-            None => self.stages.iter().map(|st| (&st.crush, st.stroke)).collect(),
+            None => self
+                .stages
+                .iter()
+                .map(|st| (st.name.as_str(), &st.crush, st.stroke))
+                .collect(),
         }
     }
 
@@ -400,8 +404,8 @@ impl Absorber {
         let stages = self.crush_stages();
         match stages.as_slice() {
             [] => 0.0,
-            [(c, _)] => c.unloading_stiffness,
-            more => 1.0 / more.iter().map(|(c, _)| 1.0 / c.unloading_stiffness).sum::<f64>(),
+            [(_, c, _)] => c.unloading_stiffness,
+            more => 1.0 / more.iter().map(|(_, c, _)| 1.0 / c.unloading_stiffness).sum::<f64>(),
         }
     }
 

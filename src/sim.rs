@@ -65,6 +65,11 @@ pub struct Series {
     pub absorber_broken: Vec<f64>,
     /// Work done on each absorber path so far (the scheme's own sum), J.
     pub absorber_work: Vec<f64>,
+    /// Crush stages over all absorber paths, in path order (each path's in its order).
+    pub n_stage: usize,
+    /// Deflection of each crush stage (its permanent crush plus its share of the path's elastic
+    /// deflection beyond the draft gear), m `[samples × stages]`.
+    pub absorber_stages: Vec<f64>,
     /// `kinetic + spring + dissipated − initial`, J.
     pub balance_error: Vec<f64>,
     /// Initial energy, J.
@@ -82,11 +87,16 @@ pub struct Controls {
 
 /// Memory the series of `n` samples of model `m` take, bytes: per sample, time, x, v, a and
 /// brake per carriage; force, deflection, damping and crush per interface; five per absorber
-/// path; seven ledger terms. Each is allocated once at its final size, so this is the
+/// path and one per crush stage; seven ledger terms. Each is allocated once at its final size, so this is the
 /// simulation's peak too.
 pub fn series_bytes(m: &Model, n: usize) -> u64 {
-    let per_sample = 8 * (1 + 4 * m.n_car + 4 * m.n_if + 5 * m.absorbers.len() + 7) as u64;
+    let per_sample = 8 * (1 + 4 * m.n_car + 4 * m.n_if + 5 * m.absorbers.len() + n_stages(m) + 7) as u64;
     per_sample.saturating_mul(n as u64)
+}
+
+/// Crush stages over all absorber paths of `m`.
+fn n_stages(m: &Model) -> usize {
+    m.absorbers.iter().map(|a| a.stages.len()).sum()
 }
 
 /// `(substeps per sample, samples after the first)` of a simulation of `duration` seconds
@@ -189,6 +199,8 @@ pub fn simulate_with(
         absorber_tube: limits::try_vec(na, what)?,
         absorber_broken: limits::try_vec(na, what)?,
         absorber_work: limits::try_vec(na, what)?,
+        n_stage: n_stages(&m),
+        absorber_stages: limits::try_vec(n * n_stages(&m), what)?,
         balance_error: limits::try_vec(n, what)?,
         initial_energy: ch.e_initial[0],
     };
@@ -218,6 +230,11 @@ pub fn simulate_with(
             s.absorber_tube.push(st.p + st.e);
             s.absorber_broken.push(f64::from(u8::from(st.broken)));
             s.absorber_work.push(st.work);
+        }
+        for (ab, st) in m.absorbers.iter().zip(&ch.absorber) {
+            for (sm, &c) in ab.stages.iter().zip(&st.crush) {
+                s.absorber_stages.push(c + sm.share * st.e);
+            }
         }
         s.balance_error.push(led.balance_error());
     };

@@ -168,6 +168,10 @@ def test_the_absorber_table_reports_stroke_shear_off_and_energy_per_stage():
     md = r.to_markdown()
     assert "| interface | absorber |" in md and "automatic coupler" in md
     assert "Absorbers used up: none" in md and r.to_dict()["absorbers_used_up"] == []
+    # One crush stage a path (its tube): no table of stages in series; the tube's stage is the tube.
+    assert "stage in series" not in md
+    assert [len(a.stages) for a in r.absorbers] == [1] * len(r.absorbers)
+    assert boxes.stages[0].used == pytest.approx(boxes.used) and boxes.stages[0].stroke == pytest.approx(3.0)
     # A path shorter than its use is flagged.
     d = constant_force_wall()
     d["barrier"] = {"absorbers": [{"name": "box", "tube": {"curve": [[0.0, F]], "unloading_stiffness": 1e9},
@@ -207,6 +211,13 @@ def test_stages_in_series_crush_weakest_first_and_report_the_path_stroke():
     # The draft gear gives back what it held (the mass rebounds with it), the stages keep theirs.
     assert a.work == pytest.approx(e0 - e_dg, rel=1e-4) and a.tube == pytest.approx(e0 - e_dg, rel=1e-4)
     assert abs(a.draft_gear) < 1e-3 * e_dg
+    # Stage by stage: the crash boxes their full metre at F, the crumple zone x2 at 2F.
+    zone, boxes = a.stages
+    assert (zone.name, zone.stroke, boxes.name, boxes.stroke) == ("crumple zone", 2.0, "crash boxes", 1.0)
+    assert boxes.used == pytest.approx(1.0, abs=1e-4) and boxes.work == pytest.approx(F * 1.0, rel=1e-3)
+    assert zone.used == pytest.approx(x2, rel=1e-3) and zone.work == pytest.approx(2 * F * x2, rel=1e-3)
+    md = r.to_markdown()
+    assert "| stage in series |" in md and "| 0: series | 1: crash boxes | 1.000 |" in md
 
 
 def two_mass_vehicle(crush_zone: list[int]) -> dict:

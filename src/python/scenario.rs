@@ -261,6 +261,22 @@ impl PyScenario {
             .flat_map(|s| s.spec.absorbers.iter().map(|a| a.usable_stroke()))
             .collect()
     }
+    /// Each absorber path's crush stages in series, in interface order: `(name, stroke m)` each
+    /// (a `tube` unnamed; `inf`: unlimited), the columns of a simulation's `absorbers["stages"]`.
+    #[getter]
+    fn absorber_stages(&self) -> Vec<Vec<(String, f64)>> {
+        self.inner
+            .interfaces()
+            .iter()
+            .flat_map(|s| s.spec.absorbers.iter())
+            .map(|a| {
+                a.crush_stages()
+                    .into_iter()
+                    .map(|(n, _, s)| (n.to_string(), s))
+                    .collect()
+            })
+            .collect()
+    }
     /// Whether a fixed barrier stands ahead of the last train.
     #[getter]
     fn has_barrier(&self) -> bool {

@@ -73,6 +73,7 @@ pub(crate) fn simulate<'py>(
     ab.set_item("tube", mat(s.absorber_tube, n_ab)?)?;
     ab.set_item("broken", mat(s.absorber_broken, n_ab)?)?;
     ab.set_item("work", mat(s.absorber_work, n_ab)?)?;
+    ab.set_item("stages", mat(s.absorber_stages, s.n_stage)?)?;
     d.set_item("absorbers", ab)?;
     let e = PyDict::new(py);
     e.set_item("kinetic", vec(s.kinetic))?;
