@@ -90,9 +90,12 @@ def test_grid_evaluation_is_the_same_spread_over_ray_tasks(trained, env_spec):
     speeds, seeds = rl.eval_grid(env_id)
     local = rl.grid_peaks(trained["policy"], env_id, env_config, speeds, seeds)
     np.testing.assert_array_equal(local, trained["eval"]["policy_peaks_g"])
-    for workers in (2, 5):
-        spread = rl.distributed_grid_peaks(trained["policy"], env_id, env_config, speeds, seeds, workers)
-        np.testing.assert_array_equal(spread, local)
+    # Spread over Ray tasks, as the sweep's trials evaluate (``evaluate(..., workers)``), and over
+    # more tasks than CPUs.
+    spread = rl.evaluate(trained["policy"], env_id, env_config, workers=2)
+    np.testing.assert_array_equal(spread["policy_peaks_g"], local)
+    np.testing.assert_array_equal(rl.distributed_grid_peaks(trained["policy"], env_id, env_config, speeds, seeds, 5),
+                                  local)
     # And per episode: one-env batches give the same peaks as the whole grid.
     singles = [rl.grid_peaks(trained["policy"], env_id, env_config, [v], [s])[0] for v, s in zip(speeds, seeds, strict=True)]
     np.testing.assert_array_equal(singles, local)
@@ -103,7 +106,7 @@ def test_sweep_survives_a_lost_trial_and_resumes_from_its_checkpoint(ray_local, 
     flag.touch()
     common = ["--tasks", env_spec[0], "--storage", str(tmp_path / "sweeps"), "--name", "lost", "--verbose", "0"]
     args = sweep.parse_args(common + ["--seeds", "0", "1", "--trainer", "sb3", "--timesteps", "8192", "--chunks", "2",
-                                      "--fail-once", str(flag), "--eval-workers", "2"])
+                                      "--fail-once", str(flag)])
     first = sweep.run(args)
     assert not flag.exists()
     errored = [r for r in first["trials"] if r["error"]]
