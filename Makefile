@@ -80,15 +80,20 @@ lint: $(STAMP)
 test-python: $(BUILT_CI)
 	$(BIN)/python -m pytest -q -m "not ray" -n 2 --dist loadfile
 
-# RLlib and Ray Tune: one local Ray instance for the whole run.
+# RLlib and Ray Tune: two pytest workers, each with its own local Ray instance, one taking the
+# RLlib file and the other the Tune one (most of their time is spent starting Ray's workers).
 test-ray: $(BUILT_CI) $(RAY_STAMP)
-	$(RAY_VENV)/bin/python -m pytest -q -m ray
+	$(RAY_VENV)/bin/python -m pytest -q -m ray -n 2 --dist loadfile
 
-# Everything: the two venvs side by side (each install mostly uses one core), then in turn the Rust
-# tests, ruff, the extension, the pytest suite and the Ray tests.
+# Everything: the two venvs side by side (each install mostly uses one core); ruff, the extension
+# (with the dependencies the Rust tests share) and the pytest suite; then the Rust tests beside the
+# Ray tests, which leave much of the machine idle while Ray starts its workers. The Rust tests
+# come after pytest because their build of the library replaces the extension's in target/,
+# which the wheel of the install test reuses.
 test:
 	$(MAKE) -j2 $(STAMP) $(RAY_STAMP)
-	$(MAKE) test-rust lint test-python test-ray
+	$(MAKE) lint test-python
+	$(MAKE) -j2 --output-sync test-rust test-ray
 
 fmt:
 	cargo fmt

@@ -1,5 +1,5 @@
-"""Shared test fixtures: a non-interactive matplotlib backend, and one local Ray instance for the
-whole run (the ``ray`` tests run in the Ray venv: ``make test-ray``)."""
+"""Shared test fixtures: a non-interactive matplotlib backend, and one local Ray instance per test
+worker (the ``ray`` tests run in the Ray venv: ``make test-ray``)."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ matplotlib.use("Agg")
 
 # The Ray tests need Ray, which pins an older gymnasium and so lives in its own venv
 # (`make test-ray`); where Ray is not installed their module is not collected at all.
-collect_ignore = [] if importlib.util.find_spec("ray") else ["test_ray.py"]
+collect_ignore = [] if importlib.util.find_spec("ray") else ["test_ray.py", "test_ray_tune.py"]
 
 
 @pytest.fixture(scope="session")
 def ray_local():
-    """One local Ray instance (2 CPUs, no dashboard) for every test that needs one."""
+    """One local Ray instance (2 CPUs, no dashboard) for every test of the worker that needs one."""
     import ray
 
     if ray.is_initialized():
@@ -25,6 +25,14 @@ def ray_local():
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def env_spec():
+    """The RLlib tests' task: (env id, env config) of ``crash_env_train.rllib.DEFAULT_TASK``."""
+    from crash_env_train import rllib as rl
+
+    return rl.resolve_env(rl.DEFAULT_TASK)
 
 
 def pytest_collection_modifyitems(config, items):
