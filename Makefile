@@ -56,13 +56,14 @@ BUILT_CI := $(VENV)/.built-ci
 install: $(BUILT)
 build: $(BUILT)
 
-# The Rust tests and example, linted while they build: clippy-driver wraps rustc for this crate's
-# own targets, with the lint levels `cargo clippy -- -D warnings` passes it (in CLIPPY_ARGS), so
-# the dependencies are compiled once, for the tests, not again for a separate check. They build
-# pyo3 as maturin builds the extension (its features in pyproject.toml, the venv's interpreter and
-# signature), so the two builds share every dependency. The criterion benchmark is linted where it
-# is built, by `make bench-rust` (built here, criterion would change the features of dependencies
-# the extension shares). Cargo runs outside any make job server, with every core.
+# The Rust tests (unit and integration), linted while they build: clippy-driver wraps rustc for
+# this crate's own targets, with the lint levels `cargo clippy -- -D warnings` passes it (in
+# CLIPPY_ARGS), so the dependencies are compiled once, for the tests, not again for a separate
+# check. They build pyo3 as maturin builds the extension (its features in pyproject.toml, the
+# venv's interpreter and signature), so the two builds share every dependency. The criterion
+# benchmark and the profiling example are linted where they are built, by `make bench-rust` (built
+# here, criterion would change the features of dependencies the extension shares). Cargo runs
+# outside any make job server, with every core.
 CLIPPY_DRIVER = $(or $(shell command -v clippy-driver),$(error clippy-driver not found (rustup component add clippy)))
 CLIPPY_ARGS   := -D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__
 PY_SIGNATURE  := import sys; v = sys.version_info; print(f"{sys.implementation.name}-{v[0]}.{v[1]}-{64 if sys.maxsize > 2**32 else 32}bit")
@@ -70,7 +71,7 @@ test-rust: $(STAMP)
 	env -u MAKEFLAGS -u MFLAGS RUSTC_WORKSPACE_WRAPPER=$(CLIPPY_DRIVER) CLIPPY_ARGS=$(CLIPPY_ARGS) \
 	  PYO3_PYTHON=$(abspath $(BIN)/python) PYO3_BUILD_EXTENSION_MODULE=1 \
 	  PYO3_ENVIRONMENT_SIGNATURE=$$($(BIN)/python -c '$(PY_SIGNATURE)') \
-	  cargo test --profile ci --features python,pyo3/extension-module
+	  cargo test --profile ci --tests --features python,pyo3/extension-module
 	cargo fmt --check
 
 lint: $(STAMP)
@@ -122,7 +123,7 @@ bench-quick: $(BUILT)
 	$(BIN)/python benchmarks/bench_envs.py --quick
 
 bench-rust:
-	cargo clippy --features bench --benches -- -D warnings
+	cargo clippy --features bench --benches --examples -- -D warnings
 	cargo bench --features bench --bench step
 
 bench-training: $(BUILT)

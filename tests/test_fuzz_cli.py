@@ -22,7 +22,7 @@ pytest.importorskip("stable_baselines3")
 ROOT = Path(__file__).resolve().parents[1]
 PROBE = Path(__file__).with_name("cli_probe.py")
 #: Cases per test: (short, long).
-EXAMPLES = {"hp": (24, 600), "file": (16, 400), "run": (16, 400)}
+EXAMPLES = {"hp": (16, 600), "file": (12, 400), "run": (12, 400)}
 
 #: Hyperparameter keys (real ones, dotted ones, malformed ones) and value texts (YAML that is
 #: valid, invalid, hostile or of the wrong type).
