@@ -51,6 +51,9 @@ VALIDATION_SEED = 3_000_000
 #: Standard deviations of the observation statistics are floored at this (entries constant over the
 #: probe, e.g. a deflection before any contact).
 STD_FLOOR = 0.1
+#: A gap (m) at or below this counts as closed (the contact made), for the approach features and the
+#: contact-only residual.
+GAP_CLOSED_M = 1e-3
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,10 @@ class SearchSettings:
     #: so zero parameters are that controller exactly): ``""`` (none) or ``"braking law"`` (with
     #: the parameters the task's reference data tuned it to, :func:`base_spec`).
     base: str = ""
+    #: With a ``base``: the policy acts only while the first contact between trains is closed (its gap
+    #: observed shut), the base alone on the approach, and there it reaches every action from the
+    #: base's (``a = clip(base(obs) + 2·tanh(…))``; zero parameters are still the base exactly).
+    contact_only: bool = False
     #: CMA-ES population (candidates per generation).
     popsize: int = 24
     #: Training episodes per candidate and generation (the batch holds ``popsize × episodes`` envs).
@@ -100,6 +107,10 @@ class SearchSettings:
         if bad:
             raise ValueError(f"search settings: unknown keys {bad}; allowed: {sorted(names)}")
         return cls(**d)
+
+    def __post_init__(self):
+        if self.contact_only and not self.base:
+            raise ValueError("search settings: contact_only = true needs a base controller (base: 'braking law')")
 
 
 def settings_for(t: Task, path: str | Path | None = None) -> SearchSettings:
@@ -130,9 +141,10 @@ def approach_spec(t: Task) -> np.ndarray:
     return np.array([iv0, iv1, ig, L.obs_scales[iv0], L.obs_scales[ig], a_max], dtype=np.float64)
 
 
-def base_spec(t: Task, name: str) -> dict[str, Any]:
+def base_spec(t: Task, name: str, contact_only: bool = False) -> dict[str, Any]:
     """The reference controller ``name`` of task ``t`` as the shipped reference data tuned it: what
-    :func:`base_controller` rebuilds it from."""
+    :func:`base_controller` rebuilds it from, and (``contact_only``) whether a policy on it acts only
+    in the contact (:attr:`SearchSettings.contact_only`)."""
     from . import reference
     from .baselines import BRAKING_LAW_PARAMS
 
@@ -141,8 +153,8 @@ def base_spec(t: Task, name: str) -> dict[str, Any]:
     entry = reference.load()["tasks"].get(t.id, {}).get("controllers", {}).get(name)
     if entry is None:
         raise ValueError(f"{t.id}: no {name!r} in the reference data (python -m crash_env_train.reference --controllers)")
-    return {"task": t.id, "controller": name,
-            "params": {k: entry[k] for k in BRAKING_LAW_PARAMS}}
+    spec = {"task": t.id, "controller": name, "params": {k: entry[k] for k in BRAKING_LAW_PARAMS}}
+    return {**spec, "contact_only": True} if contact_only else spec
 
 
 def base_controller(spec: dict[str, Any]):
@@ -164,8 +176,8 @@ def approach_terms(obs: Any, spec: Any) -> tuple[Any, Any]:
     iv0, iv1, ig = (int(k) for k in spec[:3])
     v = (obs[..., iv0] - obs[..., iv1]).clip(min=0.0) * spec[3]
     g = obs[..., ig].clip(min=0.0) * spec[4]
-    open_ = g > 1e-3
-    gs = g.clip(min=1e-3)
+    open_ = g > GAP_CLOSED_M
+    gs = g.clip(min=GAP_CLOSED_M)
     return open_ * (v**2 / (2 * gs) / spec[5]).clip(max=4.0), open_ * (v / gs).clip(max=10.0)
 
 
@@ -184,6 +196,11 @@ class SearchPolicy:
         #: :func:`base_spec` of the controller the output is added to, if any.
         self.base = base or None
         self._base = base_controller(self.base) if self.base else None
+        #: ``(index, scale)`` of the contact's gap in the observation if the policy acts only in the contact.
+        self._gate = None
+        if self.base and self.base.get("contact_only"):
+            g = approach_spec(task(self.base["task"]))
+            self._gate = (int(g[2]), float(g[4]))
         #: :func:`approach_spec` of the task if the inputs include :func:`approach_features`.
         self.features = None if features is None or len(features) == 0 else np.asarray(features, dtype=np.float64)
         self.obs_mean = np.asarray(obs_mean, dtype=np.float64)
@@ -223,6 +240,9 @@ class SearchPolicy:
         if self._base is None:
             return out
         base = np.asarray(self._base(obs.reshape(-1, obs.shape[-1])), dtype=np.float64).reshape(out.shape)
+        if self._gate is not None:
+            ig, scale = self._gate
+            out = 2.0 * out * (obs[..., ig:ig + 1] * scale <= GAP_CLOSED_M)
         return np.clip(base + out, -1.0, 1.0)
 
     def inputs(self, obs: np.ndarray) -> np.ndarray:
@@ -334,7 +354,7 @@ def search(t: Task, s: SearchSettings, run_dir: Path | None = None, progress: bo
     # zero parameters: every action 0) on one generation's worth of training episodes.
     if init is None:
         spec = approach_spec(t) if s.features else None
-        base = base_spec(t, s.base) if s.base else None
+        base = base_spec(t, s.base, s.contact_only) if s.base else None
         d = batch.obs_dim + (0 if spec is None else 2)
         probe = SearchPolicy(np.zeros(d), np.ones(d), batch.act_dim, s.policy, s.hidden, features=spec, base=base)
         seeds = rng.integers(0, TRAIN_SEED_LIMIT, size=s.popsize * s.episodes)

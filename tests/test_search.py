@@ -162,3 +162,40 @@ def test_zero_residual_on_a_base_is_the_base():
     with tempfile.TemporaryDirectory() as d:
         pol.save(Path(d) / "p.npz")
         assert search.SearchPolicy.load(Path(d) / "p.npz").base == spec
+
+
+def test_peak_vs_gap_at_no_offset_is_the_evaluation_episode():
+    """The gap scan of the sensitivity study replays the grid episode itself at offset 0, and a
+    shifted gap changes the peak."""
+    from crash_env_train import braking_study
+
+    layout = baselines.Layout(BRAKING.kwargs)
+    law = baselines.braking_law(layout, None, 1.0, -1.0)
+    p, gap, speed = braking_study.peak_vs_gap(BRAKING, law, 15, np.array([0.0, 0.06]))
+    seed, want_speed = BRAKING.eval_set()[15]
+    assert speed == want_speed and gap > 0
+    assert p[0] == run_episodes(BRAKING.kwargs, law, seeds=[seed], speeds_kmh=speed).peaks[0]
+    assert p[1] != p[0]
+    with pytest.raises(ValueError, match="speed-grid episode"):
+        braking_study.peak_vs_gap(BRAKING, law, len(BRAKING.eval_set()) - 1, np.zeros(1))
+
+
+def test_contact_only_residual_leaves_the_approach_to_the_base():
+    """With ``contact_only`` the policy's output is zero while the gap is open (the base alone) and
+    reaches every action in the contact; zero parameters are the base."""
+    spec = search.base_spec(BRAKING, reference.BRAKING_LAW, contact_only=True)
+    probe = search.Batch(BRAKING, 1, 1)
+    d = probe.obs_dim
+    pol = search.SearchPolicy(np.zeros(d), np.ones(d), probe.act_dim, base=spec)
+    law = search.base_controller(spec)
+    ig = int(search.approach_spec(BRAKING)[2])
+    obs = np.full((2, d), 0.3)
+    obs[1, ig] = 0.0  # gap closed
+    np.testing.assert_array_equal(pol(obs), law(obs))
+    bias = np.zeros(pol.n_params)
+    bias[-probe.act_dim:] = -10.0  # tanh(−10) ≈ −1: twice that releases every brake from full
+    a = pol.with_params(bias)(obs)
+    np.testing.assert_allclose(a[0], law(obs)[0], atol=1e-6)
+    np.testing.assert_allclose(a[1], -1.0, atol=1e-6)
+    with pytest.raises(ValueError, match="contact_only"):
+        search.SearchSettings(contact_only=True)
