@@ -231,14 +231,30 @@ def convergence(t: Task, entry: dict[str, Any], factor: float, episodes: list[in
     idx = list(range(len(t.eval_set()))) if episodes is None else [int(i) for i in episodes]
     t0 = time.perf_counter()
     res = oracle.oracle_peaks(t, settings.scaled(factor), episodes=idx, address=address)
-    at_b = np.asarray(entry["controllers"][ORACLE]["peaks_g"])[idx]
     at_f = np.array([r["peak_g"] for r in res])
-    best = np.minimum(at_b, at_f)
-    return {"factor": factor, "episodes": idx, "mean_at_budget_g": float(at_b.mean()),
-            "mean_at_factor_g": float(at_f.mean()), "relative_change": float(at_f.mean() / at_b.mean() - 1),
-            "largest_episode_change": float(np.max(np.abs(at_f / at_b - 1))),
-            "mean_of_best_g": float(best.mean()), "peaks_at_factor_g": [round(float(x), 6) for x in at_f],
+    return {"factor": factor, "episodes": idx, **_compare(entry, idx, at_f),
+            "peaks_at_factor_g": [round(float(x), 6) for x in at_f],
             "wall_time_s": round(time.perf_counter() - t0, 1), "date": datetime.date.today().isoformat()}
+
+
+def _compare(entry: dict[str, Any], idx: list[int], at_f: np.ndarray) -> dict[str, float]:
+    """A convergence check's figures: the entry's oracle on episodes ``idx`` against the search's
+    peaks ``at_f`` there at the larger budget."""
+    at_b = np.asarray(entry["controllers"][ORACLE]["peaks_g"])[idx]
+    return {"mean_at_budget_g": float(at_b.mean()), "mean_at_factor_g": float(at_f.mean()),
+            "relative_change": float(at_f.mean() / at_b.mean() - 1),
+            "largest_episode_change": float(np.max(np.abs(at_f / at_b - 1))),
+            "mean_of_best_g": float(np.minimum(at_b, at_f).mean())}
+
+
+def recompare_convergence(entry: dict[str, Any]) -> None:
+    """After the entry's oracle changed, its convergence check compared again with the stored peaks of
+    its larger-budget search (deterministic given its settings and seed, so not run again); the
+    date of the comparison is recorded as ``compared``."""
+    c = entry.get("convergence")
+    if c:
+        c.update(_compare(entry, c["episodes"], np.asarray(c["peaks_at_factor_g"], dtype=float)))
+        c["compared"] = datetime.date.today().isoformat()
 
 
 def improve_entry(t: Task, entry: dict[str, Any], policies: dict[str, Any],
@@ -276,6 +292,8 @@ def _lower_oracle(entry: dict[str, Any], results: dict[int, dict[str, Any]], how
             o["source"][i] = f"{how} ({r['source']})"
         o["evaluations"][i] += r["evaluations"]
     _set_oracle(entry, p_oracle)
+    if changed:
+        recompare_convergence(entry)
     return changed
 
 

@@ -87,3 +87,14 @@ def test_leaderboard_stores_and_prints_the_version(tmp_path: Path):
 def test_shipped_leaderboard_records_its_reference_version():
     shipped = json.loads((ROOT / "docs" / "leaderboard.json").read_text(encoding="utf-8"))
     assert isinstance(shipped["reference_version"], int) and 1 <= shipped["reference_version"] <= reference.load()["version"]
+
+
+def test_a_lowered_oracle_is_compared_again_with_its_convergence_check():
+    """After a pass lowers the oracle, the convergence check's figures are those of its stored
+    larger-budget peaks against the oracle as it now stands (what the table checks)."""
+    entry = {"controllers": {reference.ORACLE: {"peaks_g": [1.0, 2.0, 3.0]}},
+             "convergence": {"episodes": [0, 2], "peaks_at_factor_g": [0.9, 3.3], "mean_at_budget_g": 2.5}}
+    reference.recompare_convergence(entry)
+    c = entry["convergence"]
+    assert c["mean_at_budget_g"] == 2.0 and c["mean_of_best_g"] == (0.9 + 3.0) / 2
+    assert abs(c["relative_change"] - (2.1 / 2.0 - 1)) < 1e-12 and abs(c["largest_episode_change"] - 0.1) < 1e-12
