@@ -24,5 +24,8 @@ Both2v2-v0:
   policy: mlp
   generations: 250
 BothRealistic-v0:
-  generations: 80
+  policy: mlp
+  generations: 800
+  restarts: 1
   episodes: 24
+  eval_every: 20
