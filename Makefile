@@ -86,15 +86,11 @@ test-python: $(BUILT_CI)
 test-ray: $(BUILT_CI) $(RAY_STAMP)
 	$(RAY_VENV)/bin/python -m pytest -q -m ray -n 2 --dist loadfile
 
-# Everything: the two venvs side by side (each install mostly uses one core); ruff, the extension
-# (with the dependencies the Rust tests share) and the pytest suite; then the Rust tests beside the
-# Ray tests, which leave much of the machine idle while Ray starts its workers. The Rust tests
-# come after pytest because their build of the library replaces the extension's in target/,
-# which the wheel of the install test reuses.
+# Everything: the two venvs side by side (each install mostly uses one core), then in turn the Rust
+# tests, ruff, the extension, the pytest suite and the Ray tests.
 test:
 	$(MAKE) -j2 $(STAMP) $(RAY_STAMP)
-	$(MAKE) lint test-python
-	$(MAKE) -j2 --output-sync test-rust test-ray
+	$(MAKE) test-rust lint test-python test-ray
 
 fmt:
 	cargo fmt
