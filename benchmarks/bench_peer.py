@@ -96,18 +96,6 @@ SIDE_BY_SIDE = [
 ]
 
 
-def timed_cpu(fn, repeats: int) -> tuple[float, float]:
-    """Median wall and CPU time of ``repeats`` calls after a warm-up, s."""
-    fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return statistics.median(wall), statistics.median(cpu)
-
-
 def side_by_side(peer_python: str, peer_cases: list[str], repeats: int, sample_dt: float) -> list[dict]:
     """The peer's cases and crash_env's, measured in one run (see the module docstring)."""
     load0 = os.getloadavg()
@@ -127,8 +115,8 @@ def side_by_side(peer_python: str, peer_cases: list[str], repeats: int, sample_d
         if against not in peer:
             continue
         sc = crash_env.Scenario.preset(preset)
-        wall, cpu = timed_cpu(lambda sc=sc, d=duration: crash_env.simulate(sc, duration=d, sample_dt=sample_dt),
-                              repeats)
+        wall, cpu = map(statistics.median, timed(lambda sc=sc, d=duration: crash_env.simulate(
+            sc, duration=d, sample_dt=sample_dt), repeats))
         rtf = duration / cpu
         rows.append({"case": preset, "masses": sc.n_carriages, "simulated_s": duration, "wall_s": wall, "cpu_s": cpu,
                      "rtf": rtf, "vs": against, "ratio": rtf / (peer[against]["simulated_s"] / peer[against]["cpu_s"])})
@@ -146,14 +134,16 @@ def side_by_side(peer_python: str, peer_cases: list[str], repeats: int, sample_d
     return rows
 
 
-def timed(fn, repeats: int) -> list[float]:
-    fn()  # warm-up
-    out = []
+def timed(fn, repeats: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU times of ``repeats`` calls after a warm-up, s."""
+    fn()
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        out.append(time.perf_counter() - t0)
-    return out
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -189,7 +179,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     peer_rtf = SIMULATED_S / PEER_WALL_S
     rows = [{"path": "railway-impact-simulator (its README)", "wall_s": PEER_WALL_S, "rtf": peer_rtf, "ratio": 1.0}]
     for name, fn in paths.items():
-        ts = timed(fn, args.repeats)
+        ts, _ = timed(fn, args.repeats)
         med = statistics.median(ts)
         rows.append({"path": name, "wall_s": med, "min_s": min(ts), "max_s": max(ts),
                      "rtf": SIMULATED_S / med, "ratio": (SIMULATED_S / med) / peer_rtf})

@@ -35,6 +35,8 @@ class Layout:
         self.action_mode = core.action_mode
         self.act_dim = core.act_dim
         self.semi = list(self.model["semi"])
+        #: Column of the first brake action: after the dampers' in mode ``both``, else 0.
+        self.brake_col = len(self.semi) if self.action_mode == "both" else 0
         kinds = list(self.model["kind"])
         #: The interface of the first contact between trains (``None``: none, e.g. a barrier only).
         self.contact = kinds.index("contact") if "contact" in kinds else None
@@ -79,7 +81,7 @@ class Layout:
         n = damping_part.shape[0]
         if self.action_mode == "damping":
             return damping_part
-        nb = self.act_dim - (len(self.semi) if self.action_mode == "both" else 0)
+        nb = self.act_dim - self.brake_col
         b = np.full((n, nb), brake, dtype=np.float32)
         return b if self.action_mode == "braking" else np.concatenate([damping_part, b], axis=1)
 
@@ -155,7 +157,7 @@ def braking_law(layout: Layout, release_ttc: float | None = 0.0, safety: float =
     *iv, ig, a_max, own = layout.approach()
     v_scale, g_scale = layout.obs_scales[iv], layout.obs_scales[ig]
     damper = feedback_law(layout, margin) if margin is not None and layout.action_mode == "both" else None
-    n_semi = len(layout.semi) if layout.action_mode == "both" else 0
+    n_semi = layout.brake_col
 
     def act(obs: np.ndarray) -> np.ndarray:
         v = np.maximum(obs[:, iv[0]] * v_scale[0] - obs[:, iv[1]] * v_scale[1], 0.0)

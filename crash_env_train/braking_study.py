@@ -33,7 +33,7 @@ def brake_statistics(t: Task, controller: Any) -> dict[str, Any]:
     the contact's deflection was negative (the gap open) before it."""
     layout = baselines.Layout(t.kwargs)
     j = layout.contact
-    n_semi = len(layout.semi) if layout.action_mode == "both" else 0
+    n_semi = layout.brake_col
     ep = reference.eval_episodes(t, controller, summaries=False, record=True)
     nb = layout.act_dim - n_semi
     means: dict[str, list[np.ndarray]] = {"approach": [], "contact": []}
@@ -63,6 +63,14 @@ def _capped(law: Any, own: int, caps: np.ndarray) -> Any:
     return act
 
 
+def _tuned_law(t: Task) -> tuple[baselines.Layout, Any, int]:
+    """``t``'s layout, its braking law as the shipped reference data tuned it, and the action column
+    of the striking train's brake."""
+    layout = baselines.Layout(t.kwargs)
+    law = baselines.tuned_braking_law(layout, reference.load()["tasks"][t.id]["controllers"][reference.BRAKING_LAW])
+    return layout, law, layout.brake_col + layout.approach()[4]
+
+
 def peak_vs_gap(t: Task, controller: Any, episode: int, offsets_m: np.ndarray) -> tuple[np.ndarray, float, float]:
     """Peaks (g) of ``controller`` on grid episode ``episode`` of ``t``'s evaluation set with its gap
     lengthened by each of ``offsets_m`` (its seed and speed kept), the episode's own gap (m) and
@@ -82,9 +90,7 @@ def peak_vs_gap(t: Task, controller: Any, episode: int, offsets_m: np.ndarray) -
 def capped_law_peaks(t: Task, caps: np.ndarray) -> np.ndarray:
     """``[len(caps), episodes]``: the tuned braking law's peaks on ``t``'s evaluation set with the
     striking train's brake command capped at each of ``caps`` (brake level, 1 = the law)."""
-    layout = baselines.Layout(t.kwargs)
-    law = baselines.tuned_braking_law(layout, reference.load()["tasks"][t.id]["controllers"][reference.BRAKING_LAW])
-    own = (len(layout.semi) if layout.action_mode == "both" else 0) + layout.approach()[4]
+    _, law, own = _tuned_law(t)
     return np.stack([reference.eval_peaks(t, _capped(law, own, np.array([c]))) for c in caps])
 
 
@@ -97,10 +103,8 @@ def binned_cap_rule(t: Task, caps: np.ndarray, n_train: int = 200, n_test: int =
     ``frac(g/(v·dt))``; a random number), the test episodes' summed peak over the uncapped law's."""
     import crash_env
 
-    layout = baselines.Layout(t.kwargs)
-    law = baselines.tuned_braking_law(layout, reference.load()["tasks"][t.id]["controllers"][reference.BRAKING_LAW])
-    iv, _, ig, _, own_train = layout.approach()
-    own = (len(layout.semi) if layout.action_mode == "both" else 0) + own_train
+    layout, law, own = _tuned_law(t)
+    iv, _, ig, _, _ = layout.approach()
     n, k = n_train + n_test, len(caps)
     seeds = np.repeat(first_seed + np.arange(n), k)
     first: list[np.ndarray] = []
@@ -133,9 +137,8 @@ def binned_cap_rule(t: Task, caps: np.ndarray, n_train: int = 200, n_test: int =
 
 def sensitivity(t: Task, episode: int) -> None:
     """Print :func:`peak_vs_gap` at ``episode`` (offsets 0–0.32 m by 1 cm) and the cap tables."""
-    layout = baselines.Layout(t.kwargs)
+    layout, law, _ = _tuned_law(t)
     entry = reference.load()["tasks"][t.id]["controllers"]
-    law = baselines.tuned_braking_law(layout, entry[reference.BRAKING_LAW])
     d = np.arange(33) * 0.01
     p, gap, speed = peak_vs_gap(t, law, episode, d)
     dt = float(layout.core.control_dt)

@@ -174,6 +174,7 @@ pub fn simulate_with(
     // Every series at its final size, allocated once (no growth) and fallibly.
     let what = "the time series";
     let (nc, ni, na) = (n * m.n_car, n * m.n_if, n * m.absorbers.len());
+    let n_stage = n_stages(&m);
     let mut s = Series {
         n,
         n_car: m.n_car,
@@ -199,8 +200,8 @@ pub fn simulate_with(
         absorber_tube: limits::try_vec(na, what)?,
         absorber_broken: limits::try_vec(na, what)?,
         absorber_work: limits::try_vec(na, what)?,
-        n_stage: n_stages(&m),
-        absorber_stages: limits::try_vec(n * n_stages(&m), what)?,
+        n_stage,
+        absorber_stages: limits::try_vec(n * n_stage, what)?,
         balance_error: limits::try_vec(n, what)?,
         initial_energy: ch.e_initial[0],
     };
