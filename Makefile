@@ -67,7 +67,7 @@ build: $(BUILT)
 CLIPPY_DRIVER = $(or $(shell command -v clippy-driver),$(error clippy-driver not found (rustup component add clippy)))
 CLIPPY_ARGS   := -D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__
 PY_SIGNATURE  := import sys; v = sys.version_info; print(f"{sys.implementation.name}-{v[0]}.{v[1]}-{64 if sys.maxsize > 2**32 else 32}bit")
-test-rust: $(STAMP)
+test-rust: $(BIN)/python
 	env -u MAKEFLAGS -u MFLAGS RUSTC_WORKSPACE_WRAPPER=$(CLIPPY_DRIVER) CLIPPY_ARGS=$(CLIPPY_ARGS) \
 	  PYO3_PYTHON=$(abspath $(BIN)/python) PYO3_BUILD_EXTENSION_MODULE=1 \
 	  PYO3_ENVIRONMENT_SIGNATURE=$$($(BIN)/python -c '$(PY_SIGNATURE)') \
@@ -86,11 +86,12 @@ test-python: $(BUILT_CI)
 test-ray: $(BUILT_CI) $(RAY_STAMP)
 	$(RAY_VENV)/bin/python -m pytest -q -m ray -n 2 --dist loadfile
 
-# Everything: the two venvs side by side (each install mostly uses one core), then in turn the Rust
-# tests, ruff, the extension, the pytest suite and the Ray tests.
+# Everything: the Rust tests beside the two venvs' installs (the Rust build needs only the venv's
+# interpreter; an install mostly waits on the disk or uses one core), then in turn ruff, the
+# extension, the pytest suite and the Ray tests.
 test:
-	$(MAKE) -j2 $(STAMP) $(RAY_STAMP)
-	$(MAKE) test-rust lint test-python test-ray
+	$(MAKE) -j3 test-rust $(STAMP) $(RAY_STAMP)
+	$(MAKE) lint test-python test-ray
 
 fmt:
 	cargo fmt
