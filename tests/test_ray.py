@@ -2,7 +2,8 @@
 ``crash_env.TrainCollisionVectorEnv`` in NEXT_STEP mode, a short PPO run learns the
 single-interface task (its grid mean peak falls well below the passive dampers' and the untrained
 policy's), and the grid evaluation spread over Ray tasks gives the local numbers. Ray Tune and
-the other commands as Ray tasks: ``test_ray_tune.py``.
+the suite as Ray tasks: ``test_ray_tune.py``. The oracle's episodes as Ray tasks (``reference
+--address``) give the local results.
 
 The test worker's local Ray instance (``ray_local`` in conftest.py)."""
 
@@ -104,3 +105,21 @@ def test_command_line_errors_are_usage_errors(module, argv, message, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert f"python -m {module.__name__}: error:" in err and message in err
+
+
+# --- the oracle as Ray tasks --------------------------------------------------------------------
+
+
+def test_oracle_episodes_as_ray_tasks_are_the_local_results(ray_local):
+    """``reference --address``: each evaluation episode's oracle is a Ray task; the same results
+    as the local run, bit for bit (all but the wall time)."""
+    from crash_env.tasks import task
+    from crash_env_train import oracle
+
+    t = task("Damping1v1-v0")
+    tiny = oracle.OracleSettings(budget=120, refine_budget=60, n_constants=5, restarts=1)
+    local = oracle.oracle_peaks(t, tiny, episodes=[0, 9, 20])
+    remote = oracle.oracle_peaks(t, tiny, episodes=[0, 9, 20], address="local")
+    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in local]
+    assert [{k: v for k, v in r.items() if k != "wall_time_s"} for r in remote] == strip
+    assert ray_local.is_initialized()  # "local" joined the run's instance

@@ -1,10 +1,10 @@
-"""Ray Tune and Ray tasks (``crash_env_train.sweep``, ``benchmarks/bench_rllib.py``, ``reference
---address``, ``suite --address``): a sweep with a trial lost mid-run completes from the trial's
-checkpoint with ``--resume``, the RLlib benchmark's quick mode gives every row, and the oracle's
-and the suite's runs as Ray tasks give the local results.
+"""Ray Tune and Ray tasks (``crash_env_train.sweep``, ``benchmarks/bench_rllib.py``, ``suite
+--address``): a sweep with a trial lost mid-run completes from the trial's checkpoint with
+``--resume``, the RLlib benchmark's quick mode gives every row, and the suite's runs as Ray tasks
+give the local results.
 
-The test worker's local Ray instance (``ray_local`` in conftest.py); the RLlib tests are in
-``test_ray.py``."""
+The test worker's local Ray instance (``ray_local`` in conftest.py); the RLlib tests and the
+oracle as Ray tasks are in ``test_ray.py`` (the two files take about as long, one per worker)."""
 
 from __future__ import annotations
 
@@ -68,22 +68,7 @@ def test_bench_rllib_quick_produces_every_row(ray_local, tmp_path):
     assert all(r["median_wall_s"] > 0 for r in data["sweep"])
 
 
-# --- the oracle and the suite as Ray tasks -------------------------------------------------------
-
-
-def test_oracle_episodes_as_ray_tasks_are_the_local_results(ray_local):
-    """``reference --address``: each evaluation episode's oracle is a Ray task; the same results
-    as the local run, bit for bit (all but the wall time)."""
-    from crash_env.tasks import task
-    from crash_env_train import oracle
-
-    t = task("Damping1v1-v0")
-    tiny = oracle.OracleSettings(budget=120, refine_budget=60, n_constants=5, restarts=1)
-    local = oracle.oracle_peaks(t, tiny, episodes=[0, 9, 20])
-    remote = oracle.oracle_peaks(t, tiny, episodes=[0, 9, 20], address="local")
-    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in local]
-    assert [{k: v for k, v in r.items() if k != "wall_time_s"} for r in remote] == strip
-    assert ray_local.is_initialized()  # "local" joined the run's instance
+# --- the suite as Ray tasks -------------------------------------------------------------------
 
 
 def test_suite_runs_as_ray_tasks_give_the_local_leaderboard(ray_local, tmp_path):
