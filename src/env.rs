@@ -393,15 +393,48 @@ impl LogRange {
         clamp(2.0 * (ln_c - self.ln_lo) / span - 1.0, -1.0, 1.0)
     }
 
-    /// [`Self::damping`] of every command in `a` into `c`, in three passes (the exponents, their
+    /// [`Self::damping`] of every command in `a` into `c`, in passes (the exponents, their
     /// `exp`, the clamp to the range) so that the arithmetic around the libm call vectorises;
     /// each value goes through the same operations as in [`Self::damping`] and
-    /// [`crate::physics::Chunk::set_damping`].
+    /// [`crate::physics::Chunk::set_damping`]. The `exp` is taken only where the exponent's bits
+    /// differ from `memo_y`'s, else the clamped damping is read from `memo_c`; both are updated.
+    /// The same values: the damping depends on the exponent alone (a held command hits).
     #[inline(always)]
-    fn damping_clamped_into(&self, a: impl Iterator<Item = f64>, c: &mut [f64]) {
+    fn damping_clamped_into_memo(
+        &self,
+        a: impl Iterator<Item = f64>,
+        c: &mut [f64],
+        memo_y: &mut [f64],
+        memo_c: &mut [f64],
+    ) {
         for (c, a) in c.iter_mut().zip(a) {
             *c = self.exponent(a);
         }
+        // As in `actions_into_memo`: with no hits or all, no per-lane test around the libm call.
+        let hits = c
+            .iter()
+            .zip(memo_y.iter())
+            .fold(0usize, |n, (a, b)| n + usize::from(a.to_bits() == b.to_bits()));
+        if hits == c.len() {
+            c.copy_from_slice(memo_c);
+        } else if hits == 0 {
+            memo_y.copy_from_slice(c);
+            self.exp_clamped_in_place(c);
+            memo_c.copy_from_slice(c);
+        } else {
+            for ((c, my), mc) in c.iter_mut().zip(memo_y.iter_mut()).zip(memo_c.iter_mut()) {
+                if c.to_bits() != my.to_bits() {
+                    *my = *c;
+                    *mc = clamp(c.exp(), self.lo, self.hi);
+                }
+                *c = *mc;
+            }
+        }
+    }
+
+    /// The exponents in `c` replaced by their `exp`, clamped to the range.
+    #[inline(always)]
+    fn exp_clamped_in_place(&self, c: &mut [f64]) {
         // A saturated command (a = ±1, common with clipped policies) has one of two exponents,
         // whose `exp` is taken once here rather than once per lane: the same value.
         let (y_lo, y_hi) = (self.exponent(-1.0), self.exponent(1.0));
@@ -429,7 +462,7 @@ impl LogRange {
     }
 
     /// [`Self::action`] of every damping in `c` into `out`, in passes like
-    /// [`Self::damping_clamped_into`].
+    /// [`Self::damping_clamped_into_memo`].
     #[inline(always)]
     fn actions_into(&self, c: &[f64], out: &mut [f64]) {
         if self.flat() {
@@ -693,6 +726,10 @@ pub struct EnvChunk {
     /// damping has not changed since the last observation. Not state: never saved or compared.
     #[serde(skip)]
     ln_memo: LnMemo,
+    /// The damping commands' exponents and the clamped dampings they gave, read rather than
+    /// taken again where a command is held. Not state: never saved or compared.
+    #[serde(skip)]
+    cmd_memo: LnMemo,
 }
 
 /// Per semi-active interface and lane, `[semi × lanes]`: the clamped damping (its bits) the last
@@ -869,6 +906,11 @@ impl EnvChunk {
             accel: vec![0.0; m.n_car * lanes],
             v_start: vec![0.0; m.n_car * lanes],
             ln_memo: {
+                let mut memo = LnMemo::default();
+                memo.fit(m.semi.len(), lanes);
+                memo
+            },
+            cmd_memo: {
                 let mut memo = LnMemo::default();
                 memo.fit(m.semi.len(), lanes);
                 memo
@@ -1114,11 +1156,19 @@ impl EnvChunk {
         let (nl, ad) = (self.lanes(), spec.act_dim);
         let mut k = 0;
         if spec.cfg.action_mode.damping() {
+            self.cmd_memo.fit(m.semi.len(), nl);
+            let LnMemo { c: memo_y, ln: memo_c } = &mut self.cmd_memo;
             for &j in &m.semi {
                 let r = LogRange::new(m.c_min[j], m.c_max[j]);
                 let cmd = &mut self.phys.c_cmd[j * nl..(j + 1) * nl];
+                let mr = k * nl..(k + 1) * nl;
                 // As `Chunk::set_damping`: clipped to the range.
-                r.damping_clamped_into(actions.chunks_exact(ad).map(|a| a[k] as f64), cmd);
+                r.damping_clamped_into_memo(
+                    actions.chunks_exact(ad).map(|a| a[k] as f64),
+                    cmd,
+                    &mut memo_y[mr.clone()],
+                    &mut memo_c[mr],
+                );
                 k += 1;
             }
         }
@@ -1187,8 +1237,9 @@ impl EnvChunk {
         // Per-lane scratch on the stack: a chunk holds at most MAX_LANES lanes.
         let mut a_max = [0.0f64; MAX_LANES];
         let mut jerk = [0.0f64; MAX_LANES];
-        let mut settled = [true; MAX_LANES];
-        let mut at_rest = [true; MAX_LANES];
+        // Flags as 1.0 / 0.0 (selects on f64 lanes, no packing of compare masks into bytes).
+        let mut settled = [1.0f64; MAX_LANES];
+        let mut at_rest = [1.0f64; MAX_LANES];
         let mut com_x = [0.0f64; MAX_LANES];
         let (a_max, jerk) = (&mut a_max[..nl], &mut jerk[..nl]);
         let (settled, at_rest, com_x) = (&mut settled[..nl], &mut at_rest[..nl], &mut com_x[..nl]);
@@ -1209,7 +1260,7 @@ impl EnvChunk {
                 jerk[l] = jerk[l].max((a - acc[l]).abs());
                 acc[l] = a;
                 a_max[l] = a_max[l].max(w_peak * a.abs());
-                at_rest[l] &= v[l] == 0.0;
+                at_rest[l] = if v[l] == 0.0 { at_rest[l] } else { 0.0 };
                 com_x[l] += mi * x[l];
             }
             w += mi;
@@ -1247,13 +1298,14 @@ impl EnvChunk {
                     // Separating: opening and transmitting nothing (gap open, or an absorber
                     // without a spring left compressed while the trains drift apart).
                     let separating = rate <= 0.0 && (d[l] <= 0.0 || f[l] <= 0.0);
-                    settled[l] &= separating || rate.abs() < SETTLED_RATE;
+                    let ok = separating || rate.abs() < SETTLED_RATE;
+                    settled[l] = if ok { settled[l] } else { 0.0 };
                 }
             } else {
                 for l in 0..nl {
                     let rate = vl[l] - vr[l];
                     md[l] = md[l].max(d[l].abs());
-                    settled[l] &= rate.abs() < SETTLED_RATE;
+                    settled[l] = if rate.abs() < SETTLED_RATE { settled[l] } else { 0.0 };
                 }
             }
         }
@@ -1273,7 +1325,7 @@ impl EnvChunk {
             reward -= w_jerk * jerk[l] / g;
             // Over once everything is at rest, or after impact once the interfaces have settled
             // and no carriage is mid-spike (each decelerating at most half the peak).
-            let terminated = at_rest[l] || (st.impacted[l] && settled[l] && a_max[l] <= 0.5 * p);
+            let terminated = at_rest[l] != 0.0 || (st.impacted[l] && settled[l] != 0.0 && a_max[l] <= 0.5 * p);
             out.reward[l] = reward as f32;
             out.terminated[l] = terminated;
             out.truncated[l] = !terminated && st.steps[l] >= spec.max_steps;
