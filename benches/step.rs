@@ -7,6 +7,8 @@
 //!   carriage-substeps per second and `time / elements` is ns per carriage-substep.
 //! * `chunk_substep/<preset>`: the bare physics, [`Chunk::advance`] by one control step's
 //!   substeps ([`SUBSTEPS`]) over one chunk of [`MAX_LANES`] lanes, single-threaded.
+//! * `chunks_substep` (summary only): the same over a batch's worth of chunks (4096 lanes) in
+//!   turn, as a batch step runs them: the physics share of `batch_step`.
 //!
 //! Run with `cargo bench --features bench --bench step` (add `-- --quick` for a short run). Besides criterion's
 //! own report, a one-line summary per benchmark with ns per carriage-substep is printed at the end.
@@ -167,7 +169,7 @@ fn summary() {
             String::new()
         };
         println!(
-            "  {what:<13} {name:<12} threads={threads} {cfg:<15} {w:6.2} ns (min {lo:.2}, max {hi:.2}{cpu}; steal {:.0}%)",
+            "  {what:<14} {name:<12} threads={threads} {cfg:<15} {w:6.2} ns (min {lo:.2}, max {hi:.2}{cpu}; steal {:.0}%)",
             100.0 * steal
         );
     };
@@ -194,6 +196,18 @@ fn summary() {
             }
         });
         line("chunk_substep", name, format!("lanes={MAX_LANES}:"), 1, t);
+        // The same physics over a batch's worth of chunks in turn, as a batch step runs them:
+        // each chunk's state comes back from beyond L1/L2 once per control step.
+        let mut chunks: Vec<Chunk> = (0..NUM_ENVS / MAX_LANES).map(|_| Chunk::new(&m, MAX_LANES)).collect();
+        let steps = 20;
+        let t = timed(rounds, (steps * SUBSTEPS * m.n_car * NUM_ENVS) as f64, || {
+            for _ in 0..steps {
+                for ch in chunks.iter_mut() {
+                    ch.advance(black_box(&m), SUBSTEPS);
+                }
+            }
+        });
+        line("chunks_substep", name, format!("num_envs={NUM_ENVS}:"), 1, t);
     }
 }
 
