@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 from typing import Any
 
 import numpy as np
@@ -79,6 +80,7 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.core.control_dt), "autoreset_mode": mode}
         self._recycler = Recycler()
         self._info_slots, self._info_rows = _info_slots(self.core.info_layout())
+        self._info_plan = _info_plan(self._info_slots, self._info_rows)
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         """Reset every env (or those of ``options["reset_mask"]``); returns ``(obs, infos)``.
@@ -117,9 +119,7 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
             if self._mode is AutoresetMode.SAME_STEP:
                 # One gather, then a row view of it per ended env (the views share no memory with
                 # the env's buffers).
-                rows = np.empty(len(idx), dtype=object)
-                for j, row in enumerate(self._final[idx]):
-                    rows[j] = row
+                rows = np.fromiter(self._final[idx], dtype=object, count=len(idx))
                 infos["final_obs"] = rec.scatter("final_obs", n, idx, rows, blank=None)
                 infos["_final_obs"] = masks[1]
                 infos["final_info"] = summary
@@ -151,15 +151,12 @@ class TrainCollisionVectorEnv(NativeFace, VectorEnv):
             "per_interface": rec.blanked("final_info per_interface", (rows["per_interface"], n, n_if), np.float64),
         }
         self.core.infos_into(idx.tolist(), blocks["float"], blocks["flag"], blocks["per_interface"], final_episode=True)
-        out: dict[str, Any] = {}
-        for (parent, key, kind, row), mask in zip(self._info_slots, masks, strict=True):
-            d = out if parent is None else out.setdefault(parent, {})
-            if kind is None:  # the mask of a nested dict, after its entries
-                out["_" + key] = mask
-                continue
-            d[key] = blocks[kind][row]
-            d["_" + key] = mask
-        return out
+        # Every value a row view, in one pool (see `_info_plan`): the blocks' rows, then the masks.
+        pool = [*blocks["float"], *blocks["flag"], *blocks["per_interface"], *masks]
+        nested, (keys, get) = self._info_plan
+        for n_keys, n_get in nested:
+            pool.append(dict(zip(n_keys, n_get(pool), strict=True)))
+        return dict(zip(keys, get(pool), strict=True))
 
     def info(self, i: int, final_episode: bool = False) -> dict[str, Any]:
         """Full episode summary of env ``i`` (its current episode, or the one that just ended)."""
@@ -193,6 +190,40 @@ def _step_limit(max_episode_steps: Any) -> int:
         raise _core.invalid("config", "max_episode_steps", repr(max_episode_steps)[:60],
                             "must be an integer >= 1 and <= 2**31")
     return int(max_episode_steps)
+
+
+def _info_plan(slots: list[tuple[str | None, str, str | None, int]], rows: dict[str, int]) -> tuple[Any, Any]:
+    """How ``_final_info`` assembles its dict from a pool of values, worked out once: the pool
+    holds the float, flag and per-interface blocks' rows, then one mask per slot, then the nested
+    dicts as they are built. Returns, per nested dict in order, its keys and a getter of its values
+    from the pool, and the same for the top level: the keys in the order the slots give them
+    (a nested dict where its first entry comes, its mask after its last)."""
+    base = {"float": 0, "flag": rows["float"], "per_interface": rows["float"] + rows["flag"]}
+    n_rows = sum(rows.values())
+    top: list[tuple[str, int]] = []
+    nested: dict[str, list[tuple[str, int]]] = {}
+    for k, (parent, key, kind, row) in enumerate(slots):
+        mask = n_rows + k
+        if kind is None:  # the mask of a nested dict, after its entries
+            top.append(("_" + key, mask))
+            continue
+        entries = top
+        if parent is not None:
+            if parent not in nested:
+                nested[parent] = []
+                top.append((parent, -1 - list(nested).index(parent)))
+            entries = nested[parent]
+        entries.append((key, base[kind] + row))
+        entries.append(("_" + key, mask))
+    first_dict = n_rows + len(slots)
+
+    def getter(entries: list[tuple[str, int]]) -> Any:
+        at = [i if i >= 0 else first_dict - 1 - i for _, i in entries]
+        get = operator.itemgetter(*at)
+        return get if len(at) > 1 else (lambda pool: (get(pool),))
+
+    plan_nested = [([k for k, _ in e], getter(e)) for e in nested.values()]
+    return plan_nested, ([k for k, _ in top], getter(top))
 
 
 def _info_slots(layout: list[tuple[str, str]]) -> tuple[list[tuple[str | None, str, str | None, int]], dict[str, int]]:
