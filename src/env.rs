@@ -1476,6 +1476,60 @@ mod tests {
         }
     }
 
+    /// The damping commands a step sets, read from the command memo where a command is held, have
+    /// the bits of `Chunk::set_damping` of the single env's action map: held, saturated and
+    /// random commands, a memo emptied part-way (as after a restore).
+    #[test]
+    fn commands_read_from_the_memo_are_those_mapped_without_it() {
+        for (name, mode, spec) in step_cases().into_iter().filter(|(_, m, _)| m.damping()) {
+            let (lanes, od, ad) = (19, spec.obs_dim, spec.act_dim);
+            let (mut ch, mut obs) = seeded_chunk(&spec, lanes);
+            let (mut fin, mut rew) = (vec![0.0f32; lanes * od], vec![0.0f32; lanes]);
+            let (mut te, mut tr) = (vec![false; lanes], vec![false; lanes]);
+            let mut a = vec![0.0f32; lanes * ad];
+            for t in 0..120 {
+                match t % 30 {
+                    0..5 => a
+                        .iter_mut()
+                        .enumerate()
+                        .for_each(|(k, x)| *x = ((k * 7 + t * 13) % 23) as f32 / 11.0 - 1.0),
+                    5..8 => a
+                        .iter_mut()
+                        .enumerate()
+                        .for_each(|(k, x)| *x = if (k + t) % 3 == 0 { -1.0 } else { 1.0 }),
+                    // Some lanes change, the others hold.
+                    8..12 => a.iter_mut().step_by(3).for_each(|x| *x = -*x * 0.5),
+                    _ => {}
+                }
+                if t == 60 {
+                    ch.cmd_memo = LnMemo::default();
+                }
+                let out = StepOut {
+                    obs: &mut obs,
+                    reward: &mut rew,
+                    terminated: &mut te,
+                    truncated: &mut tr,
+                    final_obs: &mut fin,
+                };
+                ch.step(&spec, &a, Autoreset::SameStep, out);
+                // The step's commands, then each lane's mapped again by the single env's path
+                // (but where the episode ended: the reset put its passive damping back).
+                let stepped = ch.phys.c_cmd.clone();
+                for l in (0..lanes).filter(|&l| !(te[l] || tr[l])) {
+                    ch.apply_action(&spec, l, &a[l * ad..(l + 1) * ad]);
+                    for &j in &spec.model.semi {
+                        let o = j * lanes + l;
+                        assert_eq!(
+                            stepped[o].to_bits(),
+                            ch.phys.c_cmd[o].to_bits(),
+                            "{name} {mode:?}: step {t}, lane {l}, interface {j}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
     /// The step's damping observations, read from the logarithm memo where the damping has not
     /// moved, have the bits of observations written without it: held, saturated and random
     /// commands in damping mode, passive dampers in braking mode, a state restored with an empty
