@@ -156,7 +156,8 @@ fn timed(rounds: usize, work: f64, mut f: impl FnMut()) -> [f64; 5] {
 }
 
 /// A plain timing loop (median of rounds) so the summary does not depend on criterion's output
-/// format: ns per carriage-substep for each benchmark above. Besides wall-clock time, rows that
+/// format: ns per carriage-substep for each benchmark above. Rounds of 50-100 ms: some virtual
+/// machines account a thread's CPU time in 4 ms ticks. Besides wall-clock time, rows that
 /// run on this thread alone give its CPU time per carriage-substep, which the host's steal does
 /// not inflate; every row gives the steal during its rounds.
 fn summary() {
@@ -179,7 +180,7 @@ fn summary() {
             for _ in 0..20 {
                 step(&mut b, &mut buf);
             }
-            let steps = 20;
+            let steps = 100;
             let t = timed(rounds, (steps as u64 * work(&b)) as f64, || {
                 for _ in 0..steps {
                     step(&mut b, &mut buf);
@@ -189,7 +190,7 @@ fn summary() {
         }
         let m = Model::new(&preset(name).unwrap());
         let mut ch = Chunk::new(&m, MAX_LANES);
-        let n = 20_000;
+        let n = 100_000;
         let t = timed(rounds, (n * m.n_car * MAX_LANES) as f64, || {
             for _ in 0..n / SUBSTEPS {
                 ch.advance(black_box(&m), SUBSTEPS);
@@ -199,7 +200,7 @@ fn summary() {
         // The same physics over a batch's worth of chunks in turn, as a batch step runs them:
         // each chunk's state comes back from beyond L1/L2 once per control step.
         let mut chunks: Vec<Chunk> = (0..NUM_ENVS / MAX_LANES).map(|_| Chunk::new(&m, MAX_LANES)).collect();
-        let steps = 20;
+        let steps = 300;
         let t = timed(rounds, (steps * SUBSTEPS * m.n_car * NUM_ENVS) as f64, || {
             for _ in 0..steps {
                 for ch in chunks.iter_mut() {
