@@ -22,6 +22,7 @@ report against the oracle (:func:`crash_env_train.scores.task_report`), so ``eva
 
     python -m crash_env_train.search --task Both2v2-v0
     python -m crash_env_train.search --task Braking2v2-v0 --seed 1 --generations 60
+    python -m crash_env_train.search --task Both2v2-v0 --init runs/search/Both2v2-v0_1 --episodes 96 --sigma0 0.1
 """
 
 from __future__ import annotations
@@ -283,6 +284,30 @@ class SearchPolicy:
         return None
 
 
+def initial_policy(run: str | Path, t: Task, s: SearchSettings) -> SearchPolicy:
+    """The best policy of search run folder ``run`` (or a ``.npz`` model file in one), to start a
+    search on task ``t`` from (:func:`search`'s ``init``): its parameters, inputs and
+    standardisation. ``ValueError`` unless it is a policy search run of task ``t`` whose policy is
+    of ``s``'s form (``policy``, ``hidden``, ``features``, ``base``, ``contact_only``)."""
+    from .runs import model_path_of, read_config
+
+    run_dir, model = model_path_of(run)
+    cfg = read_config(run_dir)
+    if cfg.get("algo") != "search" or cfg.get("task") != t.id:
+        raise ValueError(f"init = {str(run)!r}: a policy search run of {t.id} is needed, not "
+                         f"{cfg.get('algo')!r} on {cfg.get('task')!r}")
+    pol = SearchPolicy.load(model)
+    want = {"policy": s.policy, "hidden": s.hidden if s.policy == "mlp" else None, "features": s.features,
+            "base": base_spec(t, s.base, s.contact_only) if s.base else None}
+    got = {"policy": pol.kind, "hidden": pol.hidden if pol.kind == "mlp" else None,
+           "features": pol.features is not None, "base": pol.base}
+    bad = sorted(k for k in want if want[k] != got[k])
+    if bad:
+        raise ValueError(f"init = {str(run)!r}: its policy differs from the settings in {bad} "
+                         f"(run: {[got[k] for k in bad]}, settings: {[want[k] for k in bad]})")
+    return pol
+
+
 # --- One native batch per generation ---
 class Batch:
     """``popsize × episodes`` lanes of one native vector env: lane ``p·E + e`` runs candidate ``p`` on
@@ -437,17 +462,23 @@ def run_config(t: Task, s: SearchSettings) -> dict[str, Any]:
 
 
 def train(t: Task, s: SearchSettings, runs_root: str | Path = "runs", progress: bool = True,
-          evaluate: bool = True, quiet: bool = False) -> dict[str, Any]:
+          evaluate: bool = True, quiet: bool = False, init: str | Path | None = None) -> dict[str, Any]:
     """A policy search in a new run folder ``runs_root/search/<Task>_<n>/``, then (``evaluate``) its
-    best policy's task report against the oracle. Returns the search's result and the report."""
+    best policy's task report against the oracle. With ``init`` (a search run folder of the task),
+    the search starts from that run's best policy (:func:`initial_policy`). Returns the search's
+    result and the report."""
     import yaml
 
     from .runs import new_run_dir, point_latest
 
+    start = initial_policy(init, t, s) if init else None
     run_dir = new_run_dir(Path(runs_root), "search", t.name)
-    (run_dir / "config.yml").write_text(yaml.safe_dump(run_config(t, s), sort_keys=False))
+    cfg = run_config(t, s)
+    if init:
+        cfg["init"] = str(Path(init).resolve())
+    (run_dir / "config.yml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     point_latest(run_dir)
-    res = search(t, s, run_dir, progress)
+    res = search(t, s, run_dir, progress, init=start)
     cost = {"env_steps": res["env_steps"], "wall_time_s": round(res["wall_time_s"], 1), "n_params": res["n_params"],
             "best_generation": res["best_generation"], "best_validation_g": res["best_validation_g"]}
     (run_dir / "search.yml").write_text(yaml.safe_dump(plain(cost), sort_keys=False))
@@ -493,6 +524,9 @@ def main(argv: list[str] | None = None) -> None:
             kind = _yes_no if isinstance(f.default, bool) else type(f.default)
             ap.add_argument("--" + f.name.replace("_", "-"), type=kind, default=None,
                             help=f"override the file's {f.name}")
+    ap.add_argument("--init", default=None, metavar="RUN",
+                    help="start from this policy search run's best policy (same task and policy form), "
+                         "e.g. with more --episodes and a smaller --sigma0")
     ap.add_argument("--no-evaluate", action="store_true", help="skip the task report at the end")
     ap.add_argument("--quiet", action="store_true", help="no progress bar or table")
     args = ap.parse_args(argv)
@@ -500,7 +534,8 @@ def main(argv: list[str] | None = None) -> None:
     s = settings_for(t, args.hyperparams)
     over = {f.name: getattr(args, f.name) for f in fields(SearchSettings) if getattr(args, f.name) is not None}
     s = replace(s, **over)
-    out = train(t, s, args.runs, progress=not args.quiet, evaluate=not args.no_evaluate, quiet=args.quiet)
+    out = train(t, s, args.runs, progress=not args.quiet, evaluate=not args.no_evaluate, quiet=args.quiet,
+                init=args.init)
     print(f"run folder: {out['run']}")
 
 

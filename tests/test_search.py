@@ -18,6 +18,7 @@ from crash_env_train import baselines, reference, search  # noqa: E402
 
 BRAKING = TASKS["crash_env/Braking2v2-v0"]
 BOTH = TASKS["crash_env/Both2v2-v0"]
+EN15227 = TASKS["crash_env/DampingEN15227-v0"]
 TINY = search.SearchSettings(popsize=6, episodes=4, generations=4, eval_every=2, validation_episodes=3, sigma0=0.5)
 
 
@@ -34,20 +35,22 @@ def test_search_improves_on_its_initial_policy():
     assert np.isfinite(res["best_validation_g"])
 
 
-@pytest.mark.parametrize("features", [False, True])
-def test_batch_matches_the_episode_runner(features):
+@pytest.mark.parametrize("t, features", [(BOTH, False), (BOTH, True), (EN15227, False)],
+                         ids=["both", "both-features", "damping"])
+def test_batch_matches_the_episode_runner(t, features):
     """The search's batch (candidates × episodes in one native vector env) gives, lane for lane,
-    the peaks the suite's runner gives the same policy on the same seeds."""
+    the peaks the suite's runner gives the same policy on the same seeds: on a braking task and on a
+    damping task alike."""
     rng = np.random.default_rng(0)
-    probe = search.Batch(BOTH, 1, 1)
-    spec = search.approach_spec(BOTH) if features else None
+    probe = search.Batch(t, 1, 1)
+    spec = search.approach_spec(t) if features else None
     d = probe.obs_dim + (2 if features else 0)
     pol = search.SearchPolicy(np.zeros(d), np.ones(d), probe.act_dim, "mlp", 4, features=spec)
     theta = rng.normal(0, 0.5, size=(2, pol.n_params))
     seeds = np.array([11, 12, 13])
-    got = search.Batch(BOTH, 2, 3).peaks(pol, theta, seeds)
+    got = search.Batch(t, 2, 3).peaks(pol, theta, seeds)
     for p in range(2):
-        want = run_episodes(BOTH.kwargs, pol.with_params(theta[p]), seeds=list(seeds)).peaks
+        want = run_episodes(t.kwargs, pol.with_params(theta[p]), seeds=list(seeds)).peaks
         np.testing.assert_allclose(got[p], want, rtol=1e-12)
 
 
@@ -199,3 +202,18 @@ def test_contact_only_residual_leaves_the_approach_to_the_base():
     np.testing.assert_allclose(a[1], -1.0, atol=1e-6)
     with pytest.raises(ValueError, match="contact_only"):
         search.SearchSettings(contact_only=True)
+
+
+def test_a_search_starts_from_an_earlier_run(tmp_path):
+    """``init``: the new search starts from the run's best policy (never ends worse than it on the
+    validation set) and refuses a run of another policy form or task."""
+    s = search.SearchSettings(popsize=4, episodes=2, generations=1, eval_every=1, validation_episodes=2)
+    first = search.train(EN15227, s, tmp_path, progress=False, evaluate=False)
+    pol = search.initial_policy(first["run"], EN15227, s)
+    np.testing.assert_array_equal(pol.params, search.SearchPolicy.load(Path(first["run"]) / "best_model.npz").params)
+    again = search.train(EN15227, s, tmp_path, progress=False, evaluate=False, init=first["run"])
+    assert again["best_validation_g"] <= first["best_validation_g"]
+    with pytest.raises(ValueError, match=r"differs from the settings in \['hidden', 'policy'\]"):
+        search.initial_policy(first["run"], EN15227, search.SearchSettings(policy="mlp"))
+    with pytest.raises(ValueError, match="a policy search run of crash_env/Both2v2-v0 is needed"):
+        search.initial_policy(first["run"], BOTH, s)
