@@ -29,7 +29,7 @@ BothRealistic-v0:
   restarts: 1
   episodes: 24
   eval_every: 20
-# With seed 0 the linear policy beats PPO here, its best on validation at generation 350 (seed 1 does
-# not; docs/tasks.md, "The policy search on the damping tasks"). The MLP lagged it.
+# With seed 0 the linear policy beats PPO here, its best on validation at generation 350; seeds 1 and 2
+# do not (docs/tasks.md, "The policy search on the damping tasks"). The MLP lagged it.
 DampingEN15227-v0:
   generations: 350
