@@ -1476,6 +1476,69 @@ mod tests {
         }
     }
 
+    /// A chunk's step outputs, for stepping it in the memo tests (same-step auto-reset).
+    struct Outs {
+        obs: Vec<f32>,
+        fin: Vec<f32>,
+        rew: Vec<f32>,
+        te: Vec<bool>,
+        tr: Vec<bool>,
+    }
+
+    impl Outs {
+        fn new(obs: Vec<f32>, lanes: usize, od: usize) -> Self {
+            let (fin, rew) = (vec![0.0f32; lanes * od], vec![0.0f32; lanes]);
+            Outs {
+                obs,
+                fin,
+                rew,
+                te: vec![false; lanes],
+                tr: vec![false; lanes],
+            }
+        }
+
+        fn step(&mut self, ch: &mut EnvChunk, spec: &EnvSpec, a: &[f32]) {
+            let out = StepOut {
+                obs: &mut self.obs,
+                reward: &mut self.rew,
+                terminated: &mut self.te,
+                truncated: &mut self.tr,
+                final_obs: &mut self.fin,
+            };
+            ch.step(spec, a, Autoreset::SameStep, out);
+        }
+    }
+
+    /// What the memo tests' actions do at step `t`.
+    #[derive(Clone, Copy)]
+    enum Commands {
+        /// Every command a new value in [-1, 1].
+        Random,
+        /// Every command at a bound, -1 or +1.
+        Saturated,
+        /// Every third command halved and negated, the others held.
+        SomeChange,
+        /// Every command held.
+        Held,
+    }
+
+    impl Commands {
+        fn set(self, a: &mut [f32], t: usize) {
+            match self {
+                Commands::Random => a
+                    .iter_mut()
+                    .enumerate()
+                    .for_each(|(k, x)| *x = ((k * 7 + t * 13) % 23) as f32 / 11.0 - 1.0),
+                Commands::Saturated => a
+                    .iter_mut()
+                    .enumerate()
+                    .for_each(|(k, x)| *x = if (k + t) % 3 == 0 { -1.0 } else { 1.0 }),
+                Commands::SomeChange => a.iter_mut().step_by(3).for_each(|x| *x = -*x * 0.5),
+                Commands::Held => {}
+            }
+        }
+    }
+
     /// The damping commands a step sets, read from the command memo where a command is held, have
     /// the bits of `Chunk::set_damping` of the single env's action map: held, saturated and
     /// random commands, a memo emptied part-way (as after a restore).
@@ -1483,39 +1546,25 @@ mod tests {
     fn commands_read_from_the_memo_are_those_mapped_without_it() {
         for (name, mode, spec) in step_cases().into_iter().filter(|(_, m, _)| m.damping()) {
             let (lanes, od, ad) = (19, spec.obs_dim, spec.act_dim);
-            let (mut ch, mut obs) = seeded_chunk(&spec, lanes);
-            let (mut fin, mut rew) = (vec![0.0f32; lanes * od], vec![0.0f32; lanes]);
-            let (mut te, mut tr) = (vec![false; lanes], vec![false; lanes]);
+            let (mut ch, obs) = seeded_chunk(&spec, lanes);
+            let mut o = Outs::new(obs, lanes, od);
             let mut a = vec![0.0f32; lanes * ad];
             for t in 0..120 {
-                match t % 30 {
-                    0..5 => a
-                        .iter_mut()
-                        .enumerate()
-                        .for_each(|(k, x)| *x = ((k * 7 + t * 13) % 23) as f32 / 11.0 - 1.0),
-                    5..8 => a
-                        .iter_mut()
-                        .enumerate()
-                        .for_each(|(k, x)| *x = if (k + t) % 3 == 0 { -1.0 } else { 1.0 }),
-                    // Some lanes change, the others hold.
-                    8..12 => a.iter_mut().step_by(3).for_each(|x| *x = -*x * 0.5),
-                    _ => {}
-                }
+                let cmds = match t % 30 {
+                    0..5 => Commands::Random,
+                    5..8 => Commands::Saturated,
+                    8..12 => Commands::SomeChange,
+                    _ => Commands::Held,
+                };
+                cmds.set(&mut a, t);
                 if t == 60 {
                     ch.cmd_memo = LnMemo::default();
                 }
-                let out = StepOut {
-                    obs: &mut obs,
-                    reward: &mut rew,
-                    terminated: &mut te,
-                    truncated: &mut tr,
-                    final_obs: &mut fin,
-                };
-                ch.step(&spec, &a, Autoreset::SameStep, out);
+                o.step(&mut ch, &spec, &a);
                 // The step's commands, then each lane's mapped again by the single env's path
                 // (but where the episode ended: the reset put its passive damping back).
                 let stepped = ch.phys.c_cmd.clone();
-                for l in (0..lanes).filter(|&l| !(te[l] || tr[l])) {
+                for l in (0..lanes).filter(|&l| !(o.te[l] || o.tr[l])) {
                     ch.apply_action(&spec, l, &a[l * ad..(l + 1) * ad]);
                     for &j in &spec.model.semi {
                         let o = j * lanes + l;
@@ -1538,41 +1587,28 @@ mod tests {
     fn observations_read_from_the_memo_are_those_written_without_it() {
         for (name, mode, spec) in step_cases() {
             let (lanes, od, ad) = (19, spec.obs_dim, spec.act_dim);
-            let (mut ch, mut obs) = seeded_chunk(&spec, lanes);
-            let (mut fin, mut rew) = (vec![0.0f32; lanes * od], vec![0.0f32; lanes]);
-            let (mut te, mut tr) = (vec![false; lanes], vec![false; lanes]);
+            let (mut ch, obs) = seeded_chunk(&spec, lanes);
+            let mut o = Outs::new(obs, lanes, od);
             let mut a = vec![0.0f32; lanes * ad];
             let mut fresh = vec![0.0f32; od];
             for t in 0..300 {
-                match t % 50 {
-                    // Random commands, then saturated ones, then the same commands held.
-                    0..10 => a
-                        .iter_mut()
-                        .enumerate()
-                        .for_each(|(k, x)| *x = ((k * 7 + t * 13) % 23) as f32 / 11.0 - 1.0),
-                    10..15 => a
-                        .iter_mut()
-                        .enumerate()
-                        .for_each(|(k, x)| *x = if (k + t) % 3 == 0 { -1.0 } else { 1.0 }),
-                    _ => {}
-                }
+                // Random commands, then saturated ones, then the same commands held.
+                let cmds = match t % 50 {
+                    0..10 => Commands::Random,
+                    10..15 => Commands::Saturated,
+                    _ => Commands::Held,
+                };
+                cmds.set(&mut a, t);
                 if t == 150 {
                     // As restored from a snapshot: the memo is not saved.
                     ch.ln_memo = LnMemo::default();
                 }
-                let out = StepOut {
-                    obs: &mut obs,
-                    reward: &mut rew,
-                    terminated: &mut te,
-                    truncated: &mut tr,
-                    final_obs: &mut fin,
-                };
-                ch.step(&spec, &a, Autoreset::SameStep, out);
+                o.step(&mut ch, &spec, &a);
                 for l in 0..lanes {
                     ch.write_obs(&spec, l, &mut fresh);
                     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                     assert_eq!(
-                        bits(&obs[l * od..(l + 1) * od]),
+                        bits(&o.obs[l * od..(l + 1) * od]),
                         bits(&fresh),
                         "{name} {mode:?}: step {t}, lane {l}"
                     );
