@@ -396,40 +396,20 @@ impl LogRange {
     /// [`Self::damping`] of every command in `a` into `c`, in passes (the exponents, their
     /// `exp`, the clamp to the range) so that the arithmetic around the libm call vectorises;
     /// each value goes through the same operations as in [`Self::damping`] and
-    /// [`crate::physics::Chunk::set_damping`]. The `exp` is taken only where the exponent's bits
-    /// differ from `memo_y`'s, else the clamped damping is read from `memo_c`; both are updated.
-    /// The same values: the damping depends on the exponent alone (a held command hits).
+    /// [`crate::physics::Chunk::set_damping`]. The `exp` is taken only where the exponent is not
+    /// `memo`'s key, else the clamped damping is read from it (see [`memoised`]). The same values:
+    /// the damping depends on the exponent alone (a held command hits).
     #[inline(always)]
-    fn damping_clamped_into_memo(
-        &self,
-        a: impl Iterator<Item = f64>,
-        c: &mut [f64],
-        memo_y: &mut [f64],
-        memo_c: &mut [f64],
-    ) {
+    fn damping_clamped_into_memo(&self, a: impl Iterator<Item = f64>, c: &mut [f64], memo: MemoRows<'_>) {
         for (c, a) in c.iter_mut().zip(a) {
             *c = self.exponent(a);
         }
-        // As in `actions_into_memo`: with no hits or all, no per-lane test around the libm call.
-        let hits = c
-            .iter()
-            .zip(memo_y.iter())
-            .fold(0usize, |n, (a, b)| n + usize::from(a.to_bits() == b.to_bits()));
-        if hits == c.len() {
-            c.copy_from_slice(memo_c);
-        } else if hits == 0 {
-            memo_y.copy_from_slice(c);
-            self.exp_clamped_in_place(c);
-            memo_c.copy_from_slice(c);
-        } else {
-            for ((c, my), mc) in c.iter_mut().zip(memo_y.iter_mut()).zip(memo_c.iter_mut()) {
-                if c.to_bits() != my.to_bits() {
-                    *my = *c;
-                    *mc = clamp(c.exp(), self.lo, self.hi);
-                }
-                *c = *mc;
-            }
-        }
+        memoised(
+            c,
+            memo,
+            |c| self.exp_clamped_in_place(c),
+            |y| clamp(y.exp(), self.lo, self.hi),
+        );
     }
 
     /// The exponents in `c` replaced by their `exp`, clamped to the range.
@@ -513,11 +493,11 @@ impl LogRange {
         }
     }
 
-    /// [`Self::actions_into`], taking the logarithm only where the clamped damping's bits differ
-    /// from `memo_c`'s, else reading it from `memo_ln`; both are updated. The same values: the
-    /// logarithm depends on the clamped value alone, so the memo holds whatever the range.
+    /// [`Self::actions_into`], taking the logarithm only where the clamped damping is not `memo`'s
+    /// key, else reading it from it (see [`memoised`]). The same values: the logarithm depends on
+    /// the clamped value alone, so the memo holds whatever the range.
     #[inline(always)]
-    fn actions_into_memo(&self, c: &[f64], memo_c: &mut [f64], memo_ln: &mut [f64], out: &mut [f64]) {
+    fn actions_into_memo(&self, c: &[f64], memo: MemoRows<'_>, out: &mut [f64]) {
         if self.flat() {
             out.fill(0.0);
             return;
@@ -526,29 +506,42 @@ impl LogRange {
             *o = clamp(c, self.lo, self.hi);
         }
         let at_end = self.any_at_end(out);
-        // How many lanes hit, in a pass that vectorises: with none (commands that change) or all
-        // (dampers at rest), the loop around the libm call has no per-lane test.
-        let hits = out
-            .iter()
-            .zip(memo_c.iter())
-            .fold(0usize, |n, (a, b)| n + usize::from(a.to_bits() == b.to_bits()));
-        if hits == out.len() {
-            out.copy_from_slice(memo_ln);
-        } else if hits == 0 {
-            memo_c.copy_from_slice(out);
-            self.ln_in_place(out, at_end);
-            memo_ln.copy_from_slice(out);
-        } else {
-            for ((o, mc), ml) in out.iter_mut().zip(memo_c.iter_mut()).zip(memo_ln.iter_mut()) {
-                if o.to_bits() != mc.to_bits() {
-                    *mc = *o;
-                    *ml = if at_end { self.ln_clamped(*o) } else { o.ln() };
-                }
-                *o = *ml;
-            }
-        }
+        memoised(
+            out,
+            memo,
+            |o| self.ln_in_place(o, at_end),
+            |o| if at_end { self.ln_clamped(o) } else { o.ln() },
+        );
         for o in out.iter_mut() {
             *o = self.action_of_ln(*o);
+        }
+    }
+}
+
+/// `f` of every value in `x`, in place, reading `memo` where a value's bits are its key: `all`
+/// maps a whole slice and `one` a value, the same map. Where a key misses, the key and value
+/// are updated. The hits are counted first, in a pass that vectorises, so that with none (values
+/// that change) or all (values held) the loop around the map has no per-lane test.
+#[inline(always)]
+fn memoised(x: &mut [f64], memo: MemoRows<'_>, all: impl FnOnce(&mut [f64]), one: impl Fn(f64) -> f64) {
+    let (key, value) = memo;
+    let hits = x
+        .iter()
+        .zip(key.iter())
+        .fold(0usize, |n, (a, b)| n + usize::from(a.to_bits() == b.to_bits()));
+    if hits == x.len() {
+        x.copy_from_slice(value);
+    } else if hits == 0 {
+        key.copy_from_slice(x);
+        all(x);
+        value.copy_from_slice(x);
+    } else {
+        for ((x, k), v) in x.iter_mut().zip(key.iter_mut()).zip(value.iter_mut()) {
+            if x.to_bits() != k.to_bits() {
+                *k = *x;
+                *v = one(*x);
+            }
+            *x = *v;
         }
     }
 }
@@ -722,42 +715,58 @@ pub struct EnvChunk {
     /// Signed mean acceleration over the last control step, m/s², `[n_car × lanes]`.
     pub accel: Vec<f64>,
     v_start: Vec<f64>,
-    /// The damping observations' logarithms, read rather than taken again where a damper's
-    /// damping has not changed since the last observation. Not state: never saved or compared.
+    /// The damping observations' logarithms, keyed on the clamped damping they were taken of:
+    /// read rather than taken again where a damper's damping has not changed since the last
+    /// observation (passive dampers in braking mode, a held command once its lag has settled).
     #[serde(skip)]
-    ln_memo: LnMemo,
-    /// The damping commands' exponents and the clamped dampings they gave, read rather than
-    /// taken again where a command is held. Not state: never saved or compared.
+    ln_memo: Memo,
+    /// The clamped dampings of the damping commands, keyed on their exponents: read rather than
+    /// taken again where a command is held.
     #[serde(skip)]
-    cmd_memo: LnMemo,
+    cmd_memo: Memo,
 }
 
-/// Per semi-active interface and lane, `[semi × lanes]`: the clamped damping (its bits) the last
-/// observation was written from and its logarithm. Keyed on those bits, so it is never stale: a
-/// damper whose damping has not moved since (passive dampers in braking mode, a held command once
-/// its lag has settled) gets the same logarithm without the libm call. Sized in `new`; empty
-/// after a restore until the next observation is written.
+/// Per semi-active interface and lane, `[semi × lanes]`: a key (its bits) and the value a map
+/// gave it (see [`memoised`]). Keyed on the map's input, so it is never stale. A cache, not state:
+/// never saved or compared; sized in `new`, empty after a restore until next used.
 #[derive(Debug, Clone, Default)]
-struct LnMemo {
-    c: Vec<f64>,
-    ln: Vec<f64>,
+struct Memo {
+    key: Vec<f64>,
+    value: Vec<f64>,
 }
 
-impl PartialEq for LnMemo {
+/// One interface's rows of a [`Memo`]: its keys and values over a chunk's lanes.
+type MemoRows<'a> = (&'a mut [f64], &'a mut [f64]);
+
+impl PartialEq for Memo {
     /// A cache, not state: two chunks in the same state are equal whatever their caches hold.
     fn eq(&self, _: &Self) -> bool {
         true
     }
 }
 
-impl LnMemo {
+impl Memo {
     /// Sized for `semi × lanes` (every entry a miss), unless it is already.
     fn fit(&mut self, semi: usize, lanes: usize) {
-        if self.c.len() != semi * lanes {
-            // NaN: no damping has these bits (the state checks refuse a NaN damping).
-            self.c = vec![f64::NAN; semi * lanes];
-            self.ln = vec![f64::NAN; semi * lanes];
+        if self.key.len() != semi * lanes {
+            // NaN: no input has these bits (the state checks refuse a NaN damping, the actions a
+            // NaN command).
+            self.key = vec![f64::NAN; semi * lanes];
+            self.value = vec![f64::NAN; semi * lanes];
         }
+    }
+
+    /// A memo sized for `semi × lanes`.
+    fn fitted(semi: usize, lanes: usize) -> Self {
+        let mut memo = Memo::default();
+        memo.fit(semi, lanes);
+        memo
+    }
+
+    /// The rows of interface `q` over `lanes` of a chunk of `nl` lanes.
+    fn rows(&mut self, q: usize, nl: usize, lanes: std::ops::Range<usize>) -> MemoRows<'_> {
+        let r = q * nl + lanes.start..q * nl + lanes.end;
+        (&mut self.key[r.clone()], &mut self.value[r])
     }
 }
 
@@ -905,16 +914,8 @@ impl EnvChunk {
             started: vec![false; lanes],
             accel: vec![0.0; m.n_car * lanes],
             v_start: vec![0.0; m.n_car * lanes],
-            ln_memo: {
-                let mut memo = LnMemo::default();
-                memo.fit(m.semi.len(), lanes);
-                memo
-            },
-            cmd_memo: {
-                let mut memo = LnMemo::default();
-                memo.fit(m.semi.len(), lanes);
-                memo
-            },
+            ln_memo: Memo::fitted(m.semi.len(), lanes),
+            cmd_memo: Memo::fitted(m.semi.len(), lanes),
         }
     }
 
@@ -1043,7 +1044,7 @@ impl EnvChunk {
         spec: &EnvSpec,
         lanes: std::ops::Range<usize>,
         obs: &mut [f32],
-        mut memo: Option<&mut LnMemo>,
+        mut memo: Option<&mut Memo>,
     ) {
         let m = &spec.model;
         let ph = &self.phys;
@@ -1077,10 +1078,7 @@ impl EnvChunk {
         for (q, &j) in m.semi.iter().enumerate() {
             let r = LogRange::new(m.c_min[j], m.c_max[j]);
             match memo.as_deref_mut() {
-                Some(LnMemo { c, ln }) => {
-                    let mr = row(q);
-                    r.actions_into_memo(&ph.c[row(j)], &mut c[mr.clone()], &mut ln[mr], scratch)
-                }
+                Some(memo) => r.actions_into_memo(&ph.c[row(j)], memo.rows(q, nl, lanes.clone()), scratch),
                 None => r.actions_into(&ph.c[row(j)], scratch),
             }
             put_column(obs, od, k, scratch.iter().copied());
@@ -1157,18 +1155,12 @@ impl EnvChunk {
         let mut k = 0;
         if spec.cfg.action_mode.damping() {
             self.cmd_memo.fit(m.semi.len(), nl);
-            let LnMemo { c: memo_y, ln: memo_c } = &mut self.cmd_memo;
             for &j in &m.semi {
                 let r = LogRange::new(m.c_min[j], m.c_max[j]);
                 let cmd = &mut self.phys.c_cmd[j * nl..(j + 1) * nl];
-                let mr = k * nl..(k + 1) * nl;
                 // As `Chunk::set_damping`: clipped to the range.
-                r.damping_clamped_into_memo(
-                    actions.chunks_exact(ad).map(|a| a[k] as f64),
-                    cmd,
-                    &mut memo_y[mr.clone()],
-                    &mut memo_c[mr],
-                );
+                let memo = self.cmd_memo.rows(k, nl, 0..nl);
+                r.damping_clamped_into_memo(actions.chunks_exact(ad).map(|a| a[k] as f64), cmd, memo);
                 k += 1;
             }
         }
@@ -1558,7 +1550,7 @@ mod tests {
                 };
                 cmds.set(&mut a, t);
                 if t == 60 {
-                    ch.cmd_memo = LnMemo::default();
+                    ch.cmd_memo = Memo::default();
                 }
                 o.step(&mut ch, &spec, &a);
                 // The step's commands, then each lane's mapped again by the single env's path
@@ -1601,7 +1593,7 @@ mod tests {
                 cmds.set(&mut a, t);
                 if t == 150 {
                     // As restored from a snapshot: the memo is not saved.
-                    ch.ln_memo = LnMemo::default();
+                    ch.ln_memo = Memo::default();
                 }
                 o.step(&mut ch, &spec, &a);
                 for l in 0..lanes {
