@@ -33,7 +33,7 @@ SUBSTEP_SECTIONS = (
     ("// Work on the crush", "P crush work"),
     ("for (x, &v) in x.iter_mut()", "P positions"),
 )
-ACTIONS = {"apply_actions", "damping", "exponent", "damping_clamped_into"}
+ACTIONS = {"apply_actions", "damping", "exponent", "damping_clamped_into_memo", "exp_clamped_in_place"}
 OBSERVATION = {"write_obs_lanes", "put_column", "action", "actions_into", "action_of_ln", "write_obs",
                "write_obs_memo", "actions_into_memo", "any_at_end", "ln_clamped", "fit"}
 RESETS = {"reset_lane", "copy_lane", "info", "kinetic", "spring", "elastic_energy", "ledger", "crush_stored"}
